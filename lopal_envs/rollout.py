@@ -1,0 +1,88 @@
+"""Run a controller in an env and record the episode as a :class:`lopal.Demonstration`."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from lopal import Demonstration
+
+__all__ = ["rollout", "twist_controller"]
+
+
+def rollout(env, controller: Callable[[np.ndarray, dict], np.ndarray], *, seed=None,
+            max_steps: int | None = None, options: dict | None = None,
+            meta: dict | None = None, on_step: Callable | None = None) -> Demonstration:
+    """Run one episode of ``controller(observation, info) -> action`` in ``env``.
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        Its ``info`` must carry ``pose`` and ``penalty``.
+    controller : callable
+        Called before every step with the current observation and info.
+    seed : int, optional
+        Passed to ``env.reset``.
+    max_steps : int, optional
+        Stop (truncate) after this many steps even if the env's limit is larger.
+    on_step : callable, optional
+        ``on_step(observation, reward, terminated, truncated, info)`` after every step
+        (progress bars, live plots).
+
+    Returns
+    -------
+    Demonstration
+        ``poses (N, d)`` and ``penalties (N,)`` are the pose and penalty *after* each
+        action; ``observations (N + 1, o)`` include the initial one.
+    """
+    obs, info = env.reset(seed=seed, options=options)
+    observations = [np.asarray(obs, dtype=np.float64)]
+    poses, penalties, actions, rewards = [], [], [], []
+    terminated = truncated = False
+    step = 0
+    while not (terminated or truncated):
+        action = controller(obs, info)
+        obs, reward, terminated, truncated, info = env.step(action)
+        step += 1
+        if max_steps is not None and step >= max_steps:
+            truncated = True
+        observations.append(np.asarray(obs, dtype=np.float64))
+        actions.append(np.asarray(action, dtype=np.float64).ravel())
+        rewards.append(float(reward))
+        poses.append(np.asarray(info["pose"], dtype=np.float64))
+        penalties.append(float(info["penalty"]))
+        if on_step is not None:
+            on_step(obs, reward, terminated, truncated, info)
+    spec = getattr(env, "spec", None)
+    dt = getattr(env.unwrapped, "dt", None)
+    return Demonstration(
+        poses=np.array(poses), penalties=np.array(penalties), actions=np.array(actions),
+        observations=np.array(observations), rewards=np.array(rewards),
+        terminated=bool(terminated), truncated=bool(truncated), dt=dt,
+        env_id=spec.id if spec is not None else None, meta=dict(meta or {}),
+    )
+
+
+def twist_controller(env, policy) -> Callable[[np.ndarray, dict], np.ndarray]:
+    """Wrap a LOPAL-style ``policy`` for :func:`rollout`.
+
+    ``policy.action_mode == "twist"``: ``policy.act(pose)`` gives a desired twist in
+    physical units, turned into an action by ``env.unwrapped.twist_to_action`` (the env
+    must be in its velocity action mode). ``"raw"``: ``policy.act(pose, observation)``
+    returns the env action itself.
+    """
+    mode = getattr(policy, "action_mode", "twist")
+    unwrapped = env.unwrapped
+    policy.reset()
+
+    if mode == "raw":
+        def controller(obs, info):
+            return policy.act(info["pose"], obs)
+    elif mode == "twist":
+        def controller(obs, info):
+            twist = policy.act(info["pose"])
+            return unwrapped.twist_to_action(twist, speed_scale=policy.speed_scale)
+    else:
+        raise ValueError(f"unknown policy action_mode '{mode}'")
+    return controller
