@@ -1,0 +1,56 @@
+"""The method registry and its plugin discovery."""
+
+import pytest
+
+import lopal
+from lopal import registry
+
+
+def test_registered_method_is_fitted_with_params():
+    calls = []
+
+    def fit_fake(demos, scale=1):
+        calls.append((tuple(demos), scale))
+        return ("model", scale)
+
+    lopal.register_method("Fake-Method", fit_fake, overwrite=True)
+    assert "fake-method" in lopal.available_methods()
+    assert lopal.fit([1, 2], "FAKE-method", scale=3) == ("model", 3)
+    assert calls == [((1, 2), 3)]
+
+
+def test_registering_a_different_function_twice_is_refused():
+    lopal.register_method("twice", lambda demos: 1, overwrite=True)
+    with pytest.raises(ValueError, match="already registered"):
+        lopal.register_method("twice", lambda demos: 2)
+
+
+def test_unknown_method_lists_available_names():
+    lopal.register_method("known-one", lambda demos: 0, overwrite=True)
+    with pytest.raises(lopal.UnknownMethodError, match="unknown method 'nope'.*known-one"):
+        lopal.fit([], "nope")
+
+
+def test_plugins_from_entry_points_are_imported_on_demand(monkeypatch):
+    loaded = []
+
+    class FakeEntryPoint:
+        name = "plugin-x"
+
+        def load(self):
+            loaded.append(self.name)
+            lopal.register_method("plugin-x", lambda demos: "from plugin", overwrite=True)
+
+    class BrokenEntryPoint:
+        name = "needs-missing-extra"
+
+        def load(self):
+            raise ImportError("torch is not installed")
+
+    monkeypatch.setattr(registry, "_PLUGINS_LOADED", False)
+    monkeypatch.setattr(
+        registry.metadata, "entry_points",
+        lambda group: [BrokenEntryPoint(), FakeEntryPoint()] if group == "lopal.methods" else [],
+    )
+    assert lopal.fit([], "plugin-x") == "from plugin"
+    assert loaded == ["plugin-x"]
