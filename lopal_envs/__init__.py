@@ -20,7 +20,7 @@ DATA_DIR = Path(__file__).parent / "data"
 
 # env id -> (entry point, max_episode_steps, shipped demo folder)
 _ENVS = {
-    "lopal/CarTrack-v0": ("lopal_envs.car.env:CarTrackEnv", 3000, "car_default"),
+    "lopal/CarTrack-v0": ("lopal_envs.car.env:CarTrackEnv", 5000, "car_default"),
     "lopal/PipeTrace-v0": ("lopal_envs.pipe.env:PipeTraceEnv", 2000, "pipe_default"),
 }
 ENV_IDS = tuple(_ENVS)

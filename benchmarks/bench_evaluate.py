@@ -1,0 +1,86 @@
+"""Where the time of one ``lopal-evaluate`` unit goes, and what its safety costs.
+
+Prints, each as a ratio against a baseline measured in the same run:
+
+1. fitting with one BLAS thread (what the protocol does) vs the library default;
+2. the share of fit / reference / rollout in one unit on the shipped car demos;
+3. a file-locked, fsynced leaderboard append vs a plain ``csv`` append.
+
+Usage: ``python benchmarks/bench_evaluate.py [--demos 5] [--repeats 3]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import tempfile
+import time
+from pathlib import Path
+
+from threadpoolctl import threadpool_limits
+
+import lopal
+import lopal_envs
+from lopal_envs.evaluation import leaderboard
+from lopal_envs.evaluation.protocol import COLUMNS, EnvCache, EvaluationConfig, evaluate_unit
+
+ENV = "lopal/CarTrack-v0"
+
+
+def _best(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--demos", type=int, default=5, help="training-set size")
+    parser.add_argument("--repeats", type=int, default=3, help="repeats (best is kept)")
+    args = parser.parse_args()
+    demos = lopal_envs.default_demos(ENV)[:args.demos]
+
+    fit = lambda: lopal.fit(demos, "lp-gmr")  # noqa: E731
+    default = _best(fit, args.repeats)
+    with threadpool_limits(1):
+        single = _best(fit, args.repeats)
+    print(f"lp-gmr fit on {len(demos)} demos: default BLAS threads {default:.2f} s, "
+          f"1 thread {single:.2f} s -> ratio {default / single:.2f}x")
+
+    config = EvaluationConfig(env_id=ENV, sessions=1)
+    envs = EnvCache(ENV, {})
+    with threadpool_limits(1):
+        start = time.perf_counter()
+        rows, _ = evaluate_unit(config, lopal_envs.default_demos(ENV), 0, args.demos, envs=envs)
+        unit = time.perf_counter() - start
+    envs.close()
+    parts = {c: sum(r[c] for r in rows) for c in ("fit_time_s", "reference_time_s",
+                                                  "rollout_time_s")}
+    shares = ", ".join(f"{k[:-7]} {v:.2f} s ({v / unit:.0%})" for k, v in parts.items())
+    print(f"one unit ({len(rows)} methods, n_demos {args.demos}): {unit:.2f} s = {shares}; "
+          f"protocol overhead ratio {unit / sum(parts.values()):.3f}")
+
+    row = rows[0]
+    with tempfile.TemporaryDirectory() as tmp:
+        n = 200
+        locked = Path(tmp) / "locked.csv"
+        plain = Path(tmp) / "plain.csv"
+        start = time.perf_counter()
+        for _ in range(n):
+            leaderboard.append_rows(locked, [row], COLUMNS)
+        t_locked = (time.perf_counter() - start) / n
+        start = time.perf_counter()
+        for _ in range(n):
+            with open(plain, "a", newline="") as fh:
+                csv.writer(fh).writerow([row[c] for c in COLUMNS])
+        t_plain = (time.perf_counter() - start) / n
+    print(f"leaderboard append: locked + fsync {t_locked * 1e3:.2f} ms/row, plain csv "
+          f"{t_plain * 1e3:.3f} ms/row -> ratio {t_locked / t_plain:.1f}x "
+          f"({t_locked / unit:.2%} of a unit)")
+
+
+if __name__ == "__main__":
+    main()

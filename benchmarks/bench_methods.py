@@ -1,0 +1,132 @@
+"""Fit + reference time of the four methods, and DS control-step latency.
+
+Run ``python benchmarks/bench_methods.py``. Every figure is printed with a ratio against
+a baseline measured in the same run, so that a loaded machine shows up in both:
+
+- fit + reference(M) of each method on the 15 shipped car demos, against one bare
+  scikit-learn ``GaussianMixture`` fit of the same size (the data LP-GMR fits, K of the
+  defaults); goal: LP-GMR+I <= 1 s;
+- GMR (``condition``) of M queries against the ``gmr`` package conditioning per query;
+- ``DSPolicy.act`` median latency against a bare ``cKDTree.query`` of one point and
+  against the 1 ms budget of a 1 kHz loop; goal <= 20 us (2-D car pose and 6-D pose).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+import warnings
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+from scipy.spatial import cKDTree  # noqa: E402
+from sklearn.mixture import GaussianMixture  # noqa: E402
+
+import lopal  # noqa: E402
+from lopal.alignment import align_demonstrations  # noqa: E402
+from lopal.gmm import condition  # noqa: E402
+from lopal.methods import METHODS, default_n_components, default_n_samples  # noqa: E402
+
+
+def best_of(fn, repeats):
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def step_latencies(policy, poses):
+    policy.reset()
+    out = np.empty(len(poses))
+    for i, pose in enumerate(poses):
+        start = time.perf_counter()
+        policy.act(pose)
+        out[i] = time.perf_counter() - start
+    return out
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="repetitions of each fit; the best is reported (default 3)")
+    parser.add_argument("--M", type=int, default=1000,
+                        help="reference samples (default 1000)")
+    parser.add_argument("--steps", type=int, default=5000,
+                        help="DS control steps timed (default 5000)")
+    args = parser.parse_args(argv)
+
+    import lopal_envs  # the shipped demos; lopal itself never imports the envs
+
+    demos = lopal_envs.default_demos("lopal/CarTrack-v0")
+    n_samples = default_n_samples([len(d) for d in demos])
+    k = default_n_components(n_samples)
+    aligned = align_demonstrations(demos, n_samples)
+    d, n, _ = aligned.poses.shape
+    data = np.concatenate([np.broadcast_to(aligned.phase, (d, n))[..., None],
+                           aligned.performance[..., None], aligned.poses], -1).reshape(d * n, -1)
+    z = (data - data.mean(0)) / data.std(0)
+
+    def sklearn_fit():
+        GaussianMixture(k, covariance_type="full", init_params="k-means++", reg_covar=1e-4,
+                        random_state=0).fit(z)
+
+    base = best_of(sklearn_fit, args.repeats)
+    print(f"15 car demos, {n_samples} samples each, K={k}, M={args.M}")
+    print(f"baseline: one sklearn GaussianMixture fit on {data.shape}: {base * 1e3:.0f} ms")
+    models = {}
+    for method in METHODS:
+        def run(method=method):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                models[method] = lopal.fit(demos, method)
+                models[method].reference(args.M)
+        t = best_of(run, args.repeats)
+        goal = "  (goal <= 1 s)" if method == "lp-gmr+i" else ""
+        print(f"fit + reference {method:9s}: {t * 1e3:6.0f} ms  = {t / base:4.2f} x sklearn fit"
+              f"{goal}")
+
+    model = models["lp-gmr"]
+    queries = np.column_stack([np.linspace(0, 1, args.M), np.ones(args.M)])
+    t_ours = best_of(lambda: condition(model.gmm, queries, [0, 1], [2, 3]), args.repeats)
+    try:
+        import gmr
+
+        oracle = gmr.GMM(model.gmm.n_components, model.gmm.weights, model.gmm.means,
+                         model.gmm.covariances)
+        sub = queries[:50]
+        t_gmr = best_of(lambda: [oracle.condition([0, 1], q).to_mvn() for q in sub], 1)
+        t_gmr *= len(queries) / len(sub)
+        print(f"GMR of {args.M} queries: {t_ours * 1e3:.1f} ms; gmr package per query "
+              f"{t_gmr * 1e3:.0f} ms (extrapolated from 50): {t_gmr / t_ours:.0f} x faster")
+    except ImportError:
+        print(f"GMR of {args.M} queries: {t_ours * 1e3:.1f} ms (gmr package not installed)")
+
+    rng = np.random.default_rng(0)
+    for label, policy in (("2-D car", models["lp-gmr+i"].policy(args.M)),
+                          ("6-D pose", _six_d_policy(args.M))):
+        ref = policy.reference
+        # Poses along the reference with noise, in order: a lap as the controller sees it.
+        along = np.linspace(0, len(ref) - 1, args.steps).astype(int)
+        poses = ref.poses[along] + rng.normal(scale=0.05, size=(args.steps, ref.poses.shape[1]))
+        lat = np.median(step_latencies(policy, poses))
+        tree = cKDTree(ref.poses)
+        tree_lat = np.median([best_of(lambda p=p, tree=tree: tree.query(p), 1) for p in poses[:1000]])
+        print(f"DS step {label}: median {lat * 1e6:.1f} us = {lat / tree_lat:.2f} x one "
+              f"cKDTree.query ({tree_lat * 1e6:.1f} us), {lat / 1e-3 * 100:.1f} % of a 1 kHz "
+              f"loop (goal <= 20 us)")
+
+
+def _six_d_policy(m):
+    s = np.linspace(0, 1, m)
+    poses = np.column_stack([s, np.sin(3 * s), 0 * s, 0 * s, 0 * s, 2.0 + 2.0 * s])
+    twist = np.gradient(poses, s, axis=0)
+    ref = lopal.Reference(phase=s, poses=poses, performance=np.ones(m), twist=twist)
+    return lopal.DSPolicy(ref)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,127 @@
+"""AlignDemonstrations (Algorithm 1): demos of any length -> a common sample count.
+
+Each demonstration is resampled to ``n_samples`` points uniformly spaced in phase, so
+that every demo weighs the same in EM whatever its length or speed, and a slow or
+paused stretch does not pile up samples. NormalizeData (Algorithm 1) is the
+standardization inside :func:`lopal.gmm.fit_gmm`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from lopal.demonstration import Demonstration, DemonstrationError
+from lopal.performance import DEFAULT_ROTATION_LENGTH, local_performance, phase
+from lopal.rotations import pose_dims, unwrap_rotvecs
+
+__all__ = ["AlignedDemonstrations", "align_demonstrations", "check_demos"]
+
+# Weight of time against distance in the strictly increasing phase used for
+# resampling: small enough never to move a sample measurably, large enough that a
+# pause (zero distance) still orders its samples by time.
+_TIME_EPSILON = 1e-6
+
+
+@dataclass(frozen=True)
+class AlignedDemonstrations:
+    """D demonstrations resampled to n samples each, uniformly in phase.
+
+    Parameters
+    ----------
+    phase : ndarray, shape (n,)
+        The common phase grid ``linspace(0, 1, n)``.
+    poses : ndarray, shape (D, n, d)
+        Rotation vectors (6-D poses) unwrapped onto one continuous branch.
+    performance : ndarray, shape (D, n)
+        Local performance ``l`` (eq. 1, computed on the original samples).
+    penalties : ndarray, shape (D, n)
+        Penalties, linearly interpolated (> 0 wherever a penalized sample is adjacent).
+    """
+
+    phase: np.ndarray
+    poses: np.ndarray
+    performance: np.ndarray
+    penalties: np.ndarray
+
+
+def check_demos(demos) -> list[Demonstration]:
+    """Validate a demonstration set; returns it as a list.
+
+    Raises
+    ------
+    DemonstrationError
+        If the set is empty, an item is not a :class:`Demonstration`, one is malformed or
+        has fewer than 2 samples, or pose sizes differ.
+    """
+    if isinstance(demos, Demonstration):
+        demos = [demos]
+    try:
+        demos = list(demos)
+    except TypeError as exc:
+        raise DemonstrationError(f"demos must be a sequence of Demonstration ({exc})") from exc
+    if not demos:
+        raise DemonstrationError("demos: the demonstration set is empty")
+    for i, demo in enumerate(demos):
+        if not isinstance(demo, Demonstration):
+            raise DemonstrationError(
+                f"demos[{i}] is a {type(demo).__name__}, not a Demonstration"
+            )
+        demo.validate(where=f"demos[{i}]")
+        if len(demo) < 2:
+            raise DemonstrationError(f"demos[{i}]: needs at least 2 samples, has {len(demo)}")
+    dims = {demo.poses.shape[1] for demo in demos}
+    if len(dims) > 1:
+        raise DemonstrationError(f"demos: pose sizes differ ({sorted(dims)})")
+    return demos
+
+
+def align_demonstrations(demos: Sequence[Demonstration], n_samples: int, q: int = 3,
+                         rotation_length: float = DEFAULT_ROTATION_LENGTH
+                         ) -> AlignedDemonstrations:
+    """Compute phase and local performance per demo, then resample uniformly in phase.
+
+    Phase is non-decreasing and flat where a demo pauses; for resampling it is made
+    strictly increasing as ``(phi + eps t) / (1 + eps)`` with ``t`` the normalized
+    sample time and ``eps = 1e-6``, so interpolation is well defined and a pause
+    collapses onto its single pose. 6-D orientations are unwrapped, all demos against
+    the first demo's first orientation.
+
+    Parameters
+    ----------
+    demos : sequence of Demonstration
+    n_samples : int
+        Samples per demo after alignment (>= 2).
+    q : int
+        Half-window of eq. 1.
+    rotation_length : float
+        Metres per radian in the phase distance (6-D poses).
+
+    Returns
+    -------
+    AlignedDemonstrations
+    """
+    demos = check_demos(demos)
+    if int(n_samples) != n_samples or n_samples < 2:
+        raise ValueError(f"align_demonstrations: n_samples must be an integer >= 2, "
+                         f"got {n_samples}")
+    n_samples = int(n_samples)
+    grid = np.linspace(0.0, 1.0, n_samples)
+    _, rotation = pose_dims(demos[0].poses.shape[1])
+    start = demos[0].poses[0, rotation] if rotation.size else None
+    poses_out, perf_out, pen_out = [], [], []
+    for demo in demos:
+        poses = demo.poses.copy()
+        if rotation.size:
+            poses[:, rotation] = unwrap_rotvecs(poses[:, rotation], start=start)
+        phi = phase(poses, rotation_length)
+        time = np.linspace(0.0, 1.0, len(demo))
+        strict = (phi + _TIME_EPSILON * time) / (1.0 + _TIME_EPSILON)
+        perf = local_performance(demo.penalties, q)
+        poses_out.append(np.column_stack([np.interp(grid, strict, c) for c in poses.T]))
+        perf_out.append(np.interp(grid, strict, perf))
+        pen_out.append(np.interp(grid, strict, demo.penalties))
+    return AlignedDemonstrations(phase=grid, poses=np.stack(poses_out),
+                                 performance=np.stack(perf_out), penalties=np.stack(pen_out))

@@ -1,0 +1,251 @@
+"""Gaussian mixture models: EM fitting (scikit-learn) and Gaussian mixture regression.
+
+EM is scikit-learn's :class:`~sklearn.mixture.GaussianMixture`; it runs on standardized
+data (``reg_covar`` is then relative to each dimension's spread, not in data units) and
+the result is mapped back to data units. GMR (Sec. II-B) is written here, vectorized
+over all queries and components: the ``gmr`` package's batched ``predict`` returns no
+conditional covariance, which eq. 2 needs, and its per-query ``condition`` is about 100x
+slower than one batched evaluation.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+from scipy.special import logsumexp
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.mixture import GaussianMixture
+
+__all__ = ["GMM", "fit_gmm", "condition"]
+
+# A dimension whose spread is below this (relative to its magnitude) is treated as
+# constant: it is centred but not scaled, and reg_covar alone keeps its variance positive.
+_CONSTANT_RTOL = 1e-12
+
+
+@dataclass(frozen=True)
+class GMM:
+    """A Gaussian mixture in data units.
+
+    Parameters
+    ----------
+    weights : ndarray, shape (K,)
+        Mixing weights (priors ``pi_k``), summing to 1.
+    means : ndarray, shape (K, D)
+    covariances : ndarray, shape (K, D, D)
+        Full, symmetric positive-definite covariances.
+    """
+
+    weights: np.ndarray
+    means: np.ndarray
+    covariances: np.ndarray
+
+    def __post_init__(self):
+        weights = np.asarray(self.weights, dtype=np.float64)
+        means = np.asarray(self.means, dtype=np.float64)
+        covariances = np.asarray(self.covariances, dtype=np.float64)
+        if weights.ndim != 1 or weights.shape[0] == 0:
+            raise ValueError(f"GMM: weights must have shape (K,), got {weights.shape}")
+        k = weights.shape[0]
+        if means.ndim != 2 or means.shape[0] != k:
+            raise ValueError(f"GMM: means must have shape ({k}, D), got {means.shape}")
+        d = means.shape[1]
+        if covariances.shape != (k, d, d):
+            raise ValueError(
+                f"GMM: covariances must have shape ({k}, {d}, {d}), got {covariances.shape}"
+            )
+        for name, arr in (("weights", weights), ("means", means), ("covariances", covariances)):
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"GMM: {name} contain NaN or inf")
+        if np.any(weights < 0) or not np.isclose(weights.sum(), 1.0, atol=1e-6):
+            raise ValueError("GMM: weights must be non-negative and sum to 1")
+        object.__setattr__(self, "weights", weights)
+        object.__setattr__(self, "means", means)
+        object.__setattr__(self, "covariances", covariances)
+
+    @property
+    def n_components(self) -> int:
+        return int(self.weights.shape[0])
+
+    @property
+    def n_dims(self) -> int:
+        return int(self.means.shape[1])
+
+
+def fit_gmm(data, n_components: int, *, reg_covar: float = 1e-4, random_state=0,
+            n_init: int = 1, standardize: bool = True, max_iter: int = 200,
+            tol: float = 1e-3) -> GMM:
+    """Fit a full-covariance GMM by EM (scikit-learn, k-means++ initialisation).
+
+    Parameters
+    ----------
+    data : array_like, shape (N, D)
+    n_components : int
+        K, at least 1 and at most N (more components than samples is an error, not
+        silently reduced: the caller chooses K).
+    reg_covar : float
+        Added to the diagonal of every covariance at each M-step; in units of the
+        standardized data when ``standardize`` (a variance floor of ``reg_covar`` times
+        each dimension's variance), else in data units.
+    random_state : int or numpy Generator
+        Seed of the k-means++ initialisation; the same seed gives the same GMM.
+    n_init : int
+        EM restarts; the best lower bound is kept.
+    standardize : bool
+        Run EM on ``(data - mean) / std`` per dimension and map the result back.
+        Constant dimensions are centred only.
+    max_iter, tol : int, float
+        EM stopping criteria (scikit-learn's).
+
+    Returns
+    -------
+    GMM
+        In the units of ``data``.
+
+    Raises
+    ------
+    ValueError
+        If ``data`` is not 2-D, is empty, contains NaN/inf, or has fewer samples than
+        ``n_components``; or if a parameter is out of range.
+    """
+    data = np.asarray(data, dtype=np.float64)
+    if data.ndim != 2:
+        raise ValueError(f"fit_gmm: data must have shape (N, D), got {data.shape}")
+    n, d = data.shape
+    if n == 0 or d == 0:
+        raise ValueError(f"fit_gmm: data is empty (shape {data.shape})")
+    if not np.all(np.isfinite(data)):
+        row = int(np.argwhere(~np.isfinite(data))[0][0])
+        raise ValueError(f"fit_gmm: data contains NaN or inf (first in row {row})")
+    if int(n_components) != n_components or n_components < 1:
+        raise ValueError(f"fit_gmm: n_components must be a positive integer, got {n_components}")
+    n_components = int(n_components)
+    if n_components > n:
+        raise ValueError(
+            f"fit_gmm: n_components={n_components} exceeds the number of samples ({n})"
+        )
+    if not (np.isfinite(reg_covar) and reg_covar > 0):
+        raise ValueError(f"fit_gmm: reg_covar must be positive, got {reg_covar}")
+
+    center = data.mean(axis=0)
+    scale = np.ones(d)
+    if standardize:
+        std = data.std(axis=0)
+        varying = std > _CONSTANT_RTOL * np.maximum(np.abs(center), 1.0)
+        scale[varying] = std[varying]
+    else:
+        center = np.zeros(d)
+    z = (data - center) / scale
+
+    em = GaussianMixture(
+        n_components=n_components, covariance_type="full", init_params="k-means++",
+        reg_covar=reg_covar, random_state=random_state, n_init=n_init,
+        max_iter=max_iter, tol=tol,
+    )
+    with warnings.catch_warnings():
+        # Duplicate points (pauses) make k-means report fewer distinct clusters than K;
+        # EM still returns a valid mixture, so that note is noise to the caller.
+        warnings.filterwarnings("ignore", category=ConvergenceWarning)
+        em.fit(z)
+
+    means = em.means_ * scale + center
+    covariances = em.covariances_ * scale[None, :, None] * scale[None, None, :]
+    weights = em.weights_ / em.weights_.sum()
+    return GMM(weights=weights, means=means, covariances=covariances)
+
+
+def _as_dims(dims, n_dims: int, name: str) -> np.ndarray:
+    arr = np.atleast_1d(np.asarray(dims))
+    if arr.ndim != 1 or arr.size == 0 or not np.issubdtype(arr.dtype, np.integer):
+        raise ValueError(f"condition: {name} must be a non-empty sequence of integers")
+    if np.any(arr < 0) or np.any(arr >= n_dims):
+        raise ValueError(f"condition: {name} {arr.tolist()} out of range for a {n_dims}-D GMM")
+    if np.unique(arr).size != arr.size:
+        raise ValueError(f"condition: {name} {arr.tolist()} repeats a dimension")
+    return arr
+
+
+def condition(gmm: GMM, inputs, in_dims: Sequence[int], out_dims: Sequence[int]):
+    """Gaussian mixture regression: the distribution of ``out_dims`` given ``in_dims``.
+
+    For every query ``a`` (Sec. II-B):
+
+    - ``h_k(a) = pi_k N(a | mu_k^a, S_k^a) / sum_i pi_i N(a | mu_i^a, S_i^a)``,
+      evaluated in the log domain (``logsumexp``) so that far-away queries do not
+      underflow to 0/0;
+    - ``mu_hat_k(a) = mu_k^b + S_k^ba (S_k^a)^-1 (a - mu_k^a)``;
+    - ``mean(a) = sum_k h_k mu_hat_k``;
+    - ``cov(a) = sum_k h_k (S_k^b - S_k^ba (S_k^a)^-1 S_k^ab
+      + (mu_hat_k - mean)(mu_hat_k - mean)^T)``.
+
+    Parameters
+    ----------
+    gmm : GMM
+    inputs : array_like, shape (M, i)
+        Query points; shape (M,) is accepted when ``len(in_dims) == 1``.
+    in_dims : sequence of int, length i
+        Dimensions of the GMM conditioned on.
+    out_dims : sequence of int, length o
+        Dimensions regressed; disjoint from ``in_dims``.
+
+    Returns
+    -------
+    means : ndarray, shape (M, o)
+    covariances : ndarray, shape (M, o, o)
+
+    Raises
+    ------
+    ValueError
+        On wrong shapes, NaN inputs, overlapping or out-of-range dimensions, or an input
+        block of a component covariance that is not positive definite.
+    """
+    in_dims = _as_dims(in_dims, gmm.n_dims, "in_dims")
+    out_dims = _as_dims(out_dims, gmm.n_dims, "out_dims")
+    if np.intersect1d(in_dims, out_dims).size:
+        raise ValueError("condition: in_dims and out_dims overlap")
+    a = np.asarray(inputs, dtype=np.float64)
+    if a.ndim == 1 and in_dims.size == 1:
+        a = a[:, None]
+    if a.ndim != 2 or a.shape[1] != in_dims.size:
+        raise ValueError(
+            f"condition: inputs must have shape (M, {in_dims.size}), got {a.shape}"
+        )
+    if not np.all(np.isfinite(a)):
+        raise ValueError("condition: inputs contain NaN or inf")
+
+    mu_a = gmm.means[:, in_dims]                                   # (K, i)
+    mu_b = gmm.means[:, out_dims]                                  # (K, o)
+    cov = gmm.covariances
+    s_aa = cov[:, in_dims[:, None], in_dims[None, :]]              # (K, i, i)
+    s_ba = cov[:, out_dims[:, None], in_dims[None, :]]             # (K, o, i)
+    s_bb = cov[:, out_dims[:, None], out_dims[None, :]]            # (K, o, o)
+    try:
+        chol = np.linalg.cholesky(s_aa)                            # (K, i, i), lower
+    except np.linalg.LinAlgError as exc:
+        raise ValueError(
+            "condition: the input block of a component covariance is not positive definite"
+        ) from exc
+    eye = np.broadcast_to(np.eye(in_dims.size), s_aa.shape)
+    chol_inv = np.linalg.solve(chol, eye)                          # L_k^-1, (K, i, i)
+    s_aa_inv = np.einsum("kji,kjl->kil", chol_inv, chol_inv)       # L^-T L^-1
+    gain = np.einsum("koi,kij->koj", s_ba, s_aa_inv)               # S^ba (S^a)^-1
+
+    diff = a[:, None, :] - mu_a[None, :, :]                        # (M, K, i)
+    white = np.einsum("kij,mkj->mki", chol_inv, diff)
+    log_det = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)  # (K,)
+    with np.errstate(divide="ignore"):  # a zero weight is a valid, never-chosen component
+        log_weights = np.log(gmm.weights)
+    log_joint = (log_weights - 0.5 * (log_det + in_dims.size * np.log(2 * np.pi))
+                 - 0.5 * np.einsum("mki,mki->mk", white, white))  # (M, K)
+    h = np.exp(log_joint - logsumexp(log_joint, axis=1, keepdims=True))
+
+    mu_hat = mu_b[None] + np.einsum("koi,mki->mko", gain, diff)   # (M, K, o)
+    mean = np.einsum("mk,mko->mo", h, mu_hat)
+    cond_cov = s_bb - np.einsum("koi,kpi->kop", gain, s_ba)        # (K, o, o)
+    spread = mu_hat - mean[:, None, :]
+    covariance = (np.einsum("mk,kop->mop", h, cond_cov)
+                  + np.einsum("mk,mko,mkp->mop", h, spread, spread))
+    return mean, covariance

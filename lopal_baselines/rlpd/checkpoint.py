@@ -1,0 +1,315 @@
+"""Exact, atomic checkpoints of an RLPD run: model, both buffers, every RNG, the env.
+
+A physics env's state mid-episode cannot be serialised in general, but it is a
+deterministic function of its ``np_random`` state before ``reset`` and of the actions
+since (Gymnasium's ``check_env`` checks exactly that). :class:`EpisodeRecorder` keeps
+both, so a resumed run rebuilds the env by replaying the current episode, and checks
+that it reaches the observation the model saw before the kill.
+
+Layout of one checkpoint folder (written under a temporary name, fsynced, then renamed,
+so a kill never leaves a half-written checkpoint; ``latest`` names the newest)::
+
+    checkpoints/step_000010000/model.zip    SB3 save: weights, optimizers, counters
+    checkpoints/step_000010000/buffer.npz   online + demo transitions (plain arrays)
+    checkpoints/step_000010000/policy.pt    the policy alone (for lopal.fit(..., "rlpd"))
+    checkpoints/step_000010000/state.json   RNG states, env replay, trainer counters
+    checkpoints/latest                      "step_000010000"
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import random
+import shutil
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+
+__all__ = [
+    "CheckpointError",
+    "EpisodeRecorder",
+    "episode_complete",
+    "latest_checkpoint",
+    "load_checkpoint",
+    "rng_state",
+    "save_checkpoint",
+    "set_rng_state",
+]
+
+STATE_VERSION = 1
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint is missing, corrupt, or cannot be resumed exactly."""
+
+
+def episode_complete(info: dict, terminated: bool, success_progress: float = 1.0) -> bool:
+    """Whether an episode that ended with ``info`` completed the task.
+
+    As ``lopal-evaluate`` decides it: ``info["is_success"]`` where the env reports it,
+    else a true termination at ``progress >= success_progress`` (up to 1e-6).
+    """
+    if "is_success" in info:
+        return bool(info["is_success"])
+    return bool(terminated) and float(info["progress"]) >= success_progress - 1e-6
+
+
+class EpisodeRecorder(gym.Wrapper):
+    """Record what is needed to rebuild the current episode, and sum its penalties.
+
+    At the end of every episode the step ``info`` gets ``"lopal_episode"``: a dict with
+    ``return``, ``length``, ``penalty`` (sum of ``info["penalty"]``), ``progress``
+    (final ``info["progress"]``) and ``complete`` (:func:`episode_complete`).
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        Its ``info`` carries ``penalty`` and ``progress``; every random part of it
+        draws from ``env.unwrapped.np_random``.
+    success_progress : float
+        Progress at which an episode counts as a completed task.
+    """
+
+    def __init__(self, env: gym.Env, success_progress: float = 1.0):
+        super().__init__(env)
+        self.success_progress = float(success_progress)
+        self._reset_args: dict = {}
+        self._actions: list[list[float]] = []
+        self._return = self._penalty = 0.0
+        self._progress = 0.0
+        self._last_obs = None
+
+    def reset(self, *, seed=None, options=None):
+        self._reset_args = {
+            "seed": seed, "options": options,
+            "rng": _jsonable(self.env.unwrapped.np_random.bit_generator.state),
+        }
+        self._actions, self._return, self._penalty = [], 0.0, 0.0
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._progress = float(info.get("progress", 0.0))
+        self._last_obs = obs
+        return obs, info
+
+    def step(self, action):
+        self._actions.append(np.asarray(action, dtype=np.float64).ravel().tolist())
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._last_obs = obs
+        self._return += float(reward)
+        self._penalty += float(info["penalty"])
+        self._progress = float(info["progress"])
+        if terminated or truncated:
+            info = dict(info)
+            info["lopal_episode"] = {
+                "return": self._return, "length": len(self._actions), "penalty": self._penalty,
+                "progress": self._progress,
+                "complete": episode_complete(info, terminated, self.success_progress),
+            }
+        return obs, reward, terminated, truncated, info
+
+    def snapshot(self) -> dict:
+        """JSON-able record of the current episode (reset arguments, RNG, actions, and the
+        current observation to check the replay against)."""
+        return {**self._reset_args, "actions": [list(a) for a in self._actions],
+                "observation": _jsonable(np.asarray(self._last_obs))}
+
+    def restore(self, snapshot: dict, action_dtype=np.float32):
+        """Rebuild the episode of ``snapshot`` by replaying it; returns its observation.
+
+        Raises
+        ------
+        CheckpointError
+            If the replay ends the episode early or reaches another observation: the
+            env is not a deterministic function of its seed and the actions.
+        """
+        self.env.unwrapped.np_random.bit_generator.state = _from_jsonable(snapshot["rng"])
+        obs, _ = self.reset(seed=snapshot["seed"], options=snapshot["options"])
+        for action in snapshot["actions"]:
+            obs, _, terminated, truncated, _ = self.step(np.asarray(action, dtype=action_dtype))
+            if terminated or truncated:
+                raise CheckpointError("replaying the checkpoint's episode ended it early: "
+                                      "the env is not deterministic given its seed")
+        if not np.array_equal(np.asarray(obs), _from_jsonable(snapshot["observation"])):
+            raise CheckpointError("replaying the checkpoint's episode reached another "
+                                  "observation: the env is not deterministic given its seed")
+        return obs
+
+
+def _jsonable(value):
+    """numpy containers -> plain JSON values (lossless for ints and floats)."""
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return {"__ndarray__": value.tolist(), "dtype": str(value.dtype)}
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _from_jsonable(value):
+    if isinstance(value, dict):
+        if "__ndarray__" in value:
+            return np.array(value["__ndarray__"], dtype=value["dtype"])
+        return {k: _from_jsonable(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_from_jsonable(v) for v in value]
+    return value
+
+
+def rng_state(action_space: gym.spaces.Space) -> dict:
+    """States of python's, numpy's and torch's global RNGs and of ``action_space``."""
+    return {
+        "python": _jsonable(random.getstate()),
+        "numpy": _jsonable(np.random.get_state()),  # noqa: NPY002 (SB3 samples from it)
+        "torch": base64.b64encode(th.get_rng_state().numpy().tobytes()).decode("ascii"),
+        "action_space": _jsonable(action_space.np_random.bit_generator.state),
+    }
+
+
+def set_rng_state(state: dict, action_space: gym.spaces.Space) -> None:
+    """Inverse of :func:`rng_state`."""
+    py = _from_jsonable(state["python"])
+    random.setstate((py[0], tuple(py[1]), py[2]))
+    np_state = _from_jsonable(state["numpy"])
+    np.random.set_state(tuple(np_state))  # noqa: NPY002
+    torch_bytes = np.frombuffer(base64.b64decode(state["torch"]), dtype=np.uint8).copy()
+    th.set_rng_state(th.from_numpy(torch_bytes))
+    action_space.np_random.bit_generator.state = _from_jsonable(state["action_space"])
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _write_bytes_atomic(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def save_checkpoint(directory: str | os.PathLike, model, recorder: EpisodeRecorder,
+                    trainer_state: dict, keep: int = 2) -> Path:
+    """Write a checkpoint of ``model`` at ``model.num_timesteps`` atomically.
+
+    Parameters
+    ----------
+    directory : path-like
+        The run's ``checkpoints`` folder.
+    model : RLPD
+        Its replay buffer must be a ``DemoReplayBuffer``.
+    recorder : EpisodeRecorder
+        The training env's recorder.
+    trainer_state : dict
+        JSON-able counters of the caller (next evaluation, episode counts...).
+    keep : int
+        How many checkpoints to keep (older ones are deleted after the new one is in
+        place).
+
+    Returns
+    -------
+    Path
+        The checkpoint folder.
+    """
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    name = f"step_{model.num_timesteps:09d}"
+    tmp = directory / f".tmp_{name}_{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    model.save(tmp / "model.zip")
+    model.policy.save(tmp / "policy.pt")
+    with open(tmp / "buffer.npz", "wb") as fh:
+        np.savez(fh, **model.replay_buffer.state_arrays())
+    state = {
+        "version": STATE_VERSION, "num_timesteps": int(model.num_timesteps),
+        "rng": rng_state(model.action_space), "episode": recorder.snapshot(),
+        "trainer": trainer_state,
+    }
+    (tmp / "state.json").write_text(json.dumps(state))
+    for child in tmp.iterdir():
+        with open(child, "rb") as fh:
+            os.fsync(fh.fileno())
+    _fsync_dir(tmp)
+    final = directory / name
+    if final.exists():  # re-written after a resume from an earlier checkpoint
+        shutil.rmtree(final)
+    os.replace(tmp, final)
+    _write_bytes_atomic(directory / "latest", name.encode("ascii"))
+    _fsync_dir(directory)
+    steps = sorted(p for p in directory.glob("step_*") if p.is_dir())
+    for old in steps[:-keep] if keep > 0 else []:
+        if old.name != name:
+            shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def latest_checkpoint(directory: str | os.PathLike) -> Path | None:
+    """The folder named by ``directory/latest``, or None if there is no checkpoint yet."""
+    directory = Path(directory)
+    pointer = directory / "latest"
+    if not pointer.exists():
+        return None
+    path = directory / pointer.read_text().strip()
+    if not path.is_dir():
+        raise CheckpointError(f"{pointer} names {path.name}, which does not exist")
+    return path
+
+
+def load_checkpoint(path: str | os.PathLike, model_class, env, recorder: EpisodeRecorder):
+    """Restore a run written by :func:`save_checkpoint`.
+
+    Parameters
+    ----------
+    path : path-like
+        A checkpoint folder.
+    model_class : type
+        ``RLPD``.
+    env : VecEnv
+        A fresh training env whose (only) env is wrapped in ``recorder``.
+    recorder : EpisodeRecorder
+
+    Returns
+    -------
+    model, trainer_state
+        The model with its buffers, RNGs and env exactly as at the checkpoint.
+
+    Raises
+    ------
+    CheckpointError
+        If a file is missing or corrupt, or replaying the episode does not reproduce
+        the saved observation.
+    """
+    path = Path(path)
+    try:
+        state = json.loads((path / "state.json").read_text())
+        model = model_class.load(path / "model.zip", env=None, device="cpu")
+        with np.load(path / "buffer.npz", allow_pickle=False) as arrays:
+            model.replay_buffer.load_state_arrays(arrays)
+    except (OSError, ValueError, KeyError) as exc:
+        raise CheckpointError(f"{path}: cannot read checkpoint ({exc})") from exc
+    if state.get("version") != STATE_VERSION:
+        raise CheckpointError(f"{path}: state.json has version {state.get('version')}, "
+                              f"expected {STATE_VERSION}")
+    try:
+        model.set_env(env, force_reset=False)
+    except ValueError as exc:  # SB3's space check
+        raise CheckpointError(f"{path}: the env differs from the checkpoint's ({exc})") from exc
+    set_rng_state(state["rng"], model.action_space)
+    try:
+        recorder.restore(state["episode"], action_dtype=model.action_space.dtype)
+    except CheckpointError as exc:
+        raise CheckpointError(f"{path}: {exc}") from exc
+    return model, state["trainer"]

@@ -1,0 +1,223 @@
+"""RLPD's critic: an ensemble of LayerNorm MLPs evaluated as one batched network.
+
+Stock SB3 builds ``n_critics`` separate ``nn.Sequential`` critics and runs them in a
+Python loop; with RLPD's 10 critics and 20 critic updates per env step that loop (and
+the per-tensor optimizer and Polyak updates over 10x more parameter tensors) dominates
+the CPU time. Here each layer holds the weights of all members in one tensor of shape
+(E, in, out) and is applied with ``torch.baddbmm``, so one forward pass costs a few
+batched matmuls whatever the ensemble size. SB3 has no batched ensemble layer, hence
+the small hand-written modules below.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import ContinuousCritic
+from stable_baselines3.common.preprocessing import get_action_dim
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.sac.policies import SACPolicy
+from torch import nn
+from torch.nn import functional as F
+
+__all__ = [
+    "DEFAULT_NET_ARCH",
+    "BatchedLayerNorm",
+    "BatchedLinear",
+    "EnsembleCritic",
+    "EnsembleMLP",
+    "RLPDPolicy",
+]
+
+# Project default for low-dimensional state; the official RLPD code uses [256, 256]
+# (pass ``net_arch=[256, 256]``). See benchmarks/bench_rlpd.py for the throughput.
+DEFAULT_NET_ARCH = [64, 64]
+
+
+class BatchedLinear(nn.Module):
+    """``E`` independent affine layers applied at once: ``y[e] = x[e] @ W[e] + b[e]``.
+
+    Initialised like ``nn.Linear`` (uniform in +-1/sqrt(in_features)), member by member.
+
+    Parameters
+    ----------
+    n_members, in_features, out_features : int
+    """
+
+    def __init__(self, n_members: int, in_features: int, out_features: int):
+        super().__init__()
+        bound = 1.0 / math.sqrt(in_features)
+        self.weight = nn.Parameter(th.empty(n_members, in_features, out_features).uniform_(-bound, bound))
+        self.bias = nn.Parameter(th.empty(n_members, 1, out_features).uniform_(-bound, bound))
+
+    def forward(self, x: th.Tensor, members: th.Tensor | None = None) -> th.Tensor:
+        """Apply the layer.
+
+        Parameters
+        ----------
+        x : Tensor, shape (E', B, in_features)
+        members : LongTensor, shape (E',), optional
+            Which members to apply (all when ``None``, then E' = E).
+
+        Returns
+        -------
+        Tensor, shape (E', B, out_features)
+        """
+        if members is None:
+            return th.baddbmm(self.bias, x, self.weight)
+        return th.baddbmm(self.bias[members], x, self.weight[members])
+
+
+class BatchedLayerNorm(nn.Module):
+    """LayerNorm over the last dimension with a separate affine transform per member."""
+
+    def __init__(self, n_members: int, features: int, eps: float = 1e-5):
+        super().__init__()
+        self.eps = eps
+        self.weight = nn.Parameter(th.ones(n_members, 1, features))
+        self.bias = nn.Parameter(th.zeros(n_members, 1, features))
+
+    def forward(self, x: th.Tensor, members: th.Tensor | None = None) -> th.Tensor:
+        """Normalise ``x`` (E', B, F) and apply the members' scale and shift."""
+        normed = F.layer_norm(x, x.shape[-1:], eps=self.eps)
+        if members is None:
+            return th.addcmul(self.bias, normed, self.weight)
+        return th.addcmul(self.bias[members], normed, self.weight[members])
+
+
+class EnsembleMLP(nn.Module):
+    """``E`` MLPs ``Dense -> LayerNorm -> activation`` per hidden layer, then ``Dense -> 1``.
+
+    Parameters
+    ----------
+    n_members : int
+    input_dim : int
+    net_arch : sequence of int
+        Hidden layer sizes.
+    activation_fn : type of nn.Module
+    """
+
+    def __init__(self, n_members: int, input_dim: int, net_arch: Sequence[int],
+                 activation_fn: type[nn.Module] = nn.ReLU):
+        super().__init__()
+        self.n_members = n_members
+        sizes = [input_dim, *net_arch]
+        self.linears = nn.ModuleList(
+            BatchedLinear(n_members, a, b) for a, b in zip(sizes[:-1], sizes[1:], strict=True)
+        )
+        self.norms = nn.ModuleList(BatchedLayerNorm(n_members, b) for b in net_arch)
+        self.activation = activation_fn()
+        self.head = BatchedLinear(n_members, sizes[-1], 1)
+
+    def forward(self, x: th.Tensor, members: th.Tensor | None = None) -> th.Tensor:
+        """Evaluate the members on the same input.
+
+        Parameters
+        ----------
+        x : Tensor, shape (B, input_dim)
+        members : LongTensor, shape (E',), optional
+
+        Returns
+        -------
+        Tensor, shape (E', B, 1)
+        """
+        n = self.n_members if members is None else members.shape[0]
+        h = x.unsqueeze(0).expand(n, *x.shape)
+        for linear, norm in zip(self.linears, self.norms, strict=True):
+            h = self.activation(norm(linear(h, members), members))
+        return self.head(h, members)
+
+    @th.no_grad()
+    def load_members(self, mlps: Sequence[nn.Sequential]) -> None:
+        """Copy the weights of ``E`` independent critics into the ensemble.
+
+        Parameters
+        ----------
+        mlps : sequence of nn.Sequential
+            Each as built by ``create_mlp(input_dim, 1, net_arch, activation_fn,
+            post_linear_modules=[nn.LayerNorm])``: Linear, LayerNorm, activation per
+            hidden layer, then the output Linear.
+        """
+        if len(mlps) != self.n_members:
+            raise ValueError(f"expected {self.n_members} critics, got {len(mlps)}")
+        for e, mlp in enumerate(mlps):
+            linears = [m for m in mlp if isinstance(m, nn.Linear)]
+            norms = [m for m in mlp if isinstance(m, nn.LayerNorm)]
+            if len(linears) != len(self.linears) + 1 or len(norms) != len(self.norms):
+                raise ValueError(f"critic {e} does not have this ensemble's architecture")
+            for dst, src in zip([*self.linears, self.head], linears, strict=True):
+                dst.weight[e].copy_(src.weight.T)
+                dst.bias[e, 0].copy_(src.bias)
+            for dst, src in zip(self.norms, norms, strict=True):
+                dst.weight[e, 0].copy_(src.weight)
+                dst.bias[e, 0].copy_(src.bias)
+
+
+class EnsembleCritic(ContinuousCritic):
+    """SB3 ``ContinuousCritic`` whose ``n_critics`` Q-networks form one :class:`EnsembleMLP`.
+
+    ``forward`` keeps SB3's contract (a tuple of ``n_critics`` tensors of shape (B, 1));
+    :meth:`ensemble_q` returns them stacked, optionally for a subset of members only.
+    Arguments are those of ``ContinuousCritic``.
+    """
+
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Box,
+                 net_arch: list[int], features_extractor: BaseFeaturesExtractor,
+                 features_dim: int, activation_fn: type[nn.Module] = nn.ReLU,
+                 normalize_images: bool = True, n_critics: int = 10,
+                 share_features_extractor: bool = True):
+        # n_critics=0: the parent builds no per-critic Sequential, the ensemble replaces them.
+        super().__init__(observation_space, action_space, net_arch, features_extractor,
+                         features_dim, activation_fn, normalize_images, n_critics=0,
+                         share_features_extractor=share_features_extractor)
+        if n_critics < 1:
+            raise ValueError(f"n_critics must be >= 1, got {n_critics}")
+        self.n_critics = n_critics
+        self.q_ensemble = EnsembleMLP(
+            n_critics, features_dim + get_action_dim(action_space), net_arch, activation_fn
+        )
+
+    def ensemble_q(self, obs: th.Tensor, actions: th.Tensor,
+                   members: th.Tensor | None = None) -> th.Tensor:
+        """Q-values of all (or the given) members.
+
+        Parameters
+        ----------
+        obs : Tensor, shape (B, obs_dim)
+        actions : Tensor, shape (B, action_dim)
+            Scaled to [-1, 1] as SB3 stores them.
+        members : LongTensor, shape (E',), optional
+
+        Returns
+        -------
+        Tensor, shape (E', B, 1)
+        """
+        with th.set_grad_enabled(th.is_grad_enabled() and not self.share_features_extractor):
+            features = self.extract_features(obs, self.features_extractor)
+        return self.q_ensemble(th.cat([features, actions], dim=1), members)
+
+    def forward(self, obs: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
+        return tuple(self.ensemble_q(obs, actions).unbind(0))
+
+    def q1_forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        with th.no_grad():
+            return self.ensemble_q(obs, actions, th.zeros(1, dtype=th.long))[0]
+
+
+class RLPDPolicy(SACPolicy):
+    """SAC policy whose critic (and target critic) is an :class:`EnsembleCritic`.
+
+    Same arguments as ``SACPolicy``; ``net_arch`` defaults to :data:`DEFAULT_NET_ARCH`
+    and ``n_critics`` to 10 (the RLPD paper).
+    """
+
+    def __init__(self, *args, net_arch=None, n_critics: int = 10, **kwargs):
+        super().__init__(*args, net_arch=list(DEFAULT_NET_ARCH) if net_arch is None else net_arch,
+                         n_critics=n_critics, **kwargs)
+
+    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> EnsembleCritic:
+        critic_kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
+        return EnsembleCritic(**critic_kwargs).to(self.device)

@@ -1,0 +1,178 @@
+"""RLPD (Ball, Smith, Kostrikov, Levine, ICML 2023) as a subclass of SB3's SAC.
+
+What differs from stock SAC, all in :meth:`RLPD.train` and the defaults:
+
+- symmetric sampling (:class:`~lopal_baselines.rlpd.buffer.DemoReplayBuffer`);
+- a LayerNorm critic ensemble of 10, evaluated as one batched network
+  (:class:`~lopal_baselines.rlpd.policies.RLPDPolicy`);
+- the TD target is the minimum over a random subset of ``n_target_critics`` (2)
+  target critics, the actor loss uses the mean over all critics;
+- ``utd`` (20) critic updates per env step, one actor and temperature update;
+- target entropy ``-|A| / 2``, initial temperature 1, 5000 random steps first.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3 import SAC
+from stable_baselines3.common.utils import polyak_update
+
+from lopal_baselines.rlpd.buffer import DemoReplayBuffer
+from lopal_baselines.rlpd.policies import RLPDPolicy
+
+__all__ = ["RLPD", "td_target"]
+
+
+def td_target(next_q: th.Tensor, rewards: th.Tensor, dones: th.Tensor, gamma: float,
+              ent_coef: th.Tensor | float, next_log_prob: th.Tensor | None) -> th.Tensor:
+    """RLPD's TD target: ``r + gamma (1 - done) (min_e Q_e(s', a') - alpha log pi(a'|s'))``.
+
+    Parameters
+    ----------
+    next_q : Tensor, shape (E', B, 1)
+        Target-critic values of the random member subset at ``(s', a')``.
+    rewards, dones : Tensor, shape (B, 1)
+        ``dones`` are true terminals only (time-outs bootstrap).
+    gamma : float
+    ent_coef : Tensor or float
+        Temperature alpha.
+    next_log_prob : Tensor, shape (B, 1), or None
+        ``log pi(a'|s')``; None leaves the entropy term out (``backup_entropy=False``).
+
+    Returns
+    -------
+    Tensor, shape (B, 1)
+    """
+    value = next_q.min(dim=0).values
+    if next_log_prob is not None:
+        value = value - ent_coef * next_log_prob
+    return rewards + (1.0 - dones) * gamma * value
+
+
+class RLPD(SAC):
+    """SAC with RLPD's update rule; arguments not listed are those of ``SAC``.
+
+    Parameters
+    ----------
+    policy : str or type
+        Default :class:`RLPDPolicy` (its critic must provide ``ensemble_q``).
+    env : gymnasium.Env or VecEnv or str
+    utd : int
+        Critic updates per env step (the update-to-data ratio), default 20; SB3's
+        ``gradient_steps``.
+    n_target_critics : int
+        Size of the random subset of target critics whose minimum is the TD target
+        (2; 1 for sparse rewards in the RLPD paper).
+    backup_entropy : bool
+        Subtract the entropy term in the TD target (True; False for sparse rewards).
+    learning_starts : int
+        Uniformly random env steps before the first update (5000).
+    target_entropy : "auto" or float
+        ``"auto"``: ``-|A| / 2``.
+    ent_coef : str or float
+        ``"auto_1.0"``: learnt temperature starting at 1.
+    replay_buffer_class, replay_buffer_kwargs
+        Default :class:`DemoReplayBuffer`; its kwargs must name the demonstrations
+        (``demo_paths=[...]``).
+    """
+
+    def __init__(self, policy=RLPDPolicy, env=None, learning_rate: float = 3e-4,
+                 buffer_size: int = 1_000_000, learning_starts: int = 5000,
+                 batch_size: int = 256, tau: float = 0.005, gamma: float = 0.99,
+                 utd: int = 20, n_target_critics: int = 2, backup_entropy: bool = True,
+                 replay_buffer_class=DemoReplayBuffer,
+                 replay_buffer_kwargs: dict[str, Any] | None = None,
+                 ent_coef: str | float = "auto_1.0", target_entropy: str | float = "auto",
+                 policy_kwargs: dict[str, Any] | None = None, seed: int | None = None,
+                 device: str | th.device = "cpu", _init_setup_model: bool = True, **kwargs):
+        if utd < 1:
+            raise ValueError(f"utd must be >= 1, got {utd}")
+        self.n_target_critics = int(n_target_critics)
+        self.backup_entropy = bool(backup_entropy)
+        super().__init__(policy, env, learning_rate=learning_rate, buffer_size=buffer_size,
+                         learning_starts=learning_starts, batch_size=batch_size, tau=tau,
+                         gamma=gamma, train_freq=1, gradient_steps=utd,
+                         replay_buffer_class=replay_buffer_class,
+                         replay_buffer_kwargs=replay_buffer_kwargs, ent_coef=ent_coef,
+                         target_entropy=target_entropy, policy_kwargs=policy_kwargs,
+                         seed=seed, device=device, _init_setup_model=_init_setup_model,
+                         **kwargs)
+
+    def _setup_model(self) -> None:
+        if isinstance(self.target_entropy, str) and self.target_entropy == "auto":
+            self.target_entropy = -float(np.prod(self.action_space.shape)) / 2.0
+        super()._setup_model()
+        n_critics = self.critic.n_critics
+        if not 1 <= self.n_target_critics <= n_critics:
+            raise ValueError(f"n_target_critics must lie in [1, {n_critics}], "
+                             f"got {self.n_target_critics}")
+
+    def train(self, gradient_steps: int, batch_size: int = 256) -> None:
+        """``gradient_steps`` critic updates, then one actor and one temperature update.
+
+        As the official implementation orders them: all critic minibatches use next
+        actions from the same (not yet updated) actor, so those are drawn in one pass.
+        """
+        self.policy.set_training_mode(True)
+        optimizers = [self.actor.optimizer, self.critic.optimizer]
+        if self.ent_coef_optimizer is not None:
+            optimizers.append(self.ent_coef_optimizer)
+        self._update_learning_rate(optimizers)
+
+        batches = [self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+                   for _ in range(gradient_steps)]
+        if self.log_ent_coef is not None:
+            ent_coef = th.exp(self.log_ent_coef.detach())
+        else:
+            ent_coef = self.ent_coef_tensor
+        with th.no_grad():
+            next_actions, next_log_prob = self.actor.action_log_prob(
+                th.cat([b.next_observations for b in batches]))
+            next_actions = next_actions.split(batch_size)
+            next_log_prob = next_log_prob.reshape(-1, 1).split(batch_size)
+
+        critic_losses = []
+        n_critics = self.critic.n_critics
+        for batch, next_action, next_lp in zip(batches, next_actions, next_log_prob, strict=True):
+            with th.no_grad():
+                members = th.randperm(n_critics)[: self.n_target_critics]
+                next_q = self.critic_target.ensemble_q(batch.next_observations, next_action, members)
+                target_q = td_target(next_q, batch.rewards, batch.dones, self.gamma, ent_coef,
+                                     next_lp if self.backup_entropy else None)
+            current_q = self.critic.ensemble_q(batch.observations, batch.actions)
+            # Sum over members of each member's MSE: every critic gets SB3's per-critic loss.
+            critic_loss = 0.5 * ((current_q - target_q) ** 2).mean(dim=(1, 2)).sum()
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()
+            self.critic.optimizer.step()
+            polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+            critic_losses.append(critic_loss.item())
+
+        # One actor + temperature update on the last minibatch; the critic is frozen so
+        # that the actor loss spends no work on critic weight gradients.
+        obs = batches[-1].observations
+        actions_pi, log_prob = self.actor.action_log_prob(obs)
+        log_prob = log_prob.reshape(-1, 1)
+        self.critic.requires_grad_(False)
+        q_pi = self.critic.ensemble_q(obs, actions_pi).mean(dim=0)
+        self.critic.requires_grad_(True)
+        actor_loss = (ent_coef * log_prob - q_pi).mean()
+        self.actor.optimizer.zero_grad()
+        actor_loss.backward()
+        self.actor.optimizer.step()
+
+        if self.ent_coef_optimizer is not None:
+            ent_coef_loss = -(self.log_ent_coef * (log_prob.detach() + self.target_entropy)).mean()
+            self.ent_coef_optimizer.zero_grad()
+            ent_coef_loss.backward()
+            self.ent_coef_optimizer.step()
+            self.logger.record("train/ent_coef_loss", ent_coef_loss.item())
+
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/ent_coef", ent_coef.item())
+        self.logger.record("train/actor_loss", actor_loss.item())
+        self.logger.record("train/critic_loss", float(np.mean(critic_losses)))

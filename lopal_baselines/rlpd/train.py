@@ -1,0 +1,409 @@
+"""``lopal-train-rlpd``: train the RLPD baseline with checkpoints that resume exactly.
+
+Writes into ``--out``: ``config.json``, ``episodes.csv`` (one row per training episode),
+``eval.csv`` (one row per evaluation), ``checkpoints/`` (see
+:mod:`lopal_baselines.rlpd.checkpoint`), ``tensorboard/`` if TensorBoard is installed,
+and one row in the leaderboard CSV when the run ends: the number of episodes and env
+steps until the first penalty-free complete training episode.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import importlib.util
+import json
+import math
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv
+from tqdm import tqdm
+
+import lopal
+from lopal_baselines.rlpd.checkpoint import (
+    CheckpointError,
+    EpisodeRecorder,
+    episode_complete,
+    latest_checkpoint,
+    load_checkpoint,
+    save_checkpoint,
+)
+from lopal_baselines.rlpd.demos import LocalPerformanceReward
+from lopal_baselines.rlpd.policies import DEFAULT_NET_ARCH
+from lopal_baselines.rlpd.sac import RLPD
+
+__all__ = ["EPISODE_COLUMNS", "EVAL_COLUMNS", "LEADERBOARD_COLUMNS", "build_parser", "main"]
+
+EPISODE_COLUMNS = ["episode", "timesteps", "return", "length", "penalty", "progress", "complete"]
+EVAL_COLUMNS = ["timesteps", "episodes", "return", "penalty", "progress", "length",
+                "complete_fraction", "penalty_free_complete_fraction"]
+LEADERBOARD_KEYS = ["env", "track", "env_kwargs", "demos", "method", "params", "n_demos",
+                    "session", "seed"]
+LEADERBOARD_COLUMNS = [
+    *LEADERBOARD_KEYS, "episodes_to_penalty_free", "steps_to_penalty_free", "episodes",
+    "steps", "eval_return", "eval_penalty", "eval_progress", "lopal_version",
+]
+# Hyperparameters recorded in the leaderboard's "params" column.
+_PARAMS = ["utd", "n_critics", "n_target_critics", "net_arch", "batch_size", "learning_starts",
+           "gamma", "lp_weight", "lp_window", "success_progress"]
+# Options a resumed run must share with the run it continues (--steps may grow).
+RESUME_FIXED = ["env", "env_kwargs", "demos", "seed", "utd", "n_critics", "n_target_critics",
+                "net_arch", "batch_size", "learning_starts", "buffer_size", "lp_weight",
+                "lp_window", "gamma", "success_progress"]
+
+
+def _json_object(text: str) -> dict:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"not valid JSON ({exc})") from exc
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError("must be a JSON object, e.g. '{\"track\": 7}'")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="lopal-train-rlpd",
+        description="Train RLPD (SAC + symmetric demo sampling, LayerNorm critic ensemble, "
+                    "high UTD) on a LOPAL env from its demonstrations; checkpoints atomically "
+                    "and resumes a killed run exactly (--resume).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("--env", default="lopal/CarTrack-v0",
+                        help="Gymnasium env id (lopal envs register on import; "
+                             "'module:id' imports module first)")
+    parser.add_argument("--env-kwargs", default={}, type=_json_object,
+                        help="JSON dict of keyword arguments for gym.make, e.g. '{\"track\": 7}'")
+    parser.add_argument("--demos", default=None,
+                        help="folder of .npz demonstrations; None: the env's shipped set")
+    parser.add_argument("--steps", type=int, default=200_000, help="total env steps")
+    parser.add_argument("--out", required=True, help="run folder (created)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of everything random")
+    parser.add_argument("--eval-every", type=int, default=10_000,
+                        help="env steps between evaluations (0: only at the end)")
+    parser.add_argument("--eval-episodes", type=int, default=1,
+                        help="deterministic-policy episodes per evaluation")
+    parser.add_argument("--checkpoint-every", type=int, default=10_000,
+                        help="env steps between checkpoints (0: only at the end)")
+    parser.add_argument("--keep-checkpoints", type=int, default=2,
+                        help="number of checkpoints kept")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the run in --out from its last checkpoint")
+    parser.add_argument("--utd", type=int, default=20, help="critic updates per env step")
+    parser.add_argument("--n-critics", type=int, default=10, help="critic ensemble size")
+    parser.add_argument("--n-target-critics", type=int, default=2,
+                        help="random subset of target critics whose minimum is the TD target")
+    parser.add_argument("--net-arch", type=int, nargs="+", default=DEFAULT_NET_ARCH,
+                        help="hidden layer sizes of actor and critics (official RLPD: 256 256)")
+    parser.add_argument("--batch-size", type=int, default=256,
+                        help="batch size (half demonstrations, half online)")
+    parser.add_argument("--learning-starts", type=int, default=5000,
+                        help="uniformly random env steps before the first update")
+    parser.add_argument("--buffer-size", type=int, default=1_000_000,
+                        help="online replay buffer capacity")
+    parser.add_argument("--gamma", type=float, default=0.99, help="discount")
+    parser.add_argument("--lp-weight", type=float, default=1.0,
+                        help="weight of the local-performance reward term w * (l_t - 1), "
+                             "added to demo and online rewards alike (0: the env's reward)")
+    parser.add_argument("--lp-window", type=int, default=0,
+                        help="half-window q of the trailing local performance l_t")
+    parser.add_argument("--success-progress", type=float, default=1.0,
+                        help="final info['progress'] at which a terminated episode counts "
+                             "as complete (envs that report info['is_success'] use that)")
+    parser.add_argument("--leaderboard", default=None,
+                        help="leaderboard CSV to append the result row to; None: "
+                             "OUT/leaderboard.csv")
+    parser.add_argument("--track", default=None,
+                        help="track label in the leaderboard; None: env_kwargs['track'] "
+                             "or 'default'")
+    parser.add_argument("--session", type=int, default=0, help="session label in the leaderboard")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch CPU threads (small networks: 1 is fastest, and more "
+                             "threads thrash when other jobs share the cores)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    return parser
+
+
+def _tensorboard_available() -> bool:
+    return importlib.util.find_spec("tensorboard") is not None
+
+
+def _make_env(args, shaped: bool) -> gym.Env:
+    env = gym.make(args.env, **args.env_kwargs)
+    if shaped and args.lp_weight:
+        env = LocalPerformanceReward(env, weight=args.lp_weight, q=args.lp_window)
+    return env
+
+
+def _default_demos_dir(env_id: str) -> Path:
+    import lopal_envs
+
+    try:
+        return lopal_envs.default_demos_dir(env_id.split(":", 1)[-1])
+    except KeyError as exc:
+        raise SystemExit(f"lopal-train-rlpd: no shipped demonstrations for {env_id}; "
+                         "pass --demos DIR") from exc
+
+
+def _append_csv(path: Path, columns: list[str], row: dict) -> None:
+    new = not path.exists()
+    with open(path, "a", newline="") as fh:
+        writer = csv.writer(fh, lineterminator="\n")
+        if new:
+            writer.writerow(columns)
+        writer.writerow([row[c] for c in columns])
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def _truncate_csv(path: Path, max_timesteps: int) -> None:
+    """Drop rows logged after the checkpoint a run resumes from (they will be redone)."""
+    if not path.exists():
+        return
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    if not rows:
+        return
+    header, body = rows[0], rows[1:]
+    col = header.index("timesteps")
+    kept = [r for r in body if len(r) == len(header) and int(r[col]) <= max_timesteps]
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.csv")
+    with os.fdopen(fd, "w", newline="") as fh:
+        csv.writer(fh, lineterminator="\n").writerows([header, *kept])
+    os.replace(tmp, path)
+
+
+def evaluate(model, env: gym.Env, n_episodes: int, seed: int, success_progress: float) -> dict:
+    """Run the deterministic actor for ``n_episodes`` (reset seeds ``seed + i``).
+
+    Returns
+    -------
+    dict
+        Means over episodes of the env's ``return``, ``penalty`` (sum of step
+        penalties), final ``progress`` and ``length``; ``complete_fraction`` and
+        ``penalty_free_complete_fraction``.
+    """
+    rows = []
+    for i in range(n_episodes):
+        obs, info = env.reset(seed=seed + i)
+        total = penalty = 0.0
+        length = 0
+        done = False
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, reward, terminated, truncated, info = env.step(action)
+            total += float(reward)
+            penalty += float(info["penalty"])
+            length += 1
+            done = terminated or truncated
+        complete = episode_complete(info, terminated, success_progress)
+        rows.append((total, penalty, float(info["progress"]), length, complete,
+                     complete and penalty == 0.0))
+    r = np.array(rows, dtype=np.float64)
+    return {"return": r[:, 0].mean(), "penalty": r[:, 1].mean(), "progress": r[:, 2].mean(),
+            "length": r[:, 3].mean(), "complete_fraction": r[:, 4].mean(),
+            "penalty_free_complete_fraction": r[:, 5].mean()}
+
+
+class TrainingMonitor(BaseCallback):
+    """Logs episodes, evaluates, checkpoints, and finds the first penalty-free episode.
+
+    Evaluations and checkpoints happen at the start of a rollout, when the step that
+    reached the interval has been stored and trained on, so a checkpoint is a
+    consistent state.
+    """
+
+    def __init__(self, args, out: Path, recorder: EpisodeRecorder, eval_env: gym.Env,
+                 state: dict, progress: tqdm | None):
+        super().__init__()
+        self.args, self.out, self.recorder, self.eval_env = args, out, recorder, eval_env
+        self.state = state
+        self.progress = progress
+
+    def _on_step(self) -> bool:
+        if self.progress is not None:
+            self.progress.update(1)
+        for info in self.locals["infos"]:
+            episode = info.get("lopal_episode")
+            if episode is None:
+                continue
+            self.state["episodes"] += 1
+            row = {"episode": self.state["episodes"], "timesteps": self.model.num_timesteps,
+                   **episode}
+            _append_csv(self.out / "episodes.csv", EPISODE_COLUMNS, row)
+            if self.state["first_penalty_free"] is None and episode["complete"] \
+                    and episode["penalty"] == 0.0:
+                self.state["first_penalty_free"] = {"episodes": self.state["episodes"],
+                                                    "steps": self.model.num_timesteps}
+            if self.progress is not None:
+                self.progress.set_postfix(ep=self.state["episodes"], ret=f"{episode['return']:.1f}",
+                                          pen=f"{episode['penalty']:.0f}")
+        return True
+
+    def evaluate_now(self) -> None:
+        result = evaluate(self.model, self.eval_env, self.args.eval_episodes,
+                          seed=self.args.seed + 1_000_003, success_progress=self.args.success_progress)
+        self.state["last_eval"] = result
+        t = self.model.num_timesteps
+        row = {"timesteps": t, "episodes": self.state["episodes"], **result}
+        _append_csv(self.out / "eval.csv", EVAL_COLUMNS, row)
+        logger = getattr(self.model, "_logger", None)  # unset if learn() never ran
+        if logger is not None:
+            for key, value in result.items():
+                logger.record(f"eval/{key}", value)
+            logger.dump(t)
+
+    def checkpoint_now(self) -> None:
+        save_checkpoint(self.out / "checkpoints", self.model, self.recorder, self.state,
+                        keep=self.args.keep_checkpoints)
+
+    def _on_rollout_start(self) -> None:
+        t = self.model.num_timesteps
+        if self.args.eval_every and t >= self.state["next_eval"]:
+            self.evaluate_now()
+            self.state["next_eval"] = (t // self.args.eval_every + 1) * self.args.eval_every
+        if self.args.checkpoint_every and t >= self.state["next_checkpoint"]:
+            self.state["next_checkpoint"] = (t // self.args.checkpoint_every + 1) \
+                * self.args.checkpoint_every
+            self.checkpoint_now()
+
+
+def _validate(args, parser) -> None:
+    for name in ("steps", "utd", "n_critics", "n_target_critics", "batch_size", "eval_episodes",
+                 "keep_checkpoints", "threads"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name.replace('_', '-')} must be >= 1")
+    for name in ("eval_every", "checkpoint_every", "learning_starts", "lp_window"):
+        if getattr(args, name) < 0:
+            parser.error(f"--{name.replace('_', '-')} must be >= 0")
+    if not 0.0 < args.gamma <= 1.0:
+        parser.error("--gamma must lie in (0, 1]")
+    if not args.n_target_critics <= args.n_critics:
+        parser.error("--n-target-critics must be <= --n-critics")
+    if not (math.isfinite(args.lp_weight) and args.lp_weight >= 0):
+        parser.error("--lp-weight must be a finite number >= 0")
+    if args.batch_size < 2:
+        parser.error("--batch-size must be >= 2 (half demonstrations, half online)")
+
+
+def _config(args) -> dict:
+    return {k: v for k, v in vars(args).items() if k not in ("resume", "quiet", "threads")}
+
+
+def main(argv=None) -> int:
+    """Entry point of ``lopal-train-rlpd``; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    _validate(args, parser)
+    th.set_num_threads(args.threads)
+    out = Path(args.out)
+    # Absolute: the buffer stores these paths, and a resume may start from elsewhere.
+    args.demos = str(Path(args.demos or _default_demos_dir(args.env)).resolve())
+    demo_paths = sorted(str(p) for p in Path(args.demos).glob("*.npz")) \
+        if Path(args.demos).is_dir() else []
+    if not demo_paths:
+        parser.error(f"--demos {args.demos}: no .npz demonstrations there")
+
+    ckpt = latest_checkpoint(out / "checkpoints") if args.resume else None
+    config_path = out / "config.json"
+    if args.resume:
+        if not config_path.exists():
+            parser.error(f"--resume: {out} holds no run (no config.json)")
+        saved = json.loads(config_path.read_text())
+        changed = [k for k in RESUME_FIXED if saved.get(k) != _config(args).get(k)]
+        if changed:
+            parser.error(f"--resume: options differ from the run in {out}: "
+                         + ", ".join(f"{k} ({saved.get(k)!r} -> {_config(args).get(k)!r})"
+                                     for k in changed))
+    elif (out / "checkpoints" / "latest").exists():
+        parser.error(f"{out} already holds a run; pass --resume to continue it or use "
+                     "another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    config_path.write_text(json.dumps(_config(args), indent=2))
+
+    recorder = EpisodeRecorder(Monitor(_make_env(args, shaped=True)),
+                               success_progress=args.success_progress)
+    vec_env = DummyVecEnv([lambda: recorder])
+    eval_env = _make_env(args, shaped=False)
+    tensorboard = str(out / "tensorboard") if _tensorboard_available() else None
+
+    if ckpt is not None:
+        try:
+            model, state = load_checkpoint(ckpt, RLPD, vec_env, recorder)
+        except CheckpointError as exc:
+            print(f"lopal-train-rlpd: {exc}", file=sys.stderr)
+            return 1
+        model.tensorboard_log = tensorboard
+        for name in ("episodes.csv", "eval.csv"):
+            _truncate_csv(out / name, model.num_timesteps)
+    else:
+        for name in ("episodes.csv", "eval.csv"):
+            (out / name).unlink(missing_ok=True)
+        model = RLPD(
+            env=vec_env, seed=args.seed, utd=args.utd, batch_size=args.batch_size,
+            learning_starts=args.learning_starts, buffer_size=args.buffer_size, gamma=args.gamma,
+            n_target_critics=args.n_target_critics, tensorboard_log=tensorboard,
+            policy_kwargs={"net_arch": list(args.net_arch), "n_critics": args.n_critics},
+            replay_buffer_kwargs={"demo_paths": demo_paths, "lp_weight": args.lp_weight,
+                                  "lp_window": args.lp_window, "env_id": args.env},
+        )
+        state = {"episodes": 0, "first_penalty_free": None, "last_eval": None,
+                 "next_eval": args.eval_every, "next_checkpoint": args.checkpoint_every}
+
+    progress = None if args.quiet else tqdm(total=args.steps, initial=model.num_timesteps,
+                                            unit="step", desc="rlpd", dynamic_ncols=True)
+    monitor = TrainingMonitor(args, out, recorder, eval_env, state, progress)
+    remaining = args.steps - model.num_timesteps
+    if remaining > 0:
+        model.learn(total_timesteps=remaining, callback=monitor, reset_num_timesteps=False,
+                    log_interval=None)
+    monitor.init_callback(model)
+    if state.get("final_step") != model.num_timesteps:
+        monitor.evaluate_now()
+        state["final_step"] = model.num_timesteps
+        monitor.checkpoint_now()
+    if progress is not None:
+        progress.close()
+    _write_leaderboard(args, model, state, len(demo_paths))
+    first = state["first_penalty_free"]
+    print(f"lopal-train-rlpd: {model.num_timesteps} steps, {state['episodes']} episodes; first "
+          "penalty-free complete episode: "
+          + (f"episode {first['episodes']} (step {first['steps']})" if first else "none"))
+    return 0
+
+
+def _write_leaderboard(args, model, state: dict, n_demos: int) -> None:
+    from lopal_envs.evaluation.leaderboard import append_rows, existing_keys, format_value
+
+    first = state["first_penalty_free"] or {}
+    last = state["last_eval"] or {}
+    track = args.track if args.track is not None else args.env_kwargs.get("track", "default")
+    row = {
+        "env": args.env.split(":", 1)[-1], "track": format_value(track),
+        "env_kwargs": format_value(args.env_kwargs), "demos": str(args.demos),
+        "method": "rlpd", "params": format_value({k: getattr(args, k) for k in _PARAMS}),
+        "n_demos": n_demos, "session": args.session, "seed": args.seed,
+        "episodes_to_penalty_free": first.get("episodes"),
+        "steps_to_penalty_free": first.get("steps"),
+        "episodes": state["episodes"], "steps": int(model.num_timesteps),
+        "eval_return": last.get("return"), "eval_penalty": last.get("penalty"),
+        "eval_progress": last.get("progress"), "lopal_version": lopal.__version__,
+    }
+    path = Path(args.leaderboard) if args.leaderboard else Path(args.out) / "leaderboard.csv"
+    key = tuple(format_value(row[c]) for c in LEADERBOARD_KEYS)
+    if path.exists() and key in existing_keys(path, LEADERBOARD_KEYS):
+        return  # a resumed, already finished run: the row is there
+    append_rows(path, [row], LEADERBOARD_COLUMNS)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

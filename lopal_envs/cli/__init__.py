@@ -1,0 +1,2 @@
+"""Command-line entry points (console scripts in setup.cfg): ``lopal-collect``,
+``lopal-evaluate``, ``lopal-teach``."""

@@ -1,0 +1,377 @@
+"""``lopal/PipeTrace-v0``: a Franka Research 3 traces an inclined copper pipe with a probe.
+
+The paper's real-world task (Sec. V): trace the pipe from start to end keeping the probe
+in contact, avoiding the pipe's supports; loss of contact is the penalty.
+
+==================  ==========================================================================
+Action              ``Box(-1, 1, (7,), float32)``: ``a[0:3] * max_speed`` desired linear tip
+                    velocity (m/s), ``a[3:6] * max_angular_speed`` desired angular velocity
+                    (rad/s), world frame (the desired twist of eq. 5); ``a[6]`` compliance
+                    scale ``1 - alpha_h = (a[6] + 1) / 2`` of the impedance (-1: gravity
+                    compensation, 1: full stiffness ``K_imp``). Out-of-range values are
+                    clipped; NaN/inf or a wrong shape raise ``ValueError``.
+Observation         ``Box(low, high, (34,), float32)``: tip pose (6: position, rotation
+                    vector), tip twist (6), joint positions (7), joint velocities (7), sensed
+                    user wrench (6), gap between tip and pipe surface (1, m), progress (1);
+                    clipped to the bounds (``OBS_LOW``/``OBS_HIGH``: +-2 m, +-pi, +-5 m/s,
+                    +-20 rad/s, joint limits, 2x velocity limits, +-200 N, +-20 Nm).
+Reward              ``100 * delta_progress - 0.1 * penalty - 1.0 * support_collision``.
+Penalty             ``info["penalty"]`` = 1.0 when the probe tip is not in contact with the
+                    pipe (gap > ``contact_tolerance``, 2 mm by default), else 0.0.
+Termination         the probe reaches the pipe's end (arc length within 1 cm of the end and
+                    tip within 3 cm of the axis). Truncation: ``max_episode_steps`` (2000).
+Policy period       ``dt = n_substeps * 1 ms`` (default 10 ms, 100 Hz); physics and the
+                    impedance controller run at 1 kHz.
+==================  ==========================================================================
+
+See ``docs/pipe.md`` for the controller, the simulated user and every ``info`` key.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from lopal_envs.pipe.robot import (
+    ARM_JOINTS,
+    HOME,
+    JOINT_LOWER,
+    JOINT_UPPER,
+    JOINT_VELOCITY_MAX,
+    TIP_LINK,
+    FR3Probe,
+    quat_error,
+    quat_multiply,
+    quat_to_matrix,
+    rotvec_to_quat,
+)
+from lopal_envs.pipe.sim import PipeSim
+from lopal_envs.pipe.task import (
+    CONTACT_TOLERANCE,
+    PIPE_RADIUS,
+    TIP_RADIUS,
+    PipeGeometry,
+    make_centerline,
+)
+from lopal_envs.pipe.user import SimulatedUser, UserParams
+
+__all__ = ["PipeTraceEnv"]
+
+# observation bounds; observations are clipped to them (see the table above)
+OBS_HIGH = np.concatenate([
+    [2.0, 2.0, 2.0], [np.pi] * 3,  # tip position (m), rotation vector (rad)
+    [5.0] * 3, [20.0] * 3,  # tip twist (m/s, rad/s)
+    JOINT_UPPER, 2.0 * JOINT_VELOCITY_MAX,  # joint positions (rad), velocities (rad/s)
+    [200.0] * 3, [20.0] * 3,  # sensed user wrench (N, Nm)
+    [2.0, 1.0],  # gap (m), progress
+]).astype(np.float32)
+OBS_LOW = -OBS_HIGH
+OBS_LOW[32:34] = [-0.05, 0.0]
+OBS_LOW[12:19] = JOINT_LOWER
+OBS_LOW[19:26] = -2.0 * JOINT_VELOCITY_MAX
+PROGRESS_RADIUS = 0.03  # progress only counts while the tip is this close to the axis
+END_TOLERANCE = 0.01
+START_GAP = 0.001  # the probe starts 1 mm above the pipe's start (in contact)
+
+
+class PipeTraceEnv(gym.Env):
+    """FR3 pipe tracing with a Cartesian variable impedance controller and an energy tank.
+
+    Parameters
+    ----------
+    pipe : int or array_like of shape (K, 3)
+        Seed of a procedurally generated pipe, or the pipe's centerline (m, world frame).
+    user : None, SimulatedUser, UserParams or str
+        Simulated user applying a wrench at the wrist handle (a preset name such as
+        ``"P3"`` is accepted). None: nobody touches the robot. Any object with
+        SimulatedUser's ``reset``, ``wrench`` and ``correcting`` works too.
+    render_mode : {None, "rgb_array", "human"}
+    n_substeps : int
+        1 kHz control/physics steps per env step.
+    max_speed, max_angular_speed : float
+        Twist for a unit action (m/s, rad/s).
+    supports : sequence of float
+        Arc-length fractions of the support posts.
+    support_sides : sequence of float
+        +1: post on the robot's side of the pipe, -1: far side.
+    contact_tolerance : float
+        Gap (m) still counted as contact.
+    led_threshold : float
+        The status LED turns red while the speed scale is below this value.
+    leash : float
+        The desired position stays within this distance (m) of the tip (the desired
+        orientation within ``4 * leash`` rad): no wind-up while blocked or in GC mode.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}  # 1 / dt
+
+    def __init__(self, pipe=0, user=None, render_mode: str | None = None,
+                 n_substeps: int = 10, max_speed: float = 0.1,
+                 max_angular_speed: float = 0.5, supports=(1 / 3, 2 / 3),
+                 support_sides=(1.0, -1.0), contact_tolerance: float = CONTACT_TOLERANCE,
+                 led_threshold: float = 0.7, leash: float = 0.02):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
+        if not (isinstance(n_substeps, (int, np.integer)) and n_substeps >= 1):
+            raise ValueError(f"n_substeps must be a positive int, got {n_substeps!r}")
+        for name, value in (("max_speed", max_speed), ("max_angular_speed", max_angular_speed),
+                            ("leash", leash)):
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
+        self.render_mode = render_mode
+        self.n_substeps = int(n_substeps)
+        self.physics_dt = 1e-3
+        self.dt = self.n_substeps * self.physics_dt
+        self.max_speed = float(max_speed)
+        self.max_angular_speed = float(max_angular_speed)
+        self.led_threshold = float(led_threshold)
+        self.leash = float(leash)
+        if isinstance(pipe, (int, np.integer)) and not isinstance(pipe, (bool, np.bool_)):
+            self.pipe_seed, centerline = int(pipe), make_centerline(int(pipe))
+        else:
+            self.pipe_seed, centerline = None, pipe
+        sides = None if support_sides is None else list(support_sides)[:len(supports)]
+        self.pipe = PipeGeometry(centerline, supports, sides, contact_tolerance)
+        self.user = self._make_user(user)
+
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(7,), dtype=np.float32)
+        self.observation_space = spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
+        self.speed_scale = 1.0
+
+        self.sim = PipeSim(render_mode, self.physics_dt)
+        self.robot = FR3Probe(self.sim.client, self.physics_dt)
+        self._q_start, self._reference_quat = self._start_configuration()
+
+    @staticmethod
+    def _make_user(user):
+        if isinstance(user, (UserParams, str)):
+            return SimulatedUser(user)
+        if user is None or all(hasattr(user, a) for a in ("reset", "wrench", "correcting")):
+            return user  # a SimulatedUser or any object with its reset/wrench/correcting
+        raise TypeError(
+            "user must be None, a preset name, UserParams, or an object with SimulatedUser's "
+            f"reset(), wrench() and correcting (got {type(user).__name__})")
+
+    # ------------------------------------------------------------------ setup
+    def _start_configuration(self):
+        """Joint positions that put the tip 1 mm above the pipe's start, probe down."""
+        self.sim.build(self.pipe)
+        self.robot.load(self.sim.table_uid, HOME)
+        home_quat = tuple(self.robot.tip_pose()[1])
+        start = self.pipe.at(0.0) + self.pipe.top_normal(0.0) * (
+            PIPE_RADIUS + TIP_RADIUS + START_GAP)
+        return self._inverse_kinematics(start, home_quat, "the pipe's start"), home_quat
+
+    def _inverse_kinematics(self, position, quat, what: str) -> np.ndarray:
+        """Joint positions (7,) putting the tip at ``position`` with orientation ``quat``."""
+        c, uid = self.sim.client, self.robot.uid
+        for j in ARM_JOINTS:
+            c.resetJointState(uid, j, HOME[j])
+        for _ in range(30):  # IK iterated on the model for sub-mm accuracy
+            q = c.calculateInverseKinematics(
+                uid, TIP_LINK, list(position), quat, lowerLimits=JOINT_LOWER.tolist(),
+                upperLimits=JOINT_UPPER.tolist(), jointRanges=(JOINT_UPPER - JOINT_LOWER).tolist(),
+                restPoses=HOME.tolist(), maxNumIterations=200, residualThreshold=1e-6)
+            for j in ARM_JOINTS:
+                c.resetJointState(uid, j, q[j])
+        q = np.clip(np.array(q[:7]), JOINT_LOWER + 0.05, JOINT_UPPER - 0.05)
+        for j in ARM_JOINTS:
+            c.resetJointState(uid, j, q[j])
+        err = float(np.linalg.norm(self.robot.tip_pose()[0] - np.asarray(position)))
+        if err > 2e-3:
+            raise ValueError(
+                f"{what} {np.round(position, 3).tolist()} is not reachable with the probe "
+                f"pointing down (IK error {1000 * err:.1f} mm)")
+        return q
+
+    # ------------------------------------------------------------------ helpers
+    def twist_to_action(self, twist, speed_scale: float = 1.0, compliance: float = 1.0
+                        ) -> np.ndarray:
+        """Action for a desired tip twist (m/s, rad/s) and compliance ``1 - alpha_h``.
+
+        ``speed_scale`` (eq. 6) is recorded for the status LED and the simulated user
+        (red LED below ``led_threshold``); the twist is used as given (a policy applies
+        ``s`` inside eq. 5). The result is clipped to the action space.
+
+        Parameters
+        ----------
+        twist : array_like, shape (6,)
+        speed_scale : float in [0, 1]
+        compliance : float in [0, 1]
+
+        Returns
+        -------
+        ndarray, shape (7,), float32
+        """
+        twist = np.asarray(twist, dtype=np.float64)
+        if twist.shape != (6,):
+            raise ValueError(f"twist must have shape (6,), got {twist.shape}")
+        if not np.all(np.isfinite(twist)):
+            raise ValueError(f"twist contains NaN or inf: {twist}")
+        if not 0.0 <= speed_scale <= 1.0:
+            raise ValueError(f"speed_scale must lie in [0, 1], got {speed_scale}")
+        if not 0.0 <= compliance <= 1.0:
+            raise ValueError(f"compliance must lie in [0, 1], got {compliance}")
+        self.speed_scale = float(speed_scale)
+        action = np.concatenate([twist[:3] / self.max_speed, twist[3:] / self.max_angular_speed,
+                                 [2.0 * compliance - 1.0]])
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+    def pose_penalties(self, poses) -> np.ndarray:
+        """Penalty (1.0: no probe-pipe contact) of arbitrary tip poses, shape (M,) from (M, 6)."""
+        return self.pipe.penalties(poses)
+
+    def _pose(self, pos: np.ndarray, quat) -> tuple[np.ndarray, np.ndarray]:
+        # rotation vector of R R_ref^T, relative to the fixed upright orientation R_ref:
+        # continuous (no jump at pi) as long as the probe stays within pi of upright
+        rotvec = quat_error(quat, self._reference_quat)
+        return np.concatenate([pos, rotvec]), quat_to_matrix(quat)
+
+    def _observe(self, track_progress: bool = True):
+        pos, quat, twist = self.robot.tip_state()
+        pose, rot = self._pose(pos, quat)
+        q, qd = self.robot.joint_state()
+        wrench = self.robot.sensed_wrench()
+        distance, arc = self.pipe.project(pos[None])
+        gap = float(distance[0]) - (PIPE_RADIUS + TIP_RADIUS)
+        if track_progress and distance[0] <= PROGRESS_RADIUS:
+            self._progress = max(self._progress, float(arc[0]) / self.pipe.length)
+            self._at_end = float(arc[0]) >= self.pipe.length - END_TOLERANCE
+            if self._at_end:
+                self._progress = 1.0
+        else:
+            self._at_end = False
+        self._state = (pos, quat, pose, rot, twist, q, qd, wrench, gap)
+        obs = np.concatenate([pose, twist, q, qd, wrench, [gap, self._progress]])
+        return np.clip(obs.astype(np.float32), OBS_LOW, OBS_HIGH)
+
+    def _info(self, support_collision: float) -> dict:
+        pose, wrench, gap = self._state[2], self._state[7], self._state[8]
+        contact = gap <= self.pipe.contact_tolerance
+        return {
+            "penalty": 0.0 if contact else 1.0,
+            "progress": self._progress,
+            "pose": pose.copy(),
+            "wrench": wrench.copy(),
+            "contact": float(contact),
+            "gap": gap,
+            "support_collision": support_collision,
+            "support_collision_steps": self._support_steps,
+            "tank_energy": self.robot.tank,
+            "tank_released": self.robot.tank_released,
+            "user_energy": self._user_energy,
+            "user_peak_force": self._user_peak_force,
+            "user_correction_time": self._user_correction_time,
+            "user_correcting": float(self.user is not None and self.user.correcting),
+            "compliance": self._compliance,
+            "speed_scale": self.speed_scale,
+            "led": self.sim.led,
+        }
+
+    def _update_led(self, contact: bool) -> None:
+        if self.speed_scale < self.led_threshold:
+            self.sim.set_led("red")
+        else:
+            self.sim.set_led("green" if contact else "off")
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed=None, options=None):
+        """Start an episode; ``options={"tip_position": (3,)}`` starts the probe (pointing
+        down) at that position instead of 1 mm above the pipe's start."""
+        super().reset(seed=seed)
+        q_start = self._q_start
+        if options and options.get("tip_position") is not None:
+            tip = np.asarray(options["tip_position"], dtype=np.float64)
+            if tip.shape != (3,) or not np.all(np.isfinite(tip)):
+                raise ValueError(f"options['tip_position'] must be 3 finite numbers, got {tip}")
+            self.sim.build(self.pipe)
+            self.robot.load(self.sim.table_uid, HOME)
+            q_start = self._inverse_kinematics(tip, self._reference_quat, "tip_position")
+        self.sim.build(self.pipe)  # resetSimulation + reload: bit-exact episodes
+        self.robot.load(self.sim.table_uid, q_start)
+        self._progress, self._at_end = 0.0, False
+        self._support_steps = 0
+        self._user_energy = self._user_peak_force = self._user_correction_time = 0.0
+        self._compliance = 1.0
+        self.speed_scale = 1.0
+        obs = self._observe(track_progress=False)  # nothing traced yet
+        self._target_pos, self._target_quat = self._state[0].copy(), self._state[1]
+        if self.user is not None:
+            self.user.reset(self.np_random, self.pipe, self.dt,
+                            quat_to_matrix(self._reference_quat))
+        self._update_led(self._state[8] <= self.pipe.contact_tolerance)
+        if self.render_mode == "human":
+            self._last_frame = time.perf_counter()
+        return obs, self._info(0.0)
+
+    def _check_action(self, action) -> np.ndarray:
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"action must be a numeric array of shape (7,) ({exc})") from exc
+        if a.shape != (7,):
+            raise ValueError(f"action must have shape (7,), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action contains NaN or inf: {a}")
+        return np.clip(a, -1.0, 1.0)
+
+    def _leash_target(self) -> None:
+        pos, quat = self._state[0], self._state[1]
+        offset = self._target_pos - pos
+        dist = math.sqrt(float(offset @ offset))
+        if dist > self.leash:
+            self._target_pos = pos + offset * (self.leash / dist)
+        delta = np.array(quat_error(self._target_quat, quat))
+        angle = math.sqrt(float(delta @ delta))
+        limit = 4.0 * self.leash
+        if angle > limit:
+            self._target_quat = quat_multiply(rotvec_to_quat(delta * (limit / angle)), quat)
+
+    def step(self, action):
+        a = self._check_action(action)
+        twist = np.concatenate([a[:3] * self.max_speed, a[3:6] * self.max_angular_speed])
+        self._compliance = float(0.5 * (a[6] + 1.0))
+        self._leash_target()
+        wrench = None
+        if self.user is not None:
+            s = self._state
+            wrench = self.user.wrench(s[0], s[3], s[4], self._compliance, self.speed_scale)
+            if self.user.correcting:
+                self._user_correction_time += self.dt
+            force = wrench[:3]
+            self._user_peak_force = max(self._user_peak_force, math.sqrt(float(force @ force)))
+        self._target_pos, self._target_quat, user_energy = self.robot.control(
+            self.n_substeps, self._target_pos, self._target_quat, twist, self._compliance,
+            wrench)
+        self._user_energy += user_energy
+        progress_before = self._progress
+        obs = self._observe()
+        support = float(self.robot.touches(self.sim.supports_uid))
+        self._support_steps += int(support)
+        info = self._info(support)
+        self._update_led(info["contact"] > 0)
+        info["led"] = self.sim.led
+        reward = 100.0 * (self._progress - progress_before) - 0.1 * info["penalty"] - support
+        if self.render_mode == "human":
+            self._sync_real_time()
+        return obs, float(reward), bool(self._at_end), False, info
+
+    def _sync_real_time(self) -> None:
+        wait = self.dt - (time.perf_counter() - self._last_frame)
+        if wait > 0:
+            time.sleep(wait)
+        self._last_frame = time.perf_counter()
+
+    def render(self):
+        if self.render_mode == "rgb_array":
+            return self.sim.render()
+        return None
+
+    def close(self):
+        if getattr(self, "sim", None) is not None:
+            self.sim.close()
+            self.sim = None

@@ -1,0 +1,499 @@
+"""Franka Research 3 with a probe: model, Cartesian variable impedance control, energy tank.
+
+The control law (torque control at the physics rate, 1 kHz)::
+
+    tau = g(q) + c(q, qd)                       gravity + Coriolis (calculateInverseDynamics)
+        + tau_lim(q, qd)                        joint position / velocity limit avoidance
+        + J^T (beta (K e + D v_d) - D v)        Cartesian impedance, K = c K_imp, D = 2 sqrt(K)
+        + beta N kn c (q0 - q) - dn N qd        nullspace posture task
+    tau <- clip(tau, -tau_max, tau_max)          FR3 torque limits
+
+with ``e = [x_d - x, e_rot(R_d, R)]`` the pose error of the probe tip, ``v = J qd`` its
+twist, ``v_d`` the desired twist, ``c = 1 - alpha_h`` the compliance scale commanded by
+the env's action (c = 0: gravity compensation, the paper's GC teaching mode) and
+``N = I - J^T (J J^T + 1e-4 I)^-1 J`` the (kinematic, damped) nullspace projector,
+refreshed at the policy rate. ``D = 2 sqrt(K)`` is the paper's damping rule (Sec. III-C):
+a unit-mass design, underdamped for the arm's apparent mass of a few kg but stable at
+1 kHz (tracking error of a 10 cm move at 5 cm/s: < 0.1 mm).
+
+Energy tank (Ferraguti et al., ICRA 2013 style; see :func:`tank_gain` and
+:func:`tank_update`): the tank pays for all energy the impedance and posture terms put
+into the robot and stores what they take out (damping, user pushing against the
+spring), up to ``TANK_MAX``. When it would fall below ``TANK_MIN`` the non-passive part
+(``beta < 1``) and if need be the whole control torque is scaled down, so the controller
+never releases more energy than the tank held: ``tank >= TANK_MIN > 0`` always.
+Gravity/Coriolis compensation and the joint-limit potential are conservative and stay
+outside the tank. The accounting is discrete-time at the 1 kHz rate.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pybullet
+import pybullet_data
+
+__all__ = [
+    "FR3Probe",
+    "JOINT_LOWER",
+    "JOINT_UPPER",
+    "JOINT_VELOCITY_MAX",
+    "K_IMP",
+    "TORQUE_MAX",
+    "limit_torques",
+    "quat_error",
+    "quat_multiply",
+    "quat_to_matrix",
+    "rotvec_to_quat",
+    "stiffness_damping",
+    "tank_gain",
+    "tank_update",
+]
+
+# FR3 limits: Franka Robotics, "Control parameters", section "Limits for Franka Research 3"
+JOINT_LOWER = np.array([-2.7437, -1.7837, -2.9007, -3.0421, -2.8065, 0.5445, -3.0159])
+JOINT_UPPER = np.array([2.7437, 1.7837, 2.9007, -0.1518, 2.8065, 4.5169, 3.0159])
+JOINT_VELOCITY_MAX = np.array([2.62, 2.62, 2.62, 2.62, 5.26, 4.18, 5.26])
+TORQUE_MAX = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
+
+K_IMP = np.array([2500.0, 2500.0, 2500.0, 15.0, 15.0, 15.0])  # Table I: k_t N/m, k_r Nm/rad
+POSTURE_STIFFNESS = 5.0  # kn, Nm/rad
+POSTURE_DAMPING = 0.5  # dn, Nms/rad: also stands in for joint friction in GC mode
+DLS_DAMPING = 1e-4 * np.eye(6)  # damped least squares for the nullspace projector
+STOP_INSET = 0.005  # rad
+LIMIT_MARGIN = 0.15  # rad: repulsion starts this far from a position limit
+LIMIT_STIFFNESS = 60.0  # Nm/rad inside the margin
+LIMIT_DAMPING = 2.0  # Nms/rad inside the margin (only against motion towards the limit)
+VELOCITY_SOFT = 0.8  # braking starts at this fraction of the velocity limit
+VELOCITY_DAMPING = 20.0  # Nms/rad per rad/s above it
+TANK_INITIAL = 10.0  # J
+TANK_MAX = 15.0  # J: upper bound, no dissipated energy is stored above it
+TANK_MIN = 0.05  # J: lower bound, the tank never falls below it
+
+HOME = np.array([0.0, -0.25, 0.0, -2.3, 0.0, 2.05, 0.785])  # probe pointing down, ~45 cm ahead
+URDF = Path(__file__).parent / "assets" / "fr3_probe.urdf"
+ARM_JOINTS = list(range(7))
+HANDLE_LINK = 8  # child of the force-torque sensor joint; the user pushes here
+FT_JOINT = 8  # fr3_ft_sensor_joint
+TIP_LINK = 10  # centre of the probe's tip sphere
+HANDLE_MASS = 0.1
+HANDLE_OFFSET = np.array([0.0, 0.0, -0.135])  # handle origin in the tip frame (URDF)
+
+
+def resolved_urdf() -> str:
+    """Path of the FR3 URDF with its mesh names pointing into the installed pybullet_data.
+
+    PyBullet does not search its data path for meshes referenced by a URDF elsewhere, so
+    the shipped file is written once, with absolute mesh paths, into the temp directory.
+    """
+    mesh_dir = Path(pybullet_data.getDataPath()) / "franka_panda" / "meshes"
+    text = URDF.read_text().replace('filename="meshes/', f'filename="{mesh_dir.as_posix()}/')
+    key = hashlib.sha1(text.encode()).hexdigest()[:12]
+    target = Path(tempfile.gettempdir()) / f"lopal_fr3_probe_{key}.urdf"
+    if not target.exists() or target.read_text() != text:
+        fd, tmp = tempfile.mkstemp(dir=target.parent, suffix=".urdf")
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, target)  # atomic: parallel envs never read a torn file
+    return str(target)
+
+
+# --------------------------------------------------------------------- pure control laws
+def quat_error(q_desired, q) -> tuple[float, float, float]:
+    """Minimal rotation from ``q`` to ``q_desired`` as a rotation vector (world frame).
+
+    ``e_rot`` of eq. 5 applied to the impedance controller: the rotation vector of
+    ``R_d R^T``. Written with scalar math because it runs at 1 kHz on 4-tuples, where
+    scipy's Rotation costs ~30x more.
+
+    Parameters
+    ----------
+    q_desired, q : sequence of float, shape (4,)
+        Unit quaternions ``(x, y, z, w)`` (PyBullet's order).
+
+    Returns
+    -------
+    tuple of float, shape (3,)
+    """
+    x2, y2, z2, w2 = q_desired
+    x1, y1, z1, w1 = -q[0], -q[1], -q[2], q[3]  # conjugate of q
+    w = w2 * w1 - x2 * x1 - y2 * y1 - z2 * z1
+    x = w2 * x1 + x2 * w1 + y2 * z1 - z2 * y1
+    y = w2 * y1 - x2 * z1 + y2 * w1 + z2 * x1
+    z = w2 * z1 + x2 * y1 - y2 * x1 + z2 * w1
+    if w < 0.0:  # the shorter of the two rotations
+        w, x, y, z = -w, -x, -y, -z
+    s = math.sqrt(x * x + y * y + z * z)
+    if s < 1e-12:
+        return 2.0 * x, 2.0 * y, 2.0 * z
+    f = 2.0 * math.atan2(s, w) / s
+    return f * x, f * y, f * z
+
+
+def quat_multiply(a, b) -> tuple[float, float, float, float]:
+    """Hamilton product ``a * b`` of quaternions ``(x, y, z, w)``."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz)
+
+
+def rotvec_to_quat(rotvec) -> tuple[float, float, float, float]:
+    """Quaternion ``(x, y, z, w)`` of a rotation vector, shape (3,)."""
+    x, y, z = (float(r) for r in rotvec)
+    angle = math.sqrt(x * x + y * y + z * z)
+    f = math.sin(0.5 * angle) / angle if angle > 1e-12 else 0.5
+    return f * x, f * y, f * z, math.cos(0.5 * angle)
+
+
+def quat_to_matrix(q) -> np.ndarray:
+    """Rotation matrix (3, 3) of a unit quaternion ``(x, y, z, w)``."""
+    x, y, z, w = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def stiffness_damping(compliance: float, k_imp=K_IMP) -> tuple[np.ndarray, np.ndarray]:
+    """Variable impedance of Sec. III-C: ``K = (1 - alpha_h) K_imp``, ``D = 2 sqrt(K)``.
+
+    Parameters
+    ----------
+    compliance : float
+        ``1 - alpha_h`` in [0, 1].
+    k_imp : ndarray, shape (6,)
+        Diagonal of ``K_imp`` (N/m for x, y, z; Nm/rad for the rotations).
+
+    Returns
+    -------
+    k, d : ndarray, shape (6,)
+        Diagonals of ``K`` and ``D``.
+    """
+    if not 0.0 <= compliance <= 1.0:
+        raise ValueError(f"compliance must lie in [0, 1], got {compliance}")
+    k = compliance * np.asarray(k_imp, dtype=np.float64)
+    return k, 2.0 * np.sqrt(k)
+
+
+def tank_gain(level: float, p_active: float, p_dissipated: float, dt: float,
+              level_min: float = TANK_MIN) -> float:
+    """Fraction ``beta`` of the non-passive control action the tank can pay for this step.
+
+    The tank (energy ``T``) receives the dissipated power ``P_d >= 0`` and pays the
+    active power ``P_a``; the step is admissible when ``T + dt (P_d - beta P_a) >=
+    T_min``. ``beta = 1`` whenever that holds, else the largest ``beta`` in [0, 1] that
+    keeps it (Ferraguti et al. 2013: the non-passive action is switched off at the
+    lower bound).
+
+    Parameters
+    ----------
+    level : float
+        Current tank energy ``T`` (J).
+    p_active : float
+        Power (W) the non-passive terms would inject, ``tau_a . qd``.
+    p_dissipated : float
+        Power (W) the damping terms absorb (``>= 0``).
+    dt : float
+        Control period (s).
+
+    Returns
+    -------
+    float
+        ``beta`` in [0, 1].
+    """
+    if p_active <= 0.0:
+        return 1.0
+    budget = level - level_min + dt * max(p_dissipated, 0.0)
+    if budget >= dt * p_active:
+        return 1.0
+    return max(0.0, budget / (dt * p_active))
+
+
+def tank_update(level: float, power: float, dt: float, level_min: float = TANK_MIN,
+                level_max: float = TANK_MAX) -> tuple[float, float]:
+    """Advance the tank by the power actually delivered to the robot.
+
+    ``power = tau_ctrl . qd`` (W) of the applied (clipped) control torque. Energy the
+    controller takes out (``power < 0``) fills the tank up to ``level_max``; energy it
+    puts in is paid from the tank. If paying would go below ``level_min``, the whole
+    control torque is scaled by ``scale < 1`` so that exactly ``level_min`` remains.
+
+    Returns
+    -------
+    level : float
+        New tank energy, in [``min(level, level_min)``, ``level_max``].
+    scale : float
+        Factor in [0, 1] to apply to the control torque (1.0 unless the tank is empty).
+    """
+    if power <= 0.0:
+        return (min(level - dt * power, level_max) if level < level_max else level), 1.0
+    if level - dt * power >= level_min:
+        return level - dt * power, 1.0
+    scale = max(0.0, (level - level_min) / (dt * power))
+    return level - scale * dt * power, scale
+
+
+def limit_torques(q: np.ndarray, qd: np.ndarray, lower=JOINT_LOWER, upper=JOINT_UPPER,
+                  velocity_max=JOINT_VELOCITY_MAX, margin: float = LIMIT_MARGIN,
+                  stiffness: float = LIMIT_STIFFNESS, damping: float = LIMIT_DAMPING,
+                  velocity_damping: float = VELOCITY_DAMPING) -> np.ndarray:
+    """Torques that keep the joints inside their position and velocity limits.
+
+    Inside ``margin`` of a position limit a joint feels ``stiffness * depth`` pushing it
+    back and ``damping * qd`` against motion towards the limit; above
+    ``VELOCITY_SOFT * velocity_max`` it is braked by ``velocity_damping`` times the excess
+    speed. Zero elsewhere. Both parts are passive (a potential and dampers).
+
+    Parameters
+    ----------
+    q, qd : ndarray, shape (7,)
+
+    Returns
+    -------
+    ndarray, shape (7,)
+    """
+    below = np.maximum(lower + margin - q, 0.0)
+    above = np.maximum(q - (upper - margin), 0.0)
+    tau = stiffness * (below - above)
+    towards = ((below > 0) & (qd < 0)) | ((above > 0) & (qd > 0))
+    excess = np.maximum(np.abs(qd) - VELOCITY_SOFT * velocity_max, 0.0)
+    return tau - damping * np.where(towards, qd, 0.0) - velocity_damping * excess * np.sign(qd)
+
+
+# --------------------------------------------------------------------- the robot part
+class FR3Probe:
+    """The FR3 arm with its probe in one PyBullet client; runs the 1 kHz control loop.
+
+    Parameters
+    ----------
+    client : pybullet_utils.bullet_client.BulletClient
+    physics_dt : float
+        Physics and control period (s).
+
+    Attributes
+    ----------
+    uid : int
+        PyBullet body id (valid after :meth:`load`).
+    tank : float
+        Energy tank level (J).
+    tank_released : float
+        Energy the controller has put into the robot this episode (J).
+    beta_min : float
+        Smallest tank gain ``beta`` of the episode (1.0: the tank never had to intervene).
+    """
+
+    def __init__(self, client, physics_dt: float = 1e-3):
+        self.client = client
+        self.physics_dt = float(physics_dt)
+        self.uid = -1
+        self._urdf = resolved_urdf()
+        self._zeros7 = [0.0] * 7
+        self._n = np.eye(7)
+        # BulletClient dispatches every call through __getattr__ (~3 us); the 1 kHz loop
+        # binds the module functions to this client once instead
+        cid = client._client
+        bind = {name: functools.partial(getattr(pybullet, name), physicsClientId=cid)
+                for name in ("getJointStates", "calculateJacobian", "calculateInverseDynamics",
+                             "getLinkState", "setJointMotorControlArray", "applyExternalForce",
+                             "applyExternalTorque", "stepSimulation", "getJointState",
+                             "getContactPoints")}
+        self._fast = bind
+
+    def load(self, table_uid: int, q0: np.ndarray = HOME) -> None:
+        """Load the robot (after a ``resetSimulation``) at joint positions ``q0``."""
+        c = self.client
+        self.uid = c.loadURDF(self._urdf, useFixedBase=True,
+                              flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
+        for j, qj in zip(ARM_JOINTS, q0, strict=True):
+            c.resetJointState(self.uid, j, float(qj))
+        # motors off: torque control only
+        c.setJointMotorControlArray(self.uid, ARM_JOINTS, pybullet.VELOCITY_CONTROL,
+                                    forces=self._zeros7)
+        c.enableJointForceTorqueSensor(self.uid, FT_JOINT, True)
+        # PyBullet's joint stops are soft (they yield ~1 mrad under a strong push): put the
+        # simulated end stops STOP_INSET inside the FR3 limits so the limits hold exactly
+        for j in ARM_JOINTS:
+            c.changeDynamics(self.uid, j, jointLowerLimit=JOINT_LOWER[j] + STOP_INSET,
+                             jointUpperLimit=JOINT_UPPER[j] - STOP_INSET)
+        for link in range(-1, 4):  # base and upper arm never reach the table: skip those pairs
+            c.setCollisionFilterPair(self.uid, table_uid, link, -1, 0)
+        self.q_posture = np.asarray(q0, dtype=np.float64).copy()
+        self._q_last, self._qd_last = self.q_posture, np.zeros(7)
+        self.tank = TANK_INITIAL
+        self.tank_released = 0.0
+        self.beta_min = 1.0
+
+    # ----------------------------------------------------------------- state
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Joint positions and velocities, shape (7,) each."""
+        js = self._fast["getJointStates"](self.uid, ARM_JOINTS)
+        return np.array([s[0] for s in js]), np.array([s[1] for s in js])
+
+    def tip_pose(self) -> tuple[np.ndarray, tuple]:
+        """Tip sphere centre (3,) and orientation quaternion (x, y, z, w)."""
+        ls = self._fast["getLinkState"](self.uid, TIP_LINK, computeForwardKinematics=1)
+        return np.array(ls[4]), ls[5]
+
+    def tip_state(self) -> tuple[np.ndarray, tuple, np.ndarray]:
+        """Tip position (3,), orientation (x, y, z, w) and twist ``[v, omega]`` (6,)."""
+        ls = self._fast["getLinkState"](self.uid, TIP_LINK, computeLinkVelocity=1,
+                                        computeForwardKinematics=1)
+        return np.array(ls[4]), ls[5], np.array(ls[6] + ls[7])
+
+    def sensed_wrench(self) -> np.ndarray:
+        """User wrench measured by the wrist force-torque sensor, world frame, shape (6,).
+
+        The sensor joint reports the reaction on the handle in the handle frame; it is
+        rotated to the world frame and the handle's own weight is removed (a static
+        calibration, as on a real F/T sensor), leaving the wrench the user applies at
+        the handle (plus the handle's small inertial force).
+        """
+        reaction = self._fast["getJointState"](self.uid, FT_JOINT)[2]
+        rot = quat_to_matrix(self._fast["getLinkState"](self.uid, HANDLE_LINK)[5])
+        force = -rot @ reaction[:3]
+        force[2] += 9.81 * HANDLE_MASS
+        return np.concatenate([force, -rot @ reaction[3:]])
+
+    def touches(self, body: int) -> bool:
+        """Whether the robot touched ``body`` in the last physics step."""
+        return body >= 0 and len(self._fast["getContactPoints"](bodyA=self.uid, bodyB=body)) > 0
+
+    # ----------------------------------------------------------------- control
+    def control(self, n_substeps: int, target_pos: np.ndarray, target_quat: tuple,
+                twist_d: np.ndarray, compliance: float, user_wrench: np.ndarray | None,
+                ) -> tuple[np.ndarray, tuple, float]:
+        """Run ``n_substeps`` impedance-control / physics steps.
+
+        The desired pose moves with ``twist_d`` during the step (integrated at 1 kHz).
+
+        Parameters
+        ----------
+        n_substeps : int
+        target_pos : ndarray, shape (3,)
+            Desired tip position at the start of the step (m).
+        target_quat : tuple, shape (4,)
+            Desired tip orientation (x, y, z, w).
+        twist_d : ndarray, shape (6,)
+            Desired tip twist (m/s, rad/s), world frame.
+        compliance : float
+            ``1 - alpha_h`` in [0, 1].
+        user_wrench : ndarray, shape (6,), or None
+            Force and torque the user applies at the handle, world frame.
+
+        Returns
+        -------
+        target_pos : ndarray, shape (3,)
+        target_quat : tuple, shape (4,)
+            The desired pose at the end of the step.
+        user_energy : float
+            ``sum max(0, w . v_handle) dt`` over the substeps (J).
+        """
+        uid, dt, fast = self.uid, self.physics_dt, self._fast
+        get_joint_states, jacobian = fast["getJointStates"], fast["calculateJacobian"]
+        inverse_dynamics, link_state = fast["calculateInverseDynamics"], fast["getLinkState"]
+        set_torques, physics_step = fast["setJointMotorControlArray"], fast["stepSimulation"]
+        k, d = stiffness_damping(compliance)
+        kn = POSTURE_STIFFNESS * compliance
+        zeros7, joints, tip, origin = self._zeros7, ARM_JOINTS, TIP_LINK, [0.0, 0.0, 0.0]
+        vx, vy, vz = (float(v) * dt for v in twist_d[:3])
+        half = 0.5 * dt * np.asarray(twist_d[3:], dtype=np.float64)
+        angle = float(np.linalg.norm(half))
+        sa = math.sin(angle) / angle if angle > 1e-12 else 1.0
+        dqx, dqy, dqz, dqw = half[0] * sa, half[1] * sa, half[2] * sa, math.cos(angle)
+        tx, ty, tz, tw = target_quat
+        px, py, pz = (float(v) for v in target_pos)
+        d_vd = d * twist_d
+        q_posture, n_proj, torque_max = self.q_posture, self._n, TORQUE_MAX
+        q_now, qd_now = self._q_last, self._qd_last
+        # within one policy step a joint moves < 0.05 rad and gains < 1.2 rad/s (12 Nm on
+        # the wrist's 0.1 kg m^2): checking the limits once per step is enough
+        near_limit = bool(np.any(q_now < JOINT_LOWER + LIMIT_MARGIN + 0.05)
+                          or np.any(q_now > JOINT_UPPER - LIMIT_MARGIN - 0.05)
+                          or np.any(np.abs(qd_now) > VELOCITY_SOFT * JOINT_VELOCITY_MAX - 1.2))
+        user_energy = 0.0
+        if user_wrench is not None:
+            force = [float(f) for f in user_wrench[:3]]
+            torque = [float(t) for t in user_wrench[3:]]
+            # handle position relative to the tip, and the handle wrench moved to the tip
+            # (its power is then tip_wrench . [v, omega])
+            r = quat_to_matrix(self.tip_pose()[1]) @ HANDLE_OFFSET  # handle - tip
+            fx, fy, fz = force
+            tip_wrench = np.array([fx, fy, fz, torque[0] + r[1] * fz - r[2] * fy,
+                                   torque[1] + r[2] * fx - r[0] * fz,
+                                   torque[2] + r[0] * fy - r[1] * fx])
+        for i in range(n_substeps):
+            js = get_joint_states(uid, joints)
+            ql = [s[0] for s in js]
+            qdl = [s[1] for s in js]
+            x = np.array(ql + qdl)
+            q, qd = x[:7], x[7:]
+            lin, ang = jacobian(uid, tip, origin, ql, qdl, zeros7)
+            jac = np.array(lin + ang)
+            base = np.array(inverse_dynamics(uid, ql, qdl, zeros7))
+            ls = link_state(uid, tip, computeForwardKinematics=1)
+            pos = ls[4]
+            if i == 0:
+                # kinematic nullspace projector, refreshed at the policy rate;
+                # posture torque N (kn (q0 - q) - dn qd) = null_0 + null_x @ [q, qd]
+                # (damped pseudo-inverse: well defined near singularities)
+                n_proj = np.eye(7) - jac.T @ np.linalg.solve(jac @ jac.T + DLS_DAMPING, jac)
+                null_x = np.hstack([-kn * n_proj, -POSTURE_DAMPING * n_proj])
+                null_0 = kn * (n_proj @ q_posture)
+            # integrate the desired pose (position, then orientation: dq * q_d)
+            px += vx
+            py += vy
+            pz += vz
+            tx, ty, tz, tw = (dqw * tx + dqx * tw + dqy * tz - dqz * ty,
+                              dqw * ty - dqx * tz + dqy * tw + dqz * tx,
+                              dqw * tz + dqx * ty - dqy * tx + dqz * tw,
+                              dqw * tw - dqx * tx - dqy * ty - dqz * tz)
+            ex, ey, ez = quat_error((tx, ty, tz, tw), ls[5])
+            err = np.array([px - pos[0], py - pos[1], pz - pos[2], ex, ey, ez])
+            v = jac @ qd
+            ctrl = jac.T @ (k * err - d * v + d_vd) + null_0 + null_x @ x
+            if near_limit:
+                base += limit_torques(q, qd)
+                base = np.minimum(np.maximum(base, -torque_max), torque_max)
+            # clip the sum; base is within limits, so base + s * ctrl stays within them too
+            tau = np.minimum(np.maximum(base + ctrl, -torque_max), torque_max)
+            power = float((tau - base) @ qd)
+            if self.tank - dt * power < TANK_MIN:
+                # tank low: switch off the non-passive part first (beta), keep damping
+                w_active = k * err + d_vd
+                tau_null = kn * (n_proj @ (q_posture - q))
+                nqd = n_proj @ qd
+                p_active = float(w_active @ v + tau_null @ qd)
+                p_diss = float(d @ (v * v) + POSTURE_DAMPING * (qd @ nqd))
+                beta = tank_gain(self.tank, p_active, p_diss, dt)
+                self.beta_min = min(self.beta_min, beta)
+                ctrl = jac.T @ (beta * w_active - d * v) + beta * tau_null - POSTURE_DAMPING * nqd
+                tau = np.minimum(np.maximum(base + ctrl, -torque_max), torque_max)
+                power = float((tau - base) @ qd)
+            self.tank, scale = tank_update(self.tank, power, dt)
+            if scale < 1.0:
+                tau = base + scale * (tau - base)
+                power *= scale
+            if power > 0.0:
+                self.tank_released += power * dt
+            set_torques(uid, joints, pybullet.TORQUE_CONTROL, forces=tau.tolist())
+            if user_wrench is not None:
+                hp = [pos[0] + r[0], pos[1] + r[1], pos[2] + r[2]]
+                fast["applyExternalForce"](uid, HANDLE_LINK, force, hp, pybullet.WORLD_FRAME)
+                fast["applyExternalTorque"](uid, HANDLE_LINK, torque, pybullet.WORLD_FRAME)
+                p_user = float(tip_wrench @ v)
+                if p_user > 0.0:
+                    user_energy += p_user * dt
+            physics_step()
+        self._n = n_proj
+        self._q_last, self._qd_last = q, qd
+        return np.array([px, py, pz]), (tx, ty, tz, tw), user_energy

@@ -1,0 +1,340 @@
+"""Simulated user who guides the robot at its wrist handle (kinesthetic teaching).
+
+The user wants the probe on the pipe and moving along it. Every policy step it looks at
+the probe (with a reaction delay), picks an intended point on the pipe's top surface a
+little ahead, and pushes the handle like a human arm: a spring towards the intended point
+(perpendicular to the pipe; the user drives progress with velocity, not position), a
+damper towards its intended speed along the pipe, a rotational spring/damper towards an
+upright probe, tremor, force saturation (strength) and fatigue that lowers gains and
+strength and makes lapses more frequent over time. During a *lapse* the intended point
+drifts off the pipe by a few millimetres, so contact is lost there; lapses come as a
+Poisson process drawn from the env's ``np_random``, so different seeds and participants
+lose contact in different places.
+
+Modes
+-----
+``"kinesthetic"``
+    Performs the whole task (the paper's gravity-compensation teaching, compliance 0).
+``"corrective"``
+    Shared autonomy: hands off until it judges the robot is going wrong (perceived gap
+    to the pipe above ``correction_gap``) or is told to (speed scale below
+    ``led_threshold``, the red LED); then guides as above, pushing harder while the robot
+    does not yield (``escalation``), until the probe has been back in contact for
+    ``release_time``.
+``"auto"`` (default)
+    Kinesthetic while every commanded compliance of the episode has been 0, corrective
+    from the first step with compliance > 0.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+
+from lopal_envs.pipe.task import PIPE_RADIUS, TIP_RADIUS, PipeGeometry
+
+__all__ = ["PARTICIPANTS", "SimulatedUser", "UserParams"]
+
+MODES = ("auto", "kinesthetic", "corrective")
+
+
+@dataclass(frozen=True)
+class UserParams:
+    """Parameters of a simulated participant (SI units).
+
+    Attributes
+    ----------
+    name : str
+    speed : float
+        Intended tracing speed along the pipe (m/s).
+    stiffness, damping : float
+        Arm impedance: N/m towards the intended point, Ns/m about the intended velocity.
+    rot_stiffness, rot_damping : float
+        Nm/rad towards the intended probe orientation, Nms/rad.
+    max_force, max_torque : float
+        Strength: saturation of the applied force (N) and torque (Nm).
+    reaction_delay : float
+        Perception delay (s) of the probe's position and orientation.
+    press_depth : float
+        How far inside the pipe surface the user aims (m), i.e. how hard it presses.
+    tremor, tremor_hz : float
+        Standard deviation (N) and bandwidth (Hz) of the tremor force.
+    fatigue : float
+        Rate (1/s): gains and strength scale by ``1 / (1 + fatigue t)``, lapses become
+        up to 3x more frequent.
+    lapse_rate, lapse_duration, lapse_lift : float
+        Attention lapses per second, their length (s) and how far (m) the intended
+        point drifts off the pipe during one.
+    lookahead : float
+        Arc length (m) ahead of the probe at which the user aims (cuts corners in bends).
+    tilt : float
+        Preferred tilt (rad) of the probe about the pipe tangent (towards a support
+        post it can cause a support collision).
+    correction_gap, release_time, led_threshold : float
+        Corrective mode: see the module docstring.
+    escalation, escalation_time : float
+        Corrective mode: a robot that does not yield is pushed harder: while the probe
+        is off the pipe the position gain rises linearly, up to ``escalation`` times its
+        value after ``escalation_time`` (s) off the pipe; it holds while the probe is
+        back in contact and resets when the user lets go.
+    mode : {"auto", "kinesthetic", "corrective"}
+    """
+
+    name: str = "custom"
+    speed: float = 0.05
+    stiffness: float = 250.0
+    damping: float = 35.0
+    rot_stiffness: float = 3.0
+    rot_damping: float = 0.4
+    max_force: float = 25.0
+    max_torque: float = 2.0
+    reaction_delay: float = 0.12
+    press_depth: float = 0.004
+    tremor: float = 0.5
+    tremor_hz: float = 8.0
+    fatigue: float = 0.02
+    lapse_rate: float = 0.3
+    lapse_duration: float = 0.5
+    lapse_lift: float = 0.015
+    lookahead: float = 0.03
+    tilt: float = 0.0
+    correction_gap: float = 0.004
+    release_time: float = 0.4
+    led_threshold: float = 0.7
+    escalation: float = 8.0
+    escalation_time: float = 1.0
+    mode: str = "auto"
+
+    def __post_init__(self):
+        for name, value in asdict(self).items():
+            if name in ("name", "mode"):
+                continue
+            if not (isinstance(value, (int, float)) and math.isfinite(value)):
+                raise ValueError(f"UserParams.{name} must be a finite number, got {value!r}")
+            if name != "tilt" and value < 0:
+                raise ValueError(f"UserParams.{name} must be >= 0, got {value}")
+        if self.mode not in MODES:
+            raise ValueError(f"UserParams.mode must be one of {MODES}, got {self.mode!r}")
+        if self.speed <= 0 or self.max_force <= 0:
+            raise ValueError("UserParams.speed and max_force must be positive")
+        if self.escalation < 1:
+            raise ValueError("UserParams.escalation must be >= 1")
+
+
+# Eight "participants" (the paper's study had 8): skill (gains, delay, lapses), strength
+# (max force), fatigue, tracing speed and style (tilt, lookahead) vary.
+PARTICIPANTS = {
+    p.name: p for p in (
+        UserParams("P1", speed=0.050, stiffness=300, damping=40, reaction_delay=0.10,
+                   lapse_rate=0.20, fatigue=0.01, tremor=0.4),
+        UserParams("P2", speed=0.060, stiffness=220, damping=30, reaction_delay=0.14,
+                   lapse_rate=0.35, fatigue=0.03, tremor=0.6, lookahead=0.04),
+        UserParams("P3", speed=0.045, stiffness=260, damping=38, reaction_delay=0.12,
+                   lapse_rate=0.25, fatigue=0.05, max_force=15, tilt=0.15),
+        UserParams("P4", speed=0.070, stiffness=200, damping=28, reaction_delay=0.16,
+                   lapse_rate=0.45, fatigue=0.02, tremor=0.8, lookahead=0.05),
+        UserParams("P5", speed=0.040, stiffness=320, damping=45, reaction_delay=0.09,
+                   lapse_rate=0.15, fatigue=0.015, press_depth=0.005),
+        UserParams("P6", speed=0.055, stiffness=240, damping=34, reaction_delay=0.13,
+                   lapse_rate=0.30, fatigue=0.04, lapse_lift=0.02, tilt=-0.12),
+        UserParams("P7", speed=0.065, stiffness=280, damping=36, reaction_delay=0.11,
+                   lapse_rate=0.30, fatigue=0.025, max_force=18, tremor=0.7),
+        UserParams("P8", speed=0.050, stiffness=210, damping=32, reaction_delay=0.15,
+                   lapse_rate=0.40, fatigue=0.035, lapse_duration=0.7, lookahead=0.035),
+    )
+}
+
+
+class SimulatedUser:
+    """A simulated participant applying a wrench at the robot's wrist handle.
+
+    Parameters
+    ----------
+    params : UserParams or str, optional
+        Parameters, or the name of a preset in :data:`PARTICIPANTS` ("P1" ... "P8").
+    **overrides
+        Fields of :class:`UserParams` to replace (e.g. ``mode="corrective"``).
+
+    Attributes
+    ----------
+    correcting : bool
+        Whether the user applied a guiding wrench at the last call.
+    """
+
+    def __init__(self, params: UserParams | str | None = None, **overrides):
+        if params is None:
+            params = PARTICIPANTS["P1"]
+        elif isinstance(params, str):
+            if params not in PARTICIPANTS:
+                raise ValueError(
+                    f"unknown participant preset {params!r}; known: {', '.join(PARTICIPANTS)}")
+            params = PARTICIPANTS[params]
+        elif not isinstance(params, UserParams):
+            raise TypeError(f"params must be UserParams or a preset name, got {type(params)}")
+        self.params = replace(params, **overrides) if overrides else params
+        self.correcting = False
+
+    def reset(self, rng: np.random.Generator, pipe: PipeGeometry, dt: float,
+              upright: np.ndarray) -> None:
+        """Start an episode.
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+            The env's ``np_random`` (every random draw of the user comes from it).
+        pipe : PipeGeometry
+        dt : float
+            Period (s) at which :meth:`wrench` will be called.
+        upright : ndarray, shape (3, 3)
+            The probe orientation the user considers upright (world frame).
+        """
+        p = self.params
+        self.rng, self.pipe, self.dt = rng, pipe, float(dt)
+        self.upright = np.asarray(upright, dtype=np.float64)
+        self.time = 0.0
+        self.arc = 0.0
+        self.kinesthetic = p.mode != "corrective"
+        self.correcting = False
+        self.in_contact_for = 0.0
+        self.correcting_for = 0.0
+        self.lapse_left = 0.0
+        self.lapse_offset = np.zeros(3)
+        self.tremor_state = np.zeros(6)
+        self.tremor_keep = math.exp(-2.0 * math.pi * p.tremor_hz * self.dt)
+        self.history = deque(maxlen=int(round(p.reaction_delay / self.dt)) + 1)
+
+    # ------------------------------------------------------------------ helpers
+    def _intended_orientation(self, arc: float) -> np.ndarray:
+        if self.params.tilt == 0.0:
+            return self.upright
+        t = self.pipe.tangent(arc)
+        x, y, z = t * math.sin(0.5 * self.params.tilt)
+        w = math.cos(0.5 * self.params.tilt)
+        rot = np.array([
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ])
+        return rot @ self.upright
+
+    @staticmethod
+    def _rotation_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
+        """Rotation vector of ``target current^T`` (small-to-moderate angles)."""
+        r = target @ current.T
+        angle = math.acos(max(-1.0, min(1.0, 0.5 * (r[0, 0] + r[1, 1] + r[2, 2] - 1.0))))
+        axis = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+        s = math.sin(angle)
+        return 0.5 * axis if s < 1e-9 else axis * (angle / (2.0 * s))
+
+    # ------------------------------------------------------------------ policy
+    def wrench(self, position: np.ndarray, rotation: np.ndarray, twist: np.ndarray,
+               compliance: float, speed_scale: float) -> np.ndarray:
+        """The wrench the user applies at the handle during the next policy step.
+
+        Parameters
+        ----------
+        position : ndarray, shape (3,)
+            Probe tip position (m).
+        rotation : ndarray, shape (3, 3)
+            Probe orientation.
+        twist : ndarray, shape (6,)
+            Probe tip twist (m/s, rad/s).
+        compliance : float
+            Compliance scale ``1 - alpha_h`` the controller is commanded to use now.
+        speed_scale : float
+            The policy's speed scale (red LED below ``led_threshold``).
+
+        Returns
+        -------
+        ndarray, shape (6,)
+            Force (N) and torque (Nm) in the world frame.
+        """
+        p, dt = self.params, self.dt
+        self.time += dt
+        if p.mode == "auto" and compliance > 0.0:
+            self.kinesthetic = False
+        self.history.append((position, rotation))  # the env hands over fresh arrays
+        seen_pos, seen_rot = self.history[0]  # what the user perceives: reaction delay
+
+        gap_dist, arc = self.pipe.project(seen_pos[None])
+        gap = float(gap_dist[0]) - (PIPE_RADIUS + TIP_RADIUS)
+        self.arc = max(self.arc, float(arc[0])) if gap < 0.03 else float(arc[0])
+
+        strength = 1.0 / (1.0 + p.fatigue * self.time)
+        self._update_lapse(strength)
+        self._update_tremor()
+
+        gain = strength * p.stiffness
+        if self.kinesthetic:
+            self.correcting = True
+        else:
+            in_contact = gap <= self.pipe.contact_tolerance
+            self.in_contact_for = self.in_contact_for + dt if in_contact else 0.0
+            told = speed_scale < p.led_threshold
+            if gap > p.correction_gap or told:
+                self.correcting = True
+            elif self.correcting and self.in_contact_for >= p.release_time:
+                self.correcting = False
+            # effort builds up while the probe stays off the pipe, holds once it is back
+            # on, and is gone when the user lets go
+            if not self.correcting:
+                self.correcting_for = 0.0
+            elif not in_contact:
+                self.correcting_for += dt
+            if p.escalation_time > 0:
+                ramp = min(self.correcting_for / p.escalation_time, 1.0)
+            else:
+                ramp = 1.0
+            gain *= 1.0 + (p.escalation - 1.0) * ramp
+        if not self.correcting:
+            return np.zeros(6)
+
+        pipe = self.pipe
+        target_arc = min(self.arc + p.lookahead, pipe.length)
+        tangent = pipe.tangent(self.arc)
+        target = (pipe.at(target_arc)
+                  + pipe.top_normal(target_arc) * (PIPE_RADIUS + TIP_RADIUS - p.press_depth)
+                  + self.lapse_offset)
+        error = target - seen_pos
+        error -= (error @ tangent) * tangent  # progress is driven by velocity, not position
+        speed = p.speed if self.arc < self.pipe.length - 1e-3 else 0.0
+        force = (gain * error + p.damping * (speed * tangent - twist[:3])
+                 + self.tremor_state[:3])
+        rot_err = self._rotation_error(self._intended_orientation(self.arc), seen_rot)
+        torque = (strength * p.rot_stiffness * rot_err - p.rot_damping * twist[3:]
+                  + self.tremor_state[3:])
+        fmax, tmax = strength * p.max_force, strength * p.max_torque
+        fn, tn = math.sqrt(float(force @ force)), math.sqrt(float(torque @ torque))
+        if fn > fmax:
+            force *= fmax / fn
+        if tn > tmax:
+            torque *= tmax / tn
+        return np.concatenate([force, torque])
+
+    def _update_lapse(self, strength: float) -> None:
+        p = self.params
+        if self.lapse_left > 0.0:
+            self.lapse_left -= self.dt
+            if self.lapse_left <= 0.0:
+                self.lapse_offset = np.zeros(3)
+            return
+        rate = p.lapse_rate * (1.0 + 2.0 * (1.0 - strength))
+        if self.rng.random() < rate * self.dt:
+            self.lapse_left = p.lapse_duration * self.rng.uniform(0.5, 1.5)
+            # drift up and to a random side of the pipe
+            normal = self.pipe.top_normal(self.arc)
+            side = np.cross(self.pipe.tangent(self.arc), normal)
+            angle = self.rng.uniform(-0.3 * math.pi, 0.3 * math.pi)
+            direction = math.cos(angle) * normal + math.sin(angle) * side
+            self.lapse_offset = p.lapse_lift * self.rng.uniform(0.7, 1.3) * direction
+
+    def _update_tremor(self) -> None:
+        p = self.params
+        a = self.tremor_keep
+        noise = self.rng.standard_normal(6)
+        noise[:3] *= p.tremor
+        noise[3:] *= 0.05 * p.tremor
+        self.tremor_state = a * self.tremor_state + math.sqrt(1.0 - a * a) * noise

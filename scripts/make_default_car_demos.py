@@ -1,0 +1,57 @@
+"""Regenerate the shipped car demonstrations, lopal_envs/data/car_default/demo_*.npz.
+
+Each file is one lap of the default track (``lopal_envs.car.env.DEFAULT_TRACK``) by the
+scripted human-like driver listed in ``lopal_envs.car.demonstrator.DEFAULT_DEMOS``. The
+result is bit-exact: rerunning this script rewrites identical arrays.
+
+    python scripts/make_default_car_demos.py [--out DIR] [--check]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+import lopal_envs
+from lopal import save_demos
+from lopal_envs.car.demonstrator import DEFAULT_DEMOS, make_default_demo
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path,
+                        default=lopal_envs.default_demos_dir("lopal/CarTrack-v0"),
+                        help="output folder (default: the shipped data folder)")
+    parser.add_argument("--check", action="store_true",
+                        help="do not write; fail if a regenerated demo differs from the files")
+    args = parser.parse_args(argv)
+
+    env = gym.make("lopal/CarTrack-v0")
+    demos = [make_default_demo(i, env)
+             for i in tqdm(range(len(DEFAULT_DEMOS)), desc="car demos", unit="demo")]
+    env.close()
+    for i, demo in enumerate(demos):
+        print(f"demo_{i:03d}: {demo.meta['demonstrator']:10s} seed {demo.meta['seed']:2d} "
+              f"{len(demo):5d} steps, {int(demo.penalties.sum()):4d} penalised, "
+              f"lap complete: {demo.terminated}")
+    if args.check:
+        shipped = lopal_envs.default_demos("lopal/CarTrack-v0")
+        same = len(shipped) == len(demos) and all(
+            np.array_equal(a.poses, b.poses) and np.array_equal(a.actions, b.actions)
+            and np.array_equal(a.rewards, b.rewards)
+            and np.array_equal(a.observations, b.observations)
+            and np.array_equal(a.penalties, b.penalties) for a, b in zip(shipped, demos, strict=True))
+        print("identical to the shipped set" if same else "DIFFERS from the shipped set")
+        return 0 if same else 1
+    for path in save_demos(demos, args.out):
+        print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

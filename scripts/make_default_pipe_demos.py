@@ -1,0 +1,105 @@
+"""Regenerate the shipped demonstration set of ``lopal/PipeTrace-v0`` (bit-exactly).
+
+Kinesthetic demonstrations in gravity-compensation mode (compliance 0, the paper's GC
+teaching): simulated participants P1-P8 each guide the probe along the default pipe and,
+being imperfect, lose contact in places. Six sets of four demonstrations (the paper's
+"six datasets of four demonstrations"); demo ``i`` is by participant ``P{i % 8 + 1}``
+with env seed ``SEED0 + i``.
+
+    python scripts/make_default_pipe_demos.py            # write lopal_envs/data/pipe_default
+    python scripts/make_default_pipe_demos.py --check    # regenerate, compare with shipped
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+import lopal_envs
+from lopal import load_demos, save_demos
+from lopal_envs.pipe.user import PARTICIPANTS
+from lopal_envs.rollout import rollout
+
+ENV_ID = "lopal/PipeTrace-v0"
+SEED0 = 1000
+GC_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float32)  # no twist, compliance 0
+FIELDS = ("poses", "penalties", "actions", "observations", "rewards")
+
+
+def make_demos(n_sets: int, per_set: int, pipe: int, progress: bool = True):
+    """Record ``n_sets * per_set`` GC demonstrations; returns a list of Demonstration."""
+    names = sorted(PARTICIPANTS)
+    demos = []
+    for i in tqdm(range(n_sets * per_set), desc="pipe demos", disable=not progress):
+        participant = names[i % len(names)]
+        seed = SEED0 + i
+        env = gym.make(ENV_ID, pipe=pipe, user=participant)
+        try:
+            demo = rollout(env, lambda obs, info: GC_ACTION, seed=seed, meta={
+                "demonstrator": "SimulatedUser", "participant": participant, "seed": seed,
+                "pipe": pipe, "mode": "gravity compensation (kinesthetic)",
+                "set": i // per_set, "generator": "scripts/make_default_pipe_demos.py"})
+        finally:
+            env.close()
+        demos.append(demo)
+    return demos
+
+
+def compare(new, old) -> list[str]:
+    """Differences between two demo lists (empty when bit-identical)."""
+    if len(new) != len(old):
+        return [f"{len(new)} demos regenerated, {len(old)} shipped"]
+    problems = []
+    for i, (a, b) in enumerate(zip(new, old, strict=True)):
+        for name in FIELDS:
+            x, y = getattr(a, name), getattr(b, name)
+            if (x is None) != (y is None) or (x is not None and (
+                    x.shape != y.shape or not np.array_equal(x, y))):
+                problems.append(f"demo {i}: field '{name}' differs")
+        if a.meta != b.meta or a.terminated != b.terminated or a.dt != b.dt:
+            problems.append(f"demo {i}: meta/terminated/dt differ")
+    return problems
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=lopal_envs.default_demos_dir(ENV_ID),
+                        help="output folder (default: the shipped lopal_envs/data/pipe_default)")
+    parser.add_argument("--sets", type=int, default=6, help="number of demo sets (default 6)")
+    parser.add_argument("--per-set", type=int, default=4, help="demos per set (default 4)")
+    parser.add_argument("--pipe", type=int, default=0, help="pipe seed (default 0, the env default)")
+    parser.add_argument("--check", action="store_true",
+                        help="regenerate into a temporary folder and compare with --out bit by "
+                             "bit (the first sets*per-set demos of --out)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    if args.sets < 1 or args.per_set < 1:
+        parser.error("--sets and --per-set must be positive")
+    demos = make_demos(args.sets, args.per_set, args.pipe, progress=not args.quiet)
+    if args.check:
+        with tempfile.TemporaryDirectory() as tmp:
+            save_demos(demos, tmp)  # round trip through the file format, like the shipped set
+            # a smaller --sets / --per-set checks the first demos of the shipped set
+            problems = compare(load_demos(tmp), load_demos(args.out)[:len(demos)])
+        for p in problems:
+            print(p, file=sys.stderr)
+        print("bit-identical" if not problems else f"{len(problems)} difference(s)")
+        return 1 if problems else 0
+    args.out.mkdir(parents=True, exist_ok=True)
+    for old in args.out.glob("demo_*.npz"):
+        old.unlink()
+    paths = save_demos(demos, args.out)
+    pen = np.array([d.penalties.mean() for d in demos])
+    print(f"wrote {len(paths)} demos to {args.out}; lengths {min(map(len, demos))}-"
+          f"{max(map(len, demos))} steps, penalty fraction {pen.min():.2f}-{pen.max():.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,108 @@
+"""Reproduce the paper's car results (Sec. IV-C, Fig. 4-5) and check its statistical claims.
+
+Runs ``lopal-evaluate`` on ``lopal/CarTrack-v0`` with the shipped 15 demonstrations,
+GMR, P-GMR, LP-GMR and LP-GMR+I, 50 sessions (resumable: re-run the same command
+after an interruption), then prints the paper's two claims next to the measured ones:
+
+1. P-GMR and LP-GMR yield fewer penalties than GMR (paper: p < 0.001, smallest
+   |r| = 0.98, CI95 [0.95, 0.99]);
+2. LP-GMR+I reduces penalties further with one or two demonstrations (paper:
+   p < 0.006, smallest |r| = 0.73, CI95 [0.38, 0.97]).
+
+Usage::
+
+    python scripts/reproduce_car_figure.py --jobs 2 --out results/paper
+    python scripts/reproduce_car_figure.py --sessions 5 -- --track 3   # extra lopal-evaluate args
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+from lopal_envs.cli import evaluate
+from lopal_envs.evaluation.leaderboard import parse_float, read_rows
+from lopal_envs.evaluation.statistics import format_table
+
+METRIC = "ref_penalty_path_fraction"
+CLAIMS = [
+    # (description, [(better, baseline)], n_demos allowed (None: all), paper's figures)
+    ("P-GMR and LP-GMR vs GMR", [("p-gmr", "gmr"), ("lp-gmr", "gmr")], None,
+     "p < 0.001, smallest |r| = 0.98, CI95 [0.95, 0.99]"),
+    ("LP-GMR+I vs P-GMR and LP-GMR, 1-2 demos", [("lp-gmr+i", "p-gmr"), ("lp-gmr+i", "lp-gmr")],
+     {1, 2}, "p < 0.006, smallest |r| = 0.73, CI95 [0.38, 0.97]"),
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--sessions", type=int, default=50, help="sessions (the paper: 50)")
+    parser.add_argument("--jobs", type=int, default=2, help="worker processes")
+    parser.add_argument("--out", type=Path, default=Path("results/paper"), help="output folder")
+    parser.add_argument("--with-rollouts", action="store_true",
+                        help="also run the closed-loop episodes (the paper's Fig. 5 scores "
+                             "the generated motions open loop)")
+    parser.add_argument("extra", nargs="*", metavar="-- LOPAL_EVALUATE_ARGS",
+                        help="further lopal-evaluate options, after '--'")
+    return parser
+
+
+def claim_rows(stats_rows, pairs, allowed) -> list[dict]:
+    """Statistics rows of ``pairs`` (better, baseline), oriented as better - baseline."""
+    out = []
+    for row in stats_rows:
+        if row["metric"] != METRIC or (allowed is not None and int(row["n_demos"]) not in allowed):
+            continue
+        for better, baseline in pairs:
+            sign = {(better, baseline): 1.0, (baseline, better): -1.0}.get(
+                (row["method_a"], row["method_b"]))
+            if sign is None:
+                continue
+            r = sign * parse_float(row["r"])
+            low, high = sign * parse_float(row["ci_low"]), sign * parse_float(row["ci_high"])
+            out.append({"n_demos": int(row["n_demos"]), "pair": f"{better} vs {baseline}",
+                        "n_pairs": int(row["n_pairs"]), "p_value": parse_float(row["p_value"]),
+                        "r": r, "ci_low": min(low, high), "ci_high": max(low, high)})
+    return sorted(out, key=lambda r: (r["pair"], r["n_demos"]))
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    argv_eval = ["--env", "lopal/CarTrack-v0", "--methods", "gmr", "p-gmr", "lp-gmr",
+                 "lp-gmr+i", "--sessions", str(args.sessions), "--jobs", str(args.jobs),
+                 "--out", str(args.out), "--plot-metric", METRIC, "--stat-metrics", METRIC]
+    if not args.with_rollouts:
+        argv_eval.append("--no-rollout")
+    code = evaluate.main(argv_eval + list(args.extra))
+    if code not in (0, 1):
+        return code
+    stats_rows = read_rows(args.out / "statistics.csv")
+    print("\nThe paper's claims (r < 0: the first method has fewer penalties)")
+    for description, pairs, allowed, paper in CLAIMS:
+        rows = claim_rows(stats_rows, pairs, allowed)
+        print(f"\n{description}; paper: {paper}")
+        if not rows:
+            print("  no comparison available")
+            continue
+        print(format_table(rows, ["n_demos", "pair", "n_pairs", "p_value", "r", "ci_low",
+                                  "ci_high"]))
+        finite = [r for r in rows if not math.isnan(r["p_value"])]
+        if finite:
+            worst = max(finite, key=lambda r: r["p_value"])
+            weakest = min(finite, key=lambda r: abs(r["r"]))
+            favourable = sum(r["r"] < 0 for r in finite)
+            print(f"  the first method has fewer penalties (r < 0) in {favourable} of "
+                  f"{len(finite)} comparisons")
+            print(f"  measured: p <= {worst['p_value']:.3g} (largest, n_demos "
+                  f"{worst['n_demos']}, {worst['pair']}); smallest |r| = {abs(weakest['r']):.2f} "
+                  f"(n_demos {weakest['n_demos']}, {weakest['pair']}), CI95 "
+                  f"[{weakest['ci_low']:.2f}, {weakest['ci_high']:.2f}]")
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

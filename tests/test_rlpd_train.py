@@ -1,0 +1,236 @@
+"""lopal-train-rlpd: learning, exact resume after SIGKILL, leaderboard, registry method."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from test_rlpd_envs import ENV_ID, record_demos
+
+import lopal
+from lopal import save_demos
+from lopal_baselines.rlpd.checkpoint import CheckpointError, latest_checkpoint
+from lopal_baselines.rlpd.sac import RLPD
+from lopal_baselines.rlpd.train import evaluate, main
+
+TESTS = Path(__file__).parent
+CLI_ENV = f"test_rlpd_envs:{ENV_ID}"
+STEPS = 400
+
+
+@pytest.fixture(scope="module")
+def demo_dir(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("rlpd_demos")
+    save_demos(record_demos(4, seed=0), folder)
+    return folder
+
+
+def _cli(demo_dir, out, *extra):
+    return [sys.executable, "-m", "lopal_baselines.rlpd.train", "--env", CLI_ENV,
+            "--demos", str(demo_dir), "--out", str(out), "--steps", str(STEPS),
+            "--checkpoint-every", "100", "--eval-every", "200", "--eval-episodes", "2",
+            "--utd", "2", "--learning-starts", "50", "--net-arch", "16", "16",
+            "--batch-size", "32", "--n-critics", "4", "--seed", "3", "--quiet", *extra]
+
+
+def _env():
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(TESTS), env.get("PYTHONPATH", "")])
+    env["OMP_NUM_THREADS"] = "1"
+    return env
+
+
+@pytest.fixture(scope="module")
+def runs(demo_dir, tmp_path_factory):
+    """One uninterrupted run and one killed with SIGKILL after a checkpoint, then resumed."""
+    root = tmp_path_factory.mktemp("rlpd_runs")
+    full, killed = root / "full", root / "killed"
+    reference = subprocess.Popen(_cli(demo_dir, full), env=_env(), stderr=subprocess.PIPE)
+    victim = subprocess.Popen(_cli(demo_dir, killed), env=_env(), stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while not (killed / "checkpoints" / "latest").exists():
+        assert victim.poll() is None, victim.stderr.read().decode()
+        assert time.monotonic() < deadline, "no checkpoint within 120 s"
+        time.sleep(0.01)
+    os.kill(victim.pid, signal.SIGKILL)
+    victim.wait()
+    killed_at = int(latest_checkpoint(killed / "checkpoints").name.split("_")[1])
+    resumed = subprocess.run(_cli(demo_dir, killed, "--resume"), env=_env(),
+                             capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    assert reference.wait(timeout=300) == 0, reference.stderr.read().decode()
+    return {"full": full, "killed": killed, "killed_at": killed_at, "stdout": resumed.stdout}
+
+
+def test_killed_run_resumes_exactly_where_its_checkpoint_left_it(runs):
+    assert 100 <= runs["killed_at"] < STEPS  # killed mid-run, after its first checkpoint
+    final_full = latest_checkpoint(runs["full"] / "checkpoints")
+    final_killed = latest_checkpoint(runs["killed"] / "checkpoints")
+    assert final_full.name == final_killed.name == f"step_{STEPS:09d}"
+    with np.load(final_full / "buffer.npz") as a, np.load(final_killed / "buffer.npz") as b:
+        assert int(a["pos"]) == int(b["pos"]) == STEPS  # no transition lost or repeated
+        for name in a.files:
+            np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    pa = th.load(final_full / "policy.pt", weights_only=False)["state_dict"]
+    pb = th.load(final_killed / "policy.pt", weights_only=False)["state_dict"]
+    assert pa.keys() == pb.keys()
+    for key in pa:
+        assert th.equal(pa[key], pb[key]), key
+    for name in ("episodes.csv", "eval.csv", "leaderboard.csv"):
+        assert (runs["full"] / name).read_text() == (runs["killed"] / name).read_text(), name
+
+
+def test_logs_and_leaderboard_row(runs):
+    with open(runs["full"] / "episodes.csv") as fh:
+        episodes = list(csv.DictReader(fh))
+    assert int(episodes[-1]["timesteps"]) <= STEPS
+    assert sum(int(e["length"]) for e in episodes) == int(episodes[-1]["timesteps"])
+    with open(runs["full"] / "leaderboard.csv") as fh:
+        (row,) = list(csv.DictReader(fh))
+    assert row["env"] == ENV_ID and row["method"] == "rlpd" and row["n_demos"] == "4"
+    assert row["steps"] == str(STEPS) and row["episodes"] == str(len(episodes))
+    clean = [e for e in episodes if e["complete"] == "True" and float(e["penalty"]) == 0]
+    if clean:
+        assert row["episodes_to_penalty_free"] == clean[0]["episode"]
+        assert row["steps_to_penalty_free"] == clean[0]["timesteps"]
+    else:
+        assert row["episodes_to_penalty_free"] == "nan"
+    with open(runs["full"] / "eval.csv") as fh:
+        evals = list(csv.DictReader(fh))
+    assert [int(e["timesteps"]) for e in evals] == [200, 400]
+    assert row["eval_return"] == evals[-1]["return"]
+
+
+def test_registry_method_loads_the_trained_actor(runs, demo_dir):
+    demos = lopal.load_demos(demo_dir)
+    assert "rlpd" in lopal.available_methods()
+    model = lopal.fit(demos, "rlpd", checkpoint=runs["full"])
+    assert model.method == "rlpd" and not hasattr(model, "reference")
+    assert len(model.demos) == 4
+    policy = model.policy()
+    assert policy.action_mode == "raw" and policy.speed_scale == 1.0
+    policy.reset()
+    sb3 = RLPD.load(latest_checkpoint(runs["full"] / "checkpoints") / "model.zip", device="cpu")
+    env = gym.make(ENV_ID)
+    obs, info = env.reset(seed=0)
+    for _ in range(5):
+        action = policy.act(info["pose"], obs)
+        np.testing.assert_allclose(action, sb3.predict(obs, deterministic=True)[0], atol=1e-6)
+        assert env.action_space.contains(action.astype(np.float32))
+        obs, _, _, _, info = env.step(action)
+    with pytest.raises(ValueError, match="shape"):
+        policy.act(info["pose"], np.zeros(3))
+    with pytest.raises(ValueError, match="NaN"):
+        policy.act(info["pose"], np.array([np.nan, 0.0]))
+
+
+def test_registry_method_needs_a_checkpoint(tmp_path):
+    with pytest.raises(ValueError, match="checkpoint"):
+        lopal.fit([], "rlpd")
+    with pytest.raises(CheckpointError, match="no RLPD policy"):
+        lopal.fit([], "rlpd", checkpoint=tmp_path)
+    bad = tmp_path / "policy.pt"
+    bad.write_bytes(b"garbage")
+    with pytest.raises(CheckpointError, match="not a readable"):
+        lopal.fit([], "rlpd", checkpoint=bad)
+
+
+def test_resume_refuses_changed_options_and_missing_runs(runs, demo_dir, tmp_path, capsys):
+    argv = _cli(demo_dir, runs["full"], "--resume")[3:]
+    seed = argv.index("--seed")
+    argv[seed + 1] = "4"
+    with pytest.raises(SystemExit):
+        main(argv)
+    assert "seed" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(_cli(demo_dir, tmp_path / "nothing", "--resume")[3:])
+    assert "no run" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # a finished run is not overwritten without --resume
+        main(_cli(demo_dir, runs["full"])[3:])
+    assert "already holds a run" in capsys.readouterr().err
+
+
+def test_training_improves_the_evaluation_return(demo_dir):
+    paths = sorted(str(p) for p in Path(demo_dir).glob("*.npz"))
+    th.set_num_threads(1)
+    model = RLPD(env=gym.make(ENV_ID), seed=0, learning_starts=100, utd=2, batch_size=64,
+                 policy_kwargs={"net_arch": [32, 32], "n_critics": 4},
+                 replay_buffer_kwargs={"demo_paths": paths})
+    env = gym.make(ENV_ID)
+    before = evaluate(model, env, n_episodes=5, seed=100, success_progress=1.0)
+    model.learn(800)
+    after = evaluate(model, env, n_episodes=5, seed=100, success_progress=1.0)
+    assert after["return"] > before["return"] + 10.0
+    assert after["progress"] > before["progress"]
+
+
+class _NoisyReach(gym.Wrapper):
+    """Reach1D whose steps draw from an RNG outside ``np_random``: not replayable."""
+
+    def __init__(self, env, seed):
+        super().__init__(env)
+        self.rng = np.random.default_rng(seed)
+
+    def step(self, action):
+        self.env.unwrapped.x += float(self.rng.normal(0.0, 0.01))
+        return self.env.step(action)
+
+
+def _play(recorder, n, seed=4):
+    recorder.reset(seed=seed)
+    obs = None
+    for _ in range(n):
+        obs, *_ = recorder.step(np.array([0.03], dtype=np.float32))
+    return obs
+
+
+def test_episode_recorder_rebuilds_the_episode_by_replay():
+    from lopal_baselines.rlpd.checkpoint import EpisodeRecorder
+
+    original = EpisodeRecorder(gym.make(ENV_ID))
+    obs = _play(original, 7)
+    fresh = EpisodeRecorder(gym.make(ENV_ID))
+    np.testing.assert_array_equal(fresh.restore(original.snapshot()), obs)
+    # both continue identically, and report the same episode summary
+    for rec in (original, fresh):
+        rec.env.unwrapped.x = -0.8
+    out = [rec.step(np.array([0.0], dtype=np.float32)) for rec in (original, fresh)]
+    np.testing.assert_array_equal(out[0][0], out[1][0])
+    assert original.snapshot()["actions"] == fresh.snapshot()["actions"]
+
+
+def test_episode_recorder_refuses_a_non_deterministic_env():
+    from lopal_baselines.rlpd.checkpoint import EpisodeRecorder
+
+    original = EpisodeRecorder(_NoisyReach(gym.make(ENV_ID), seed=0))
+    _play(original, 5)
+    with pytest.raises(CheckpointError, match="not deterministic"):
+        EpisodeRecorder(_NoisyReach(gym.make(ENV_ID), seed=1)).restore(original.snapshot())
+
+
+def test_episode_summary_counts_penalties_and_completion():
+    from lopal_baselines.rlpd.checkpoint import EpisodeRecorder
+
+    rec = EpisodeRecorder(gym.make(ENV_ID))
+    rec.reset(seed=0)
+    rec.env.unwrapped.x = -0.72
+    info, done = {}, False
+    while not done:  # two penalised steps, then straight to the goal
+        _, _, terminated, truncated, info = rec.step(np.array([0.1], dtype=np.float32))
+        done = terminated or truncated
+    summary = info["lopal_episode"]
+    assert summary["penalty"] == 2.0 and summary["complete"] and summary["progress"] == 1.0
+    assert summary["length"] == 13
+
+
+def test_dangling_latest_pointer_is_an_error(tmp_path):
+    (tmp_path / "latest").write_text("step_000000100")
+    with pytest.raises(CheckpointError, match="does not exist"):
+        latest_checkpoint(tmp_path)
