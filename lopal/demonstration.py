@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
 import numpy as np
+
+from lopal.atomic import atomic_write
 
 __all__ = [
     "Demonstration",
@@ -174,16 +175,8 @@ class Demonstration:
             arrays["dt"] = np.float64(self.dt)
         if self.env_id is not None:
             arrays["env_id"] = np.str_(self.env_id)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp.npz")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez_compressed(fh, **arrays)
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        with atomic_write(path) as fh:
+            np.savez_compressed(fh, **arrays)
         return path
 
     @classmethod

@@ -29,6 +29,8 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 
+from lopal.atomic import atomic_write
+
 __all__ = [
     "CheckpointError",
     "EpisodeRecorder",
@@ -190,15 +192,6 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def _write_bytes_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
 def save_checkpoint(directory: str | os.PathLike, model, recorder: EpisodeRecorder,
                     trainer_state: dict, keep: int = 2) -> Path:
     """Write a checkpoint of ``model`` at ``model.num_timesteps`` atomically.
@@ -247,7 +240,8 @@ def save_checkpoint(directory: str | os.PathLike, model, recorder: EpisodeRecord
     if final.exists():  # re-written after a resume from an earlier checkpoint
         shutil.rmtree(final)
     os.replace(tmp, final)
-    _write_bytes_atomic(directory / "latest", name.encode("ascii"))
+    with atomic_write(directory / "latest") as fh:
+        fh.write(name.encode("ascii"))
     _fsync_dir(directory)
     steps = sorted(p for p in directory.glob("step_*") if p.is_dir())
     for old in steps[:-keep] if keep > 0 else []:

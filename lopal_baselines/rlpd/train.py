@@ -16,7 +16,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 import gymnasium as gym
@@ -28,6 +27,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from tqdm import tqdm
 
 import lopal
+from lopal.atomic import atomic_write
 from lopal_baselines.rlpd.checkpoint import (
     CheckpointError,
     EpisodeRecorder,
@@ -176,10 +176,8 @@ def _truncate_csv(path: Path, max_timesteps: int) -> None:
     header, body = rows[0], rows[1:]
     col = header.index("timesteps")
     kept = [r for r in body if len(r) == len(header) and int(r[col]) <= max_timesteps]
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.csv")
-    with os.fdopen(fd, "w", newline="") as fh:
+    with atomic_write(path, "w", newline="") as fh:
         csv.writer(fh, lineterminator="\n").writerows([header, *kept])
-    os.replace(tmp, path)
 
 
 def evaluate(model, env: gym.Env, n_episodes: int, seed: int, success_progress: float) -> dict:

@@ -20,6 +20,7 @@ from pathlib import Path
 from threadpoolctl import threadpool_limits
 
 import lopal
+from lopal_envs.cli.arguments import key_value, method_key_value, positive_int, scalar
 from lopal_envs.evaluation import leaderboard, statistics
 from lopal_envs.evaluation.metrics import demo_metric_for
 from lopal_envs.evaluation.protocol import (
@@ -45,39 +46,6 @@ SUMMARY_METRICS = [c for c in METRIC_COLUMNS if c not in ("demo_order", "rollout
     + TIMING_COLUMNS
 
 
-def _scalar(text: str):
-    """A CLI value as a JSON scalar / list / dict when it parses, else the string."""
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
-
-
-def _key_value(text: str) -> tuple[str, object]:
-    key, sep, value = text.partition("=")
-    if not sep or not key:
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got '{text}'")
-    return key, _scalar(value)
-
-
-def _method_key_value(text: str) -> tuple[str, str, object]:
-    key, value = _key_value(text)
-    method, dot, param = key.rpartition(".")
-    if not dot or not method or not param:
-        raise argparse.ArgumentTypeError(f"expected METHOD.PARAM=VALUE, got '{text}'")
-    return method.lower(), param, value
-
-
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got '{text}'") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="lopal-evaluate",
@@ -95,10 +63,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--env", default=DEFAULT_ENV,
                    help="Gymnasium env id (lopal/CarTrack-v0, lopal/PipeTrace-v0, or one "
                         "registered by a --plugin)")
-    g.add_argument("--track", type=_scalar, default=None, metavar="SEED",
+    g.add_argument("--track", type=scalar, default=None, metavar="SEED",
                    help="passed as the env's 'track' kwarg (car: the track seed); default: "
                         "the env's own default track, the one the shipped demos drive")
-    g.add_argument("--env-kwarg", type=_key_value, action="append", default=[],
+    g.add_argument("--env-kwarg", type=key_value, action="append", default=[],
                    metavar="KEY=VALUE",
                    help="extra gym.make kwarg (repeatable; VALUE parsed as JSON when it can "
                         "be, e.g. track_width=12 or pipe=3)")
@@ -108,30 +76,30 @@ def build_parser() -> argparse.ArgumentParser:
     g = parser.add_argument_group("protocol")
     g.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS), metavar="METHOD",
                    help="registered method names (see --list-methods)")
-    g.add_argument("--sessions", type=_positive, default=3,
+    g.add_argument("--sessions", type=positive_int, default=3,
                    help="number of sessions (the paper: 50)")
-    g.add_argument("--max-demos", type=_positive, default=None, metavar="N",
+    g.add_argument("--max-demos", type=positive_int, default=None, metavar="N",
                    help="largest training set (default: every demonstration)")
     g.add_argument("--seed", type=int, default=0,
                    help="base seed; session s orders the demos with default_rng([seed, s])")
-    g.add_argument("--param", type=_method_key_value, action="append", default=[],
+    g.add_argument("--param", type=method_key_value, action="append", default=[],
                    metavar="METHOD.PARAM=VALUE",
                    help="fit parameter of one method (repeatable), e.g. lp-gmr+i.l_th=0.7 "
                         "or rlpd.checkpoint=runs/x/model.zip")
-    g.add_argument("--policy-param", type=_method_key_value, action="append", default=[],
+    g.add_argument("--policy-param", type=method_key_value, action="append", default=[],
                    metavar="METHOD.PARAM=VALUE",
                    help="parameter of one method's model.policy() (repeatable)")
-    g.add_argument("--ref-points", type=_positive, default=1000, metavar="M",
+    g.add_argument("--ref-points", type=positive_int, default=1000, metavar="M",
                    help="reference points, evenly spaced in phase, scored open loop")
     g.add_argument("--no-rollout", action="store_true",
                    help="skip the closed-loop episodes (open-loop reference metrics only)")
-    g.add_argument("--rollout-max-steps", type=_positive, default=None, metavar="N",
+    g.add_argument("--rollout-max-steps", type=positive_int, default=None, metavar="N",
                    help="cut closed-loop episodes after N steps (default: the env's limit)")
     g.add_argument("--plugin", action="append", default=[], metavar="MODULE",
                    help="import MODULE first, here and in every worker (it may register "
                         "methods or envs); repeatable")
     g = parser.add_argument_group("execution and output")
-    g.add_argument("--jobs", type=_positive, default=1,
+    g.add_argument("--jobs", type=positive_int, default=1,
                    help="parallel worker processes (results do not depend on it)")
     g.add_argument("--out", type=Path, default=Path("results"), metavar="DIR",
                    help="output folder")
@@ -144,12 +112,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "or mean +- std")
     g.add_argument("--figure-session", type=int, default=0, metavar="S",
                    help="session whose training set the track figure shows")
-    g.add_argument("--figure-demos", type=_positive, default=2, metavar="N",
+    g.add_argument("--figure-demos", type=positive_int, default=2, metavar="N",
                    help="training-set size the track figure shows")
     g.add_argument("--stat-metrics", nargs="+", default=list(DEFAULT_STAT_METRICS),
                    metavar="COLUMN",
                    help="leaderboard columns compared with Wilcoxon tests per n_demos")
-    g.add_argument("--bootstrap-resamples", type=_positive, default=9999, metavar="N",
+    g.add_argument("--bootstrap-resamples", type=positive_int, default=9999, metavar="N",
                    help="resamples of the rank-biserial bootstrap CI")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
     g.add_argument("--list-methods", action="store_true",

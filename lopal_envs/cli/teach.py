@@ -16,6 +16,7 @@ import sys
 import time
 from pathlib import Path
 
+from lopal_envs.cli.arguments import method_key_value, positive_int
 from lopal_envs.evaluation import leaderboard, statistics
 
 __all__ = ["build_parser", "main"]
@@ -26,30 +27,6 @@ SUMMARY_METRICS = ["performance", "user_energy", "user_peak_force", "user_correc
 ARBITRATION_OPTIONS = (("a", "wrench_a"), ("b", "wrench_b"), ("c", "wrench_c"),
                        ("r_plus", "r_plus"), ("r_minus", "r_minus"),
                        ("r_q_minus", "r_q_minus"), ("rise_on", "rise_on"))
-
-
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got '{text}'") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
-
-
-def _method_key_value(text: str) -> tuple[str, str, object]:
-    import json
-
-    key, sep, value = text.partition("=")
-    method, dot, param = key.rpartition(".")
-    if not sep or not dot or not method or not param:
-        raise argparse.ArgumentTypeError(f"expected METHOD.PARAM=VALUE, got '{text}'")
-    try:
-        parsed = json.loads(value)
-    except json.JSONDecodeError:
-        parsed = value
-    return method.lower(), param, parsed
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -77,7 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--participants", nargs="+", default=list(PARTICIPANTS),
                    choices=list(PARTICIPANTS), metavar="NAME",
                    help=f"simulated participants ({', '.join(PARTICIPANTS)})")
-    g.add_argument("--trials", type=_positive, default=3,
+    g.add_argument("--trials", type=positive_int, default=3,
                    help="teaching trials per participant and mode (the paper: 3)")
     g.add_argument("--seed", type=int, default=0, help="base seed of every episode")
     g.add_argument("--pipe", type=int, default=0, metavar="SEED",
@@ -87,10 +64,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "per run from a careless instructor in gravity compensation")
     g.add_argument("--gc-method", default="lp-gmr+i", metavar="METHOD",
                    help="learner scoring the data collected in gc mode")
-    g.add_argument("--param", type=_method_key_value, action="append", default=[],
+    g.add_argument("--param", type=method_key_value, action="append", default=[],
                    metavar="METHOD.PARAM=VALUE",
                    help="fit parameter of a learner (repeatable), e.g. gmr.n_components=20")
-    g.add_argument("--max-steps", type=_positive, default=None, metavar="N",
+    g.add_argument("--max-steps", type=positive_int, default=None, metavar="N",
                    help="cut every episode after N steps (default: the env's limit, 2000)")
     g.add_argument("--stall-time", type=float, default=2.0, metavar="S",
                    help="end an episode once the progress has not grown for S seconds "
@@ -112,12 +89,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="eq. 9 rise test: alpha_w rose ('wrench', the paper) or alpha_w "
                         "above alpha_h ('state')")
     g = parser.add_argument_group("execution and output")
-    g.add_argument("--jobs", type=_positive, default=1,
+    g.add_argument("--jobs", type=positive_int, default=1,
                    help="parallel worker processes (results do not depend on it)")
     g.add_argument("--out", type=Path, default=Path("runs/teach"), metavar="DIR",
                    help="output folder")
     g.add_argument("--no-plots", action="store_true", help="write no figures")
-    g.add_argument("--bootstrap-resamples", type=_positive, default=9999, metavar="N",
+    g.add_argument("--bootstrap-resamples", type=positive_int, default=9999, metavar="N",
                    help="resamples of the rank-biserial bootstrap CI")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
