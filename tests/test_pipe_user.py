@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from lopal.autonomy import Arbitration
 from lopal_envs.pipe.env import PipeTraceEnv
 from lopal_envs.pipe.task import PIPE_RADIUS, TIP_RADIUS, PipeGeometry
 from lopal_envs.pipe.user import PARTICIPANTS, SimulatedUser, UserParams
@@ -44,14 +45,51 @@ def test_strength_saturates_the_force():
 
 
 def test_reaction_delay_in_steps():
-    user = calm_user(reaction_delay=0.05, speed=0.05, mode="kinesthetic")  # 5 steps at 100 Hz
+    # 5 steps at 100 Hz; corrective: the user notices a lifted probe only after the delay
+    user = calm_user(reaction_delay=0.05, speed=0.05, mode="corrective")
     user.reset(np.random.default_rng(0), STRAIGHT, 0.01, np.eye(3))
     on = np.array([0.5, 0.0, 0.3 + CONTACT])
-    off = on + [0.01, 0, 0]
-    forces = [user.wrench(on if i < 3 else off, np.eye(3), np.zeros(6), 0.0, 1.0)[0]
+    off = on + [0.0, 0.0, 0.01]
+    forces = [user.wrench(on if i < 3 else off, np.eye(3), np.zeros(6), 1.0, 1.0)[2]
               for i in range(12)]
-    # the jump at call 3 is seen at call 3 + 5 = 8
-    assert np.allclose(forces[:8], forces[0]) and forces[8] < forces[0] - 1.0
+    # the lift at call 3 is seen at call 3 + 5 = 8: hands off until then, then down
+    assert not np.any(forces[:8]) and all(f < -1.0 for f in forces[8:])
+
+
+def test_hand_impedance_acts_on_the_current_state():
+    # the hand holds the handle: its spring and damper see where the handle is now,
+    # only the choice of the target comes from the delayed percept
+    user = calm_user(stiffness=200.0, damping=30.0, reaction_delay=0.05, speed=0.05,
+                     press_depth=0.0, fatigue=0.0, max_force=100.0, mode="kinesthetic")
+    user.reset(np.random.default_rng(0), STRAIGHT, 0.01, np.eye(3))
+    on = np.array([0.5, 0.0, 0.3 + CONTACT])
+    user.wrench(on, np.eye(3), np.zeros(6), 0.0, 1.0)
+    moving = np.array([0.0, 0.0, 0.2, 0.0, 0.0, 0.0])
+    w = user.wrench(on + [0.01, 0.0, 0.0], np.eye(3), moving, 0.0, 1.0)
+    np.testing.assert_allclose(w[:3], [-200.0 * 0.01, 30.0 * 0.05, -30.0 * 0.2], atol=1e-9)
+
+
+def test_saturation_serves_the_damper_first():
+    sat = SimulatedUser._saturate
+    # damper 6 N kept whole, the push gets the rest of 10 N: |(8, 6, 0)| = 10
+    np.testing.assert_allclose(sat(np.array([100.0, 0, 0]), np.array([0, 6.0, 0]), 10.0),
+                               [8.0, 6.0, 0.0], atol=1e-12)
+    # a damper above the limit alone is scaled to it
+    np.testing.assert_allclose(sat(np.array([5.0, 0, 0]), np.array([0, 0, -20.0]), 10.0),
+                               [0.0, 0.0, -10.0], atol=1e-12)
+    # within the limit nothing changes
+    np.testing.assert_allclose(sat(np.array([3.0, 0, 0]), np.array([0, 4.0, 0]), 10.0),
+                               [3.0, 4.0, 0.0], atol=1e-12)
+    # the saturated force of a hand pushing into the deadband of a stiff robot keeps
+    # the damping that opposes the handle's velocity
+    user = calm_user(stiffness=5000.0, damping=40.0, max_force=10.0, fatigue=0.0,
+                     speed=0.05, mode="kinesthetic")
+    user.reset(np.random.default_rng(0), STRAIGHT, 0.01, np.eye(3))
+    w = user.wrench(np.array([0.5, 0.0, 0.35]), np.eye(3),
+                    np.array([0.0, 0.05, 0.1, 0, 0, 0]), 0.0, 1.0)
+    assert np.linalg.norm(w[:3]) == pytest.approx(10.0)
+    assert w[1] == pytest.approx(0.0, abs=1e-9)  # at the intended speed along the pipe
+    assert w[2] < -4.0  # spring and damper both down (-40 * 0.1 from the damper alone)
 
 
 def test_presets_and_validation():
@@ -148,3 +186,41 @@ def test_kinesthetic_demos_lose_contact_in_different_places():
         assert not np.array_equal(patterns[0], patterns[1])
     finally:
         env.close()
+
+
+def _guide_lifting_robot(env, lift, n_steps):
+    """A robot whose DS wants the probe ``lift`` above the pipe while it moves along it at
+    3 cm/s (a low-performance region: red LED), arbitrated by eq. 7-9 (Table I), with the
+    user correcting it. Returns the gaps and compliances per step."""
+    s0 = 0.3 * env.pipe.length
+    start = env.pipe.at(s0) + env.pipe.top_normal(s0) * (CONTACT + 0.0005)
+    _, info = env.reset(seed=0, options={"tip_position": start})
+    arbitration = Arbitration(substeps=env.n_substeps)
+    gaps, compliances = [], []
+    for k in range(n_steps):
+        arbitration.step(info["wrench"])
+        s = min(s0 + 0.03 * k * env.dt, env.pipe.length)
+        goal = env.pipe.at(s) + env.pipe.top_normal(s) * (CONTACT + lift)
+        twist = np.concatenate([np.clip(3.0 * (goal - info["pose"][:3]), -0.1, 0.1),
+                                np.zeros(3)])
+        _, _, _, _, info = env.step(env.twist_to_action(
+            twist, speed_scale=0.4, compliance=arbitration.compliance))
+        gaps.append(info["gap"])
+        compliances.append(arbitration.compliance)
+    return np.array(gaps), np.array(compliances), info
+
+
+@pytest.mark.parametrize("participant", ["P4", "P7"])
+def test_corrective_user_on_a_compliant_arm_stays_near_the_pipe(participant):
+    # the robot pulls the probe 3 cm up; the user pushes it back, escalates until the
+    # arm yields (alpha_h -> 1), and must then hold it like a person would: no growing
+    # oscillation that carries the probe far off the pipe (it used to reach 10-50 cm)
+    env = PipeTraceEnv(user=SimulatedUser(participant, mode="corrective"))
+    try:
+        gaps, compliances, info = _guide_lifting_robot(env, 0.03, 400)  # 4 s
+    finally:
+        env.close()
+    assert compliances.min() < 0.2  # the user did take over
+    assert gaps.max() < 0.025  # never as far off as the robot wanted (3 cm)
+    assert np.median(gaps[100:]) < 0.005  # held within a few mm of the pipe
+    assert info["user_peak_force"] <= PARTICIPANTS[participant].max_force + 1e-9

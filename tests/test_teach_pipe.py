@@ -207,7 +207,7 @@ def test_cli_runs_writes_reports_and_rejects_bad_options(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_default_protocol_end_to_end(tmp_path):
-    """The full default run (4 modes x 8 participants x 3 trials): ~30 min on 2 cores."""
+    """The full default run (4 modes x 8 participants x 3 trials): ~4 min on 2 cores."""
     config = TeachingConfig()
     rows = run_teaching(config, tmp_path, jobs=2, progress=False)
     assert len(rows) == 4 * 8 * 4

@@ -1,12 +1,15 @@
 """Simulated user who guides the robot at its wrist handle (kinesthetic teaching).
 
-The user wants the probe on the pipe and moving along it. Every policy step it looks at
-the probe (with a reaction delay), picks an intended point on the pipe's top surface a
-little ahead, and pushes the handle like a human arm: a spring towards the intended point
-(perpendicular to the pipe; the user drives progress with velocity, not position), a
-damper towards its intended speed along the pipe, a rotational spring/damper towards an
-upright probe, tremor, force saturation (strength) and fatigue that lowers gains and
-strength and makes lapses more frequent over time. During a *lapse* the intended point
+The user wants the probe on the pipe and moving along it. It is modelled as an
+equilibrium-point hand: a *voluntary* part, planned from what the user perceives with a
+reaction delay, picks the target -- a point on the pipe's top surface a little ahead of
+the perceived probe -- and how stiff to make the hand; the hand's *intrinsic* impedance
+(muscle stiffness and viscosity) then pulls the handle towards the target, acting on the
+handle's current state without delay, because the hand holds it. A spring perpendicular
+to the pipe (the user drives progress with velocity, not position), a damper towards the
+intended speed along the pipe, a rotational spring/damper towards an upright probe,
+tremor, force saturation (strength, serving the damper first) and fatigue that lowers
+gains and strength and makes lapses more frequent over time. During a *lapse* the target
 drifts off the pipe by a few millimetres, so contact is lost there; lapses come as a
 Poisson process drawn from the env's ``np_random``, so different seeds and participants
 lose contact in different places.
@@ -18,8 +21,8 @@ Modes
 ``"corrective"``
     Shared autonomy: hands off until it judges the robot is going wrong (perceived gap
     to the pipe above ``correction_gap``) or is told to (speed scale below
-    ``led_threshold``, the red LED); then guides as above, pushing harder while the robot
-    does not yield (``escalation``), until the probe has been back in contact for
+    ``led_threshold``, the red LED); then guides as above, stiffening the hand
+    (co-contraction) while the robot does not yield (``escalation``), until the probe has been back in contact for
     ``release_time``.
 ``"auto"`` (default)
     Kinesthetic while every commanded compliance of the episode has been 0, corrective
@@ -57,7 +60,8 @@ class UserParams:
     max_force, max_torque : float
         Strength: saturation of the applied force (N) and torque (Nm).
     reaction_delay : float
-        Perception delay (s) of the probe's position and orientation.
+        Perception delay (s) of the probe's position (for the target and the decisions
+        to correct; the hand's impedance acts on the current state).
     press_depth : float
         How far inside the pipe surface the user aims (m), i.e. how hard it presses.
     tremor, tremor_hz : float
@@ -76,10 +80,11 @@ class UserParams:
     correction_gap, release_time, led_threshold : float
         Corrective mode: see the module docstring.
     escalation, escalation_time : float
-        Corrective mode: a robot that does not yield is pushed harder: while the probe
-        is off the pipe the position gain rises linearly, up to ``escalation`` times its
-        value after ``escalation_time`` (s) off the pipe; it holds while the probe is
-        back in contact and resets when the user lets go.
+        Corrective mode: a robot that does not yield is pushed harder by co-contraction:
+        while the probe is off the pipe the hand's stiffness rises linearly, up to
+        ``escalation`` times its value after ``escalation_time`` (s) off the pipe, and its
+        damping with the square root (constant damping ratio); it holds while the probe
+        is back in contact and resets when the user lets go.
     mode : {"auto", "kinesthetic", "corrective"}
     """
 
@@ -256,8 +261,8 @@ class SimulatedUser:
         self.time += dt
         if p.mode == "auto" and compliance > 0.0:
             self.kinesthetic = False
-        self.history.append((position, rotation))  # the env hands over fresh arrays
-        seen_pos, seen_rot = self.history[0]  # what the user perceives: reaction delay
+        self.history.append(position)  # the env hands over fresh arrays
+        seen_pos = self.history[0]  # what the user perceives: reaction delay
 
         gap_dist, arc = self.pipe.project(seen_pos[None])
         gap = float(gap_dist[0]) - (PIPE_RADIUS + TIP_RADIUS)
@@ -267,7 +272,7 @@ class SimulatedUser:
         self._update_lapse(strength)
         self._update_tremor()
 
-        gain = strength * p.stiffness
+        cocontraction = 1.0  # stiffness factor from escalation
         if self.kinesthetic:
             self.correcting = True
         else:
@@ -288,31 +293,56 @@ class SimulatedUser:
                 ramp = min(self.correcting_for / p.escalation_time, 1.0)
             else:
                 ramp = 1.0
-            gain *= 1.0 + (p.escalation - 1.0) * ramp
+            cocontraction = 1.0 + (p.escalation - 1.0) * ramp
         if not self.correcting:
             return np.zeros(6)
 
+        # the voluntary part (from the delayed percept): where the hand should go -- a
+        # point on the pipe's top surface ahead of the perceived probe, so the target is
+        # bounded by the pipe geometry -- and how stiff the hand is (escalation)
         pipe = self.pipe
         target_arc = min(self.arc + p.lookahead, pipe.length)
         tangent = pipe.tangent(self.arc)
         target = (pipe.at(target_arc)
                   + pipe.top_normal(target_arc) * (PIPE_RADIUS + TIP_RADIUS - p.press_depth)
                   + self.lapse_offset)
-        error = target - seen_pos
-        error -= (error @ tangent) * tangent  # progress is driven by velocity, not position
         speed = p.speed if self.arc < self.pipe.length - 1e-3 else 0.0
-        force = (gain * error + p.damping * (speed * tangent - twist[:3])
-                 + self.tremor_state[:3])
-        rot_err = self._rotation_error(self._intended_orientation(self.arc), seen_rot)
-        torque = (strength * p.rot_stiffness * rot_err - p.rot_damping * twist[3:]
-                  + self.tremor_state[3:])
-        fmax, tmax = strength * p.max_force, strength * p.max_torque
-        fn, tn = math.sqrt(float(force @ force)), math.sqrt(float(torque @ torque))
-        if fn > fmax:
-            force *= fmax / fn
-        if tn > tmax:
-            torque *= tmax / tn
+        # the intrinsic part: the hand holds the handle, so its muscle stiffness and
+        # viscosity act on the handle's *current* state without neural delay (a delayed
+        # spring on a compliant arm oscillates); co-contraction raises the damping with
+        # the stiffness (constant damping ratio)
+        error = target - position
+        error -= (error @ tangent) * tangent  # progress is driven by velocity, not position
+        gain = strength * p.stiffness * cocontraction
+        damping = p.damping * math.sqrt(cocontraction)
+        spring = gain * error + self.tremor_state[:3]
+        damper = damping * (speed * tangent - twist[:3])
+        rot_err = self._rotation_error(self._intended_orientation(self.arc), rotation)
+        rot_spring = strength * p.rot_stiffness * rot_err + self.tremor_state[3:]
+        rot_damper = -p.rot_damping * twist[3:]
+        force = self._saturate(spring, damper, strength * p.max_force)
+        torque = self._saturate(rot_spring, rot_damper, strength * p.max_torque)
         return np.concatenate([force, torque])
+
+    @staticmethod
+    def _saturate(active: np.ndarray, damper: np.ndarray, limit: float) -> np.ndarray:
+        """``|active + damper| <= limit`` with the damper served first.
+
+        Strength limits what the muscles can push; scaling the sum would scale the
+        damping down with it exactly when the hand is pushing hardest (and undamped, a
+        saturated hand drives a compliant arm into a growing oscillation). So the damper
+        gets up to the whole limit and the active part the rest.
+        """
+        dn = math.sqrt(float(damper @ damper))
+        if dn >= limit:
+            return damper * (limit / dn)
+        total = active + damper
+        if math.sqrt(float(total @ total)) <= limit:
+            return total
+        # largest scale in [0, 1] with |damper + scale * active| = limit
+        aa, ad = float(active @ active), float(active @ damper)
+        scale = (-ad + math.sqrt(ad * ad + aa * (limit * limit - dn * dn))) / aa
+        return damper + scale * active
 
     def _update_lapse(self, strength: float) -> None:
         p = self.params
