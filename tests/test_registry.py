@@ -54,3 +54,20 @@ def test_plugins_from_entry_points_are_imported_on_demand(monkeypatch):
     )
     assert lopal.fit([], "plugin-x") == "from plugin"
     assert loaded == ["plugin-x"]
+
+
+def test_layers_keep_their_dependency_direction():
+    """`lopal` imports no gymnasium/simulator, importing the baselines loads no torch."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, lopal, lopal.methods, lopal.ds, lopal.autonomy, lopal.shared_autonomy, "
+        "lopal.teaching\n"
+        "heavy = [m for m in ('gymnasium', 'pymunk', 'pybullet', 'lopal_envs', 'torch') "
+        "if m in sys.modules]\n"
+        "import lopal_baselines\n"
+        "print(heavy, 'torch' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[] False"
