@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
 
 from lopal import Demonstration, DemonstrationError, save_demos
 from lopal_baselines.rlpd.buffer import DemoReplayBuffer
@@ -119,3 +120,40 @@ def test_state_arrays_of_another_size_are_refused():
     state["actions"] = state["actions"][:2]
     with pytest.raises(ValueError, match="'actions' has shape"):
         _buffer().load_state_arrays(state)
+
+
+def test_minibatches_at_once_equal_successive_samples():
+    buf = _buffer()
+    rng = np.random.default_rng(4)
+    _add_online(buf, 10, rng)
+    _add_online(buf, 3, rng, done=True, truncated=True)
+    _add_online(buf, 3, rng, done=True)
+    np.random.seed(5)  # noqa: NPY002
+    one_by_one = [buf.sample(32) for _ in range(4)]
+    next_draw = np.random.randint(1 << 30)  # noqa: NPY002
+    np.random.seed(5)  # noqa: NPY002
+    at_once = buf.sample_minibatches(4, 32)
+    assert np.random.randint(1 << 30) == next_draw  # noqa: NPY002  (the same RNG use)
+    for k, batch in enumerate(one_by_one):
+        for x, y in zip(batch[:5], at_once[:5], strict=True):  # [5]: n-step discounts, None
+            assert y.shape == (4, *x.shape)
+            np.testing.assert_array_equal(y[k].numpy(), x.numpy())
+
+
+def test_online_half_is_what_sb3_replay_buffer_draws():
+    buf = _buffer()
+    rng = np.random.default_rng(6)
+    _add_online(buf, 10, rng)
+    _add_online(buf, 4, rng, done=True, truncated=True)
+    _add_online(buf, 4, rng, done=True)
+    np.random.seed(8)  # noqa: NPY002
+    reference = ReplayBuffer.sample(buf, 32)  # SB3's own sampling of the online arrays
+    np.random.seed(8)  # noqa: NPY002
+    ours = buf.sample(64)
+    for x, y in zip(reference[:5], ours[:5], strict=True):
+        np.testing.assert_array_equal(y[32:].numpy(), x.numpy())
+
+
+def test_memory_optimised_layout_is_refused():
+    with pytest.raises(ValueError, match="optimize_memory_usage"):
+        _buffer(optimize_memory_usage=True)

@@ -106,3 +106,15 @@ def test_too_many_target_critics_is_an_error(demos):
 def test_utd_must_be_positive(demos):
     with pytest.raises(ValueError, match="utd"):
         _small(demos, utd=0)
+
+
+def test_critic_optimizer_is_fused_adam_and_targets_follow_polyak(demos):
+    model = _small(demos, learning_starts=10, utd=1)
+    model.learn(11)
+    assert model.critic.optimizer.defaults["fused"] and model.actor.optimizer.defaults["fused"]
+    target_before = [p.detach().clone() for p in model.critic_target.parameters()]
+    model.train(gradient_steps=1, batch_size=16)
+    for old, new, online in zip(target_before, model.critic_target.parameters(),
+                                model.critic.parameters(), strict=True):
+        th.testing.assert_close(new, (1 - model.tau) * old + model.tau * online.detach())
+        assert not th.equal(new, old)

@@ -31,7 +31,8 @@ class DemoReplayBuffer(ReplayBuffer):
     ----------
     buffer_size, observation_space, action_space, device, n_envs,
     optimize_memory_usage, handle_timeout_termination
-        As ``ReplayBuffer`` (sized for the online data only).
+        As ``ReplayBuffer`` (sized for the online data only); ``optimize_memory_usage``
+        is not supported.
     demo_paths : sequence of path-like
         ``.npz`` demonstrations (see :class:`lopal.Demonstration`), loaded once here.
     lp_weight, lp_window : float, int
@@ -58,6 +59,8 @@ class DemoReplayBuffer(ReplayBuffer):
                  demo_paths: Sequence[str | os.PathLike] = (), lp_weight: float = 0.0,
                  lp_window: int = 0, env_id: str | None = None,
                  demos: Sequence[Demonstration] = ()):
+        if optimize_memory_usage:
+            raise ValueError("DemoReplayBuffer does not support optimize_memory_usage=True")
         super().__init__(buffer_size, observation_space, action_space, device=device,
                          n_envs=n_envs, optimize_memory_usage=optimize_memory_usage,
                          handle_timeout_termination=handle_timeout_termination)
@@ -88,26 +91,60 @@ class DemoReplayBuffer(ReplayBuffer):
             ``dones (B, 1)`` (terminals only, time-outs excluded), ``rewards (B, 1)``;
             the demo rows come first.
         """
+        batches = self.sample_minibatches(1, batch_size, env)
+        return ReplayBufferSamples(*(field[0] for field in batches[:5]))
+
+    def sample_minibatches(self, n_batches: int, batch_size: int,
+                           env: VecNormalize | None = None) -> ReplayBufferSamples:
+        """``n_batches`` minibatches at once, the same as ``n_batches`` calls of :meth:`sample`.
+
+        The indices are drawn in the order of successive :meth:`sample` calls (SB3's online
+        rows and env indices, then the demo rows, per minibatch), so the batches are
+        identical; the rows are then gathered in one pass per field into one tensor
+        (RLPD's 20 critic minibatches per env step spend most of a per-call sampling
+        on Python and small-array overhead).
+
+        Returns
+        -------
+        ReplayBufferSamples
+            Fields of shape ``(n_batches, B, ...)`` as in :meth:`sample`; minibatch ``k``
+            is ``field[k]``.
+        """
         if self.size() == 0:
             raise RuntimeError("the online buffer is empty: collect steps before sampling")
         n_demo = batch_size // 2
-        online = super().sample(batch_size - n_demo, env=env)
+        n_online = batch_size - n_demo
+        upper = self.buffer_size if self.full else self.pos
+        online = np.empty((n_batches, n_online), dtype=np.int64)
+        env_indices = np.empty((n_batches, n_online), dtype=np.int64)
+        demo = np.empty((n_batches, n_demo), dtype=np.int64)
         # SB3's buffers draw from numpy's global RNG (seeded by set_random_seed): so do we.
-        idx = np.random.randint(0, self.n_demo_transitions, size=n_demo)  # noqa: NPY002
-        demo = ReplayBufferSamples(
-            self.to_torch(self._normalize_obs(self.demo_observations[idx], env)),
-            self.to_torch(self.demo_actions[idx]),
-            self.to_torch(self._normalize_obs(self.demo_next_observations[idx], env)),
-            self.to_torch(self.demo_dones[idx].reshape(-1, 1)),
-            self.to_torch(self._normalize_reward(self.demo_rewards[idx].reshape(-1, 1), env)),
+        for k in range(n_batches):
+            online[k] = np.random.randint(0, upper, size=n_online)  # noqa: NPY002
+            env_indices[k] = np.random.randint(0, self.n_envs, size=n_online)  # noqa: NPY002
+            demo[k] = np.random.randint(0, self.n_demo_transitions, size=n_demo)  # noqa: NPY002
+
+        def gather(demo_values, online_values):
+            """Rows of one field: demo rows first in each minibatch, then the online ones."""
+            out = np.empty((n_batches, batch_size, *demo_values.shape[1:]),
+                           dtype=np.result_type(demo_values, online_values))
+            out[:, :n_demo] = demo_values[demo]
+            out[:, n_demo:] = online_values
+            return out
+
+        def rows(values):
+            return values[online, env_indices]
+
+        fields = (
+            self._normalize_obs(gather(self.demo_observations, rows(self.observations)), env),
+            gather(self.demo_actions, rows(self.actions)),
+            self._normalize_obs(gather(self.demo_next_observations, rows(self.next_observations)),
+                                env),
+            # as SB3: time-outs are not terminals
+            gather(self.demo_dones, rows(self.dones) * (1 - rows(self.timeouts)))[..., None],
+            self._normalize_reward(gather(self.demo_rewards, rows(self.rewards))[..., None], env),
         )
-        return ReplayBufferSamples(
-            th.cat([demo.observations, online.observations]),
-            th.cat([demo.actions, online.actions]),
-            th.cat([demo.next_observations, online.next_observations]),
-            th.cat([demo.dones, online.dones]),
-            th.cat([demo.rewards, online.rewards]),
-        )
+        return ReplayBufferSamples(*(self.to_torch(f, copy=False) for f in fields))
 
     # Checkpoints store only the filled part of the online arrays (a pickled 1e6-row
     # buffer would be mostly zeros) and the demo arrays, as plain arrays.
@@ -117,8 +154,6 @@ class DemoReplayBuffer(ReplayBuffer):
 
     def state_arrays(self) -> dict[str, np.ndarray]:
         """Content of both buffers as plain arrays (for ``np.savez``)."""
-        if self.optimize_memory_usage:
-            raise ValueError("checkpointing does not support optimize_memory_usage=True")
         filled = self.buffer_size if self.full else self.pos
         state = {name: getattr(self, name)[:filled] for name in self._ONLINE}
         state.update({name: getattr(self, name) for name in self._DEMO})

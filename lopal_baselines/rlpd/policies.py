@@ -210,13 +210,21 @@ class EnsembleCritic(ContinuousCritic):
 class RLPDPolicy(SACPolicy):
     """SAC policy whose critic (and target critic) is an :class:`EnsembleCritic`.
 
-    Same arguments as ``SACPolicy``; ``net_arch`` defaults to :data:`DEFAULT_NET_ARCH`
-    and ``n_critics`` to 10 (the RLPD paper).
+    Same arguments as ``SACPolicy``; ``net_arch`` defaults to :data:`DEFAULT_NET_ARCH`,
+    ``n_critics`` to 10 (the RLPD paper), and Adam's ``optimizer_kwargs`` to
+    ``{"fused": True}`` (the same update rule in one kernel).
     """
 
-    def __init__(self, *args, net_arch=None, n_critics: int = 10, **kwargs):
+    def __init__(self, *args, net_arch=None, n_critics: int = 10,
+                 optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+                 optimizer_kwargs: dict | None = None, **kwargs):
+        if optimizer_kwargs is None and optimizer_class is th.optim.Adam:
+            # One fused kernel per step instead of a dozen small ops per parameter tensor:
+            # with 20 critic updates per env step that loop is a large part of the time.
+            optimizer_kwargs = {"fused": True}
         super().__init__(*args, net_arch=list(DEFAULT_NET_ARCH) if net_arch is None else net_arch,
-                         n_critics=n_critics, **kwargs)
+                         n_critics=n_critics, optimizer_class=optimizer_class,
+                         optimizer_kwargs=optimizer_kwargs, **kwargs)
 
     def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> EnsembleCritic:
         critic_kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)

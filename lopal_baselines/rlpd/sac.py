@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import torch as th
 from stable_baselines3 import SAC
-from stable_baselines3.common.utils import polyak_update
+from torch.nn import functional as F
 
 from lopal_baselines.rlpd.buffer import DemoReplayBuffer
 from lopal_baselines.rlpd.policies import RLPDPolicy
@@ -75,8 +75,9 @@ class RLPD(SAC):
     ent_coef : str or float
         ``"auto_1.0"``: learnt temperature starting at 1.
     replay_buffer_class, replay_buffer_kwargs
-        Default :class:`DemoReplayBuffer`; its kwargs must name the demonstrations
-        (``demo_paths=[...]``).
+        Default :class:`DemoReplayBuffer` (``train`` draws the ``utd`` minibatches of an
+        env step with its ``sample_minibatches``); its kwargs must name the
+        demonstrations (``demo_paths=[...]``).
     """
 
     def __init__(self, policy=RLPDPolicy, env=None, learning_rate: float = 3e-4,
@@ -115,6 +116,8 @@ class RLPD(SAC):
 
         As the official implementation orders them: all critic minibatches use next
         actions from the same (not yet updated) actor, so those are drawn in one pass.
+        The minibatches are sampled at once (``sample_minibatches``), the Polyak update
+        is one fused op over all target parameters, and the losses are read out once.
         """
         self.policy.set_training_mode(True)
         optimizers = [self.actor.optimizer, self.critic.optimizer]
@@ -122,38 +125,44 @@ class RLPD(SAC):
             optimizers.append(self.ent_coef_optimizer)
         self._update_learning_rate(optimizers)
 
-        batches = [self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
-                   for _ in range(gradient_steps)]
+        batches = self.replay_buffer.sample_minibatches(gradient_steps, batch_size,
+                                                        env=self._vec_normalize_env)
         if self.log_ent_coef is not None:
             ent_coef = th.exp(self.log_ent_coef.detach())
         else:
             ent_coef = self.ent_coef_tensor
         with th.no_grad():
             next_actions, next_log_prob = self.actor.action_log_prob(
-                th.cat([b.next_observations for b in batches]))
-            next_actions = next_actions.split(batch_size)
-            next_log_prob = next_log_prob.reshape(-1, 1).split(batch_size)
+                batches.next_observations.flatten(0, 1))
+            next_actions = next_actions.unflatten(0, (gradient_steps, batch_size))
+            next_log_prob = next_log_prob.reshape(gradient_steps, batch_size, 1)
 
         critic_losses = []
         n_critics = self.critic.n_critics
-        for batch, next_action, next_lp in zip(batches, next_actions, next_log_prob, strict=True):
+        params = list(self.critic.parameters())
+        target_params = list(self.critic_target.parameters())
+        for k in range(gradient_steps):
             with th.no_grad():
                 members = th.randperm(n_critics)[: self.n_target_critics]
-                next_q = self.critic_target.ensemble_q(batch.next_observations, next_action, members)
-                target_q = td_target(next_q, batch.rewards, batch.dones, self.gamma, ent_coef,
-                                     next_lp if self.backup_entropy else None)
-            current_q = self.critic.ensemble_q(batch.observations, batch.actions)
+                next_q = self.critic_target.ensemble_q(batches.next_observations[k],
+                                                       next_actions[k], members)
+                target_q = td_target(next_q, batches.rewards[k], batches.dones[k], self.gamma,
+                                     ent_coef, next_log_prob[k] if self.backup_entropy else None)
+            current_q = self.critic.ensemble_q(batches.observations[k], batches.actions[k])
             # Sum over members of each member's MSE: every critic gets SB3's per-critic loss.
-            critic_loss = 0.5 * ((current_q - target_q) ** 2).mean(dim=(1, 2)).sum()
+            critic_loss = (0.5 / batch_size) * F.mse_loss(
+                current_q, target_q.expand_as(current_q), reduction="sum")
             self.critic.optimizer.zero_grad()
             critic_loss.backward()
             self.critic.optimizer.step()
-            polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-            critic_losses.append(critic_loss.item())
+            with th.no_grad():  # SB3's polyak_update, fused over the parameter list
+                th._foreach_mul_(target_params, 1.0 - self.tau)
+                th._foreach_add_(target_params, params, alpha=self.tau)
+            critic_losses.append(critic_loss.detach())
 
         # One actor + temperature update on the last minibatch; the critic is frozen so
         # that the actor loss spends no work on critic weight gradients.
-        obs = batches[-1].observations
+        obs = batches.observations[-1]
         actions_pi, log_prob = self.actor.action_log_prob(obs)
         log_prob = log_prob.reshape(-1, 1)
         self.critic.requires_grad_(False)
@@ -175,4 +184,4 @@ class RLPD(SAC):
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/ent_coef", ent_coef.item())
         self.logger.record("train/actor_loss", actor_loss.item())
-        self.logger.record("train/critic_loss", float(np.mean(critic_losses)))
+        self.logger.record("train/critic_loss", th.stack(critic_losses).mean().item())
