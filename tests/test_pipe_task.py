@@ -56,6 +56,21 @@ def test_projection_on_a_bent_pipe_matches_brute_force():
     np.testing.assert_allclose(pipe.at(arc), dense[d_all.argmin(axis=1)], atol=2e-3)
 
 
+def test_single_point_projection_is_bit_identical_to_the_batch():
+    # the env and the user use the single-point path (remembered answers); the shipped
+    # demos' bits depend on it giving exactly what the batch path gives
+    pipe = PipeGeometry(make_centerline(5))
+    rng = np.random.default_rng(1)
+    pts = pipe.points[rng.integers(0, len(pipe.points), 300)] + rng.normal(0, 0.03, (300, 3))
+    pts[::7] = pts[0]  # repeated positions: answered from memory
+    distance, arc = pipe.project(pts)
+    single = np.array([pipe.project_point(p) for p in pts])
+    assert np.array_equal(single[:, 0], distance) and np.array_equal(single[:, 1], arc)
+    np.testing.assert_array_equal(pipe.at(arc[:5]), [pipe.at(float(a)) for a in arc[:5]])
+    with pytest.raises(ValueError, match="shape"):
+        pipe.project_point([0.5, 0.0])
+
+
 def test_generated_pipes_are_valid_inclined_and_seeded():
     a, b, c = make_centerline(0), make_centerline(0), make_centerline(1)
     np.testing.assert_array_equal(a, b)

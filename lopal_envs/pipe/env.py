@@ -128,6 +128,7 @@ class PipeTraceEnv(gym.Env):
         self.dt = self.n_substeps * self.physics_dt
         self.max_speed = float(max_speed)
         self.max_angular_speed = float(max_angular_speed)
+        self._twist_scale = np.array([self.max_speed] * 3 + [self.max_angular_speed] * 3)
         self.led_threshold = float(led_threshold)
         self.leash = float(leash)
         if isinstance(pipe, (int, np.integer)) and not isinstance(pipe, (bool, np.bool_)):
@@ -225,29 +226,30 @@ class PipeTraceEnv(gym.Env):
         """Penalty (1.0: no probe-pipe contact) of arbitrary tip poses, shape (M,) from (M, 6)."""
         return self.pipe.penalties(poses)
 
-    def _pose(self, pos: np.ndarray, quat) -> tuple[np.ndarray, np.ndarray]:
+    def _pose(self, pos: np.ndarray, quat) -> np.ndarray:
         # rotation vector of R R_ref^T, relative to the fixed upright orientation R_ref:
         # continuous (no jump at pi) as long as the probe stays within pi of upright
-        rotvec = quat_error(quat, self._reference_quat)
-        return np.concatenate([pos, rotvec]), quat_to_matrix(quat)
+        return np.concatenate([pos, quat_error(quat, self._reference_quat)])
 
     def _observe(self, track_progress: bool = True):
         pos, quat, twist = self.robot.tip_state()
-        pose, rot = self._pose(pos, quat)
+        pose = self._pose(pos, quat)
+        rot = None if self.user is None else quat_to_matrix(quat)  # only the user needs it
         q, qd = self.robot.joint_state()
         wrench = self.robot.sensed_wrench()
-        distance, arc = self.pipe.project(pos[None])
-        gap = float(distance[0]) - (PIPE_RADIUS + TIP_RADIUS)
-        if track_progress and distance[0] <= PROGRESS_RADIUS:
-            self._progress = max(self._progress, float(arc[0]) / self.pipe.length)
-            self._at_end = float(arc[0]) >= self.pipe.length - END_TOLERANCE
+        distance, arc = self.pipe.project_point(pos)
+        gap = distance - (PIPE_RADIUS + TIP_RADIUS)
+        if track_progress and distance <= PROGRESS_RADIUS:
+            self._progress = max(self._progress, arc / self.pipe.length)
+            self._at_end = arc >= self.pipe.length - END_TOLERANCE
             if self._at_end:
                 self._progress = 1.0
         else:
             self._at_end = False
         self._state = (pos, quat, pose, rot, twist, q, qd, wrench, gap)
         obs = np.concatenate([pose, twist, q, qd, wrench, [gap, self._progress]])
-        return np.clip(obs.astype(np.float32), OBS_LOW, OBS_HIGH)
+        # np.clip's Python wrapper costs more than the two ufuncs it amounts to
+        return np.minimum(np.maximum(obs.astype(np.float32), OBS_LOW), OBS_HIGH)
 
     def _info(self, support_collision: float) -> dict:
         pose, wrench, gap = self._state[2], self._state[7], self._state[8]
@@ -315,9 +317,9 @@ class PipeTraceEnv(gym.Env):
             raise ValueError(f"action must be a numeric array of shape (7,) ({exc})") from exc
         if a.shape != (7,):
             raise ValueError(f"action must have shape (7,), got {a.shape}")
-        if not np.all(np.isfinite(a)):
+        if not np.isfinite(a).all():
             raise ValueError(f"action contains NaN or inf: {a}")
-        return np.clip(a, -1.0, 1.0)
+        return np.minimum(np.maximum(a, -1.0), 1.0)
 
     def _leash_target(self) -> None:
         pos, quat = self._state[0], self._state[1]
@@ -333,7 +335,7 @@ class PipeTraceEnv(gym.Env):
 
     def step(self, action):
         a = self._check_action(action)
-        twist = np.concatenate([a[:3] * self.max_speed, a[3:6] * self.max_angular_speed])
+        twist = a[:6] * self._twist_scale
         self._compliance = float(0.5 * (a[6] + 1.0))
         self._leash_target()
         wrench = None

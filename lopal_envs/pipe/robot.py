@@ -33,6 +33,7 @@ import hashlib
 import math
 import os
 import tempfile
+from itertools import chain
 from pathlib import Path
 
 import numpy as np
@@ -66,6 +67,7 @@ K_IMP = np.array([2500.0, 2500.0, 2500.0, 15.0, 15.0, 15.0])  # Table I: k_t N/m
 POSTURE_STIFFNESS = 5.0  # kn, Nm/rad
 POSTURE_DAMPING = 0.5  # dn, Nms/rad: also stands in for joint friction in GC mode
 DLS_DAMPING = 1e-4 * np.eye(6)  # damped least squares for the nullspace projector
+EYE7 = np.eye(7)
 STOP_INSET = 0.005  # rad
 LIMIT_MARGIN = 0.15  # rad: repulsion starts this far from a position limit
 LIMIT_STIFFNESS = 60.0  # Nm/rad inside the margin
@@ -75,6 +77,12 @@ VELOCITY_DAMPING = 20.0  # Nms/rad per rad/s above it
 TANK_INITIAL = 10.0  # J
 TANK_MAX = 15.0  # J: upper bound, no dissipated energy is stored above it
 TANK_MIN = 0.05  # J: lower bound, the tank never falls below it
+TORQUE_MIN = -TORQUE_MAX
+# a joint this close to a limit zone at the start of a policy step may enter it during
+# the step (see FR3Probe.control)
+NEAR_LOWER = JOINT_LOWER + LIMIT_MARGIN + 0.05
+NEAR_UPPER = JOINT_UPPER - LIMIT_MARGIN - 0.05
+NEAR_VELOCITY = VELOCITY_SOFT * JOINT_VELOCITY_MAX - 1.2
 
 HOME = np.array([0.0, -0.25, 0.0, -2.3, 0.0, 2.05, 0.785])  # probe pointing down, ~45 cm ahead
 URDF = Path(__file__).parent / "assets" / "fr3_probe.urdf"
@@ -157,11 +165,11 @@ def rotvec_to_quat(rotvec) -> tuple[float, float, float, float]:
 def quat_to_matrix(q) -> np.ndarray:
     """Rotation matrix (3, 3) of a unit quaternion ``(x, y, z, w)``."""
     x, y, z, w = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array([  # a flat list: numpy builds it faster than nested ones
+        1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+        2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+        2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
+    ]).reshape(3, 3)
 
 
 def stiffness_damping(compliance: float, k_imp=K_IMP) -> tuple[np.ndarray, np.ndarray]:
@@ -299,6 +307,7 @@ class FR3Probe:
         self._urdf = resolved_urdf()
         self._zeros7 = [0.0] * 7
         self._n = np.eye(7)
+        self._impedance_key = self._impedance = None
         # BulletClient dispatches every call through __getattr__ (~3 us); the 1 kHz loop
         # binds the module functions to this client once instead
         cid = client._client
@@ -336,8 +345,8 @@ class FR3Probe:
     # ----------------------------------------------------------------- state
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint positions and velocities, shape (7,) each."""
-        js = self._fast["getJointStates"](self.uid, ARM_JOINTS)
-        return np.array([s[0] for s in js]), np.array([s[1] for s in js])
+        q, qd, _, _ = zip(*self._fast["getJointStates"](self.uid, ARM_JOINTS), strict=True)
+        return np.array(q), np.array(qd)
 
     def tip_pose(self) -> tuple[np.ndarray, tuple]:
         """Tip sphere centre (3,) and orientation quaternion (x, y, z, w)."""
@@ -359,10 +368,10 @@ class FR3Probe:
         the handle (plus the handle's small inertial force).
         """
         reaction = self._fast["getJointState"](self.uid, FT_JOINT)[2]
-        rot = quat_to_matrix(self._fast["getLinkState"](self.uid, HANDLE_LINK)[5])
-        force = -rot @ reaction[:3]
+        minus_rot = -quat_to_matrix(self._fast["getLinkState"](self.uid, HANDLE_LINK)[5])
+        force = minus_rot @ reaction[:3]
         force[2] += 9.81 * HANDLE_MASS
-        return np.concatenate([force, -rot @ reaction[3:]])
+        return np.concatenate([force, minus_rot @ reaction[3:]])
 
     def touches(self, body: int) -> bool:
         """Whether the robot touched ``body`` in the last physics step."""
@@ -402,53 +411,65 @@ class FR3Probe:
         get_joint_states, jacobian = fast["getJointStates"], fast["calculateJacobian"]
         inverse_dynamics, link_state = fast["calculateInverseDynamics"], fast["getLinkState"]
         set_torques, physics_step = fast["setJointMotorControlArray"], fast["stepSimulation"]
-        k, d = stiffness_damping(compliance)
+        torque_mode = pybullet.TORQUE_CONTROL
+        key = (compliance, math.copysign(1.0, compliance))  # -0.0 is not 0.0 here
+        if key != self._impedance_key:
+            self._impedance_key, self._impedance = key, stiffness_damping(compliance)
+        k, d = self._impedance
         kn = POSTURE_STIFFNESS * compliance
         zeros7, joints, tip, origin = self._zeros7, ARM_JOINTS, TIP_LINK, [0.0, 0.0, 0.0]
-        vx, vy, vz = (float(v) * dt for v in twist_d[:3])
+        vx, vy, vz = [float(v) * dt for v in twist_d[:3]]
         half = 0.5 * dt * np.asarray(twist_d[3:], dtype=np.float64)
-        angle = float(np.linalg.norm(half))
+        angle = math.sqrt(float(half.dot(half)))  # what np.linalg.norm computes, less overhead
         sa = math.sin(angle) / angle if angle > 1e-12 else 1.0
-        dqx, dqy, dqz, dqw = half[0] * sa, half[1] * sa, half[2] * sa, math.cos(angle)
-        tx, ty, tz, tw = target_quat
-        px, py, pz = (float(v) for v in target_pos)
+        # plain floats from here on: numpy scalars would make the 1 kHz quaternion math
+        # several times slower (same IEEE operations, same results)
+        hx, hy, hz = half.tolist()
+        dqx, dqy, dqz, dqw = hx * sa, hy * sa, hz * sa, math.cos(angle)
+        tx, ty, tz, tw = map(float, target_quat)
+        px, py, pz = map(float, target_pos)
         d_vd = d * twist_d
-        q_posture, n_proj, torque_max = self.q_posture, self._n, TORQUE_MAX
+        k0, k1, k2, k3, k4, k5 = k.tolist()
+        d0, d1, d2, d3, d4, d5 = d.tolist()
+        b0, b1, b2, b3, b4, b5 = d_vd.tolist()
+        q_posture, n_proj = self.q_posture, self._n
+        torque_max, torque_min = TORQUE_MAX, TORQUE_MIN
+        tank, released = self.tank, self.tank_released
         q_now, qd_now = self._q_last, self._qd_last
         # within one policy step a joint moves < 0.05 rad and gains < 1.2 rad/s (12 Nm on
         # the wrist's 0.1 kg m^2): checking the limits once per step is enough
-        near_limit = bool(np.any(q_now < JOINT_LOWER + LIMIT_MARGIN + 0.05)
-                          or np.any(q_now > JOINT_UPPER - LIMIT_MARGIN - 0.05)
-                          or np.any(np.abs(qd_now) > VELOCITY_SOFT * JOINT_VELOCITY_MAX - 1.2))
+        near_limit = bool((q_now < NEAR_LOWER).any() or (q_now > NEAR_UPPER).any()
+                          or (np.abs(qd_now) > NEAR_VELOCITY).any())
         user_energy = 0.0
         if user_wrench is not None:
             force = [float(f) for f in user_wrench[:3]]
-            torque = [float(t) for t in user_wrench[3:]]
-            # handle position relative to the tip, and the handle wrench moved to the tip
-            # (its power is then tip_wrench . [v, omega])
-            r = quat_to_matrix(self.tip_pose()[1]) @ HANDLE_OFFSET  # handle - tip
             fx, fy, fz = force
-            tip_wrench = np.array([fx, fy, fz, torque[0] + r[1] * fz - r[2] * fy,
-                                   torque[1] + r[2] * fx - r[0] * fz,
-                                   torque[2] + r[0] * fy - r[1] * fx])
+            torque = [float(t) for t in user_wrench[3:]]
+            apply_force, apply_torque = fast["applyExternalForce"], fast["applyExternalTorque"]
+            world = pybullet.WORLD_FRAME
         for i in range(n_substeps):
-            js = get_joint_states(uid, joints)
-            ql = [s[0] for s in js]
-            qdl = [s[1] for s in js]
+            ql, qdl, _, _ = zip(*get_joint_states(uid, joints), strict=True)
             x = np.array(ql + qdl)
-            q, qd = x[:7], x[7:]
+            qd = x[7:]
             lin, ang = jacobian(uid, tip, origin, ql, qdl, zeros7)
-            jac = np.array(lin + ang)
+            jac = np.fromiter(chain.from_iterable(lin + ang), np.float64, 42).reshape(6, 7)
             base = np.array(inverse_dynamics(uid, ql, qdl, zeros7))
             ls = link_state(uid, tip, computeForwardKinematics=1)
-            pos = ls[4]
+            (ox, oy, oz), (x1, y1, z1, w1) = ls[4], ls[5]
             if i == 0:
                 # kinematic nullspace projector, refreshed at the policy rate;
                 # posture torque N (kn (q0 - q) - dn qd) = null_0 + null_x @ [q, qd]
                 # (damped pseudo-inverse: well defined near singularities)
-                n_proj = np.eye(7) - jac.T @ np.linalg.solve(jac @ jac.T + DLS_DAMPING, jac)
-                null_x = np.hstack([-kn * n_proj, -POSTURE_DAMPING * n_proj])
+                n_proj = EYE7 - jac.T @ np.linalg.solve(jac @ jac.T + DLS_DAMPING, jac)
+                null_x = np.concatenate([-kn * n_proj, -POSTURE_DAMPING * n_proj], axis=1)
                 null_0 = kn * (n_proj @ q_posture)
+                if user_wrench is not None:
+                    # handle position relative to the tip, and the handle wrench moved to
+                    # the tip (its power is then tip_wrench . [v, omega])
+                    rx, ry, rz = (quat_to_matrix(ls[5]) @ HANDLE_OFFSET).tolist()
+                    tip_wrench = np.array([fx, fy, fz, torque[0] + ry * fz - rz * fy,
+                                           torque[1] + rz * fx - rx * fz,
+                                           torque[2] + rx * fy - ry * fx])
             # integrate the desired pose (position, then orientation: dq * q_d)
             px += vx
             py += vy
@@ -457,43 +478,62 @@ class FR3Probe:
                               dqw * ty - dqx * tz + dqy * tw + dqz * tx,
                               dqw * tz + dqx * ty - dqy * tx + dqz * tw,
                               dqw * tw - dqx * tx - dqy * ty - dqz * tz)
-            ex, ey, ez = quat_error((tx, ty, tz, tw), ls[5])
-            err = np.array([px - pos[0], py - pos[1], pz - pos[2], ex, ey, ez])
+            # quat_error((tx, ty, tz, tw), ls[5]) written out (a call per substep costs)
+            x1, y1, z1 = -x1, -y1, -z1
+            ew = tw * w1 - tx * x1 - ty * y1 - tz * z1
+            ex = tw * x1 + tx * w1 + ty * z1 - tz * y1
+            ey = tw * y1 - tx * z1 + ty * w1 + tz * x1
+            ez = tw * z1 + tx * y1 - ty * x1 + tz * w1
+            if ew < 0.0:
+                ew, ex, ey, ez = -ew, -ex, -ey, -ez
+            s = math.sqrt(ex * ex + ey * ey + ez * ez)
+            f = 2.0 if s < 1e-12 else 2.0 * math.atan2(s, ew) / s
+            e = (px - ox, py - oy, pz - oz, f * ex, f * ey, f * ez)
             v = jac @ qd
-            ctrl = jac.T @ (k * err - d * v + d_vd) + null_0 + null_x @ x
+            # tau = base + ctrl, ctrl = jac^T (k e - d v + d v_d) + null_0 + null_x [q, qd]:
+            # the wrench k e - d v + d v_d elementwise in floats, the sums in place, all in
+            # the order of the formula (numpy's elementwise ops are the same IEEE ops)
+            v0, v1, v2, v3, v4, v5 = v.tolist()
+            tau = jac.T @ np.array([k0 * e[0] - d0 * v0 + b0, k1 * e[1] - d1 * v1 + b1,
+                                    k2 * e[2] - d2 * v2 + b2, k3 * e[3] - d3 * v3 + b3,
+                                    k4 * e[4] - d4 * v4 + b4, k5 * e[5] - d5 * v5 + b5])
+            tau += null_0
+            tau += null_x @ x
             if near_limit:
-                base += limit_torques(q, qd)
-                base = np.minimum(np.maximum(base, -torque_max), torque_max)
+                base += limit_torques(x[:7], qd)
+                base = np.minimum(np.maximum(base, torque_min), torque_max)
+            tau += base
             # clip the sum; base is within limits, so base + s * ctrl stays within them too
-            tau = np.minimum(np.maximum(base + ctrl, -torque_max), torque_max)
+            np.maximum(tau, torque_min, out=tau)
+            np.minimum(tau, torque_max, out=tau)
             power = float((tau - base) @ qd)
-            if self.tank - dt * power < TANK_MIN:
+            if tank - dt * power < TANK_MIN:
                 # tank low: switch off the non-passive part first (beta), keep damping
-                w_active = k * err + d_vd
-                tau_null = kn * (n_proj @ (q_posture - q))
+                w_active = k * np.array(e) + d_vd
+                tau_null = kn * (n_proj @ (q_posture - x[:7]))
                 nqd = n_proj @ qd
                 p_active = float(w_active @ v + tau_null @ qd)
                 p_diss = float(d @ (v * v) + POSTURE_DAMPING * (qd @ nqd))
-                beta = tank_gain(self.tank, p_active, p_diss, dt)
+                beta = tank_gain(tank, p_active, p_diss, dt)
                 self.beta_min = min(self.beta_min, beta)
                 ctrl = jac.T @ (beta * w_active - d * v) + beta * tau_null - POSTURE_DAMPING * nqd
-                tau = np.minimum(np.maximum(base + ctrl, -torque_max), torque_max)
+                tau = np.minimum(np.maximum(base + ctrl, torque_min), torque_max)
                 power = float((tau - base) @ qd)
-            self.tank, scale = tank_update(self.tank, power, dt)
+            tank, scale = tank_update(tank, power, dt)
             if scale < 1.0:
                 tau = base + scale * (tau - base)
                 power *= scale
             if power > 0.0:
-                self.tank_released += power * dt
-            set_torques(uid, joints, pybullet.TORQUE_CONTROL, forces=tau.tolist())
+                released += power * dt
+            set_torques(uid, joints, torque_mode, forces=tau.tolist())
             if user_wrench is not None:
-                hp = [pos[0] + r[0], pos[1] + r[1], pos[2] + r[2]]
-                fast["applyExternalForce"](uid, HANDLE_LINK, force, hp, pybullet.WORLD_FRAME)
-                fast["applyExternalTorque"](uid, HANDLE_LINK, torque, pybullet.WORLD_FRAME)
+                apply_force(uid, HANDLE_LINK, force, [ox + rx, oy + ry, oz + rz], world)
+                apply_torque(uid, HANDLE_LINK, torque, world)
                 p_user = float(tip_wrench @ v)
                 if p_user > 0.0:
                     user_energy += p_user * dt
             physics_step()
+        self.tank, self.tank_released = tank, released
         self._n = n_proj
-        self._q_last, self._qd_last = q, qd
+        self._q_last, self._qd_last = x[:7], qd
         return np.array([px, py, pz]), (tx, ty, tz, tw), user_energy

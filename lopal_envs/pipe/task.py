@@ -15,6 +15,7 @@ of ``PIPE_RADIUS + TIP_RADIUS``.
 from __future__ import annotations
 
 import bisect
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,6 +35,7 @@ PIPE_RADIUS = 0.011  # 22 mm outer diameter copper pipe (EN 1057 size 22 x 1)
 TIP_RADIUS = 0.008  # rounded probe tip (sphere radius of fr3_probe in the URDF)
 CONTACT_TOLERANCE = 0.002  # gap (m) still counted as contact: sensor compliance + noise
 SPACING = 0.005  # resampling step of the centerline (m)
+RECENT_PROJECTIONS = 64  # single-point projections remembered (more than any reaction delay)
 SHOULDER = np.array([0.0, 0.0, 0.333])  # FR3 joint-2 axis height: reach is measured from here
 MAX_REACH = 0.78  # FR3 reach is 855 mm at the flange; keep 78 cm for the tip with a tilted probe
 MIN_HEIGHT = 0.08  # centerline above the table (m): room for the probe under bends
@@ -186,6 +188,7 @@ class PipeGeometry:
     def __init__(self, centerline, support_fractions=(1 / 3, 2 / 3), support_sides=None,
                  contact_tolerance: float = CONTACT_TOLERANCE):
         self.points = _resample(validate_centerline(centerline), SPACING)
+        self._recent = {}  # position bytes -> (distance, arc), see project_point
         seg = np.diff(self.points, axis=0)
         self._seg_start = self.points[:-1]
         self._seg = seg
@@ -221,6 +224,8 @@ class PipeGeometry:
         """Centerline point at arc length ``s`` (clipped to the pipe), shape (..., 3)."""
         s, i = self._locate(s)
         frac = (s - self.arc[i]) / self._seg_norm[i]
+        if isinstance(i, int):  # scalar s: no broadcasting needed
+            return self._seg_start[i] + frac * self._seg[i]
         return self._seg_start[i] + np.asarray(frac)[..., None] * self._seg[i]
 
     def tangent(self, s) -> np.ndarray:
@@ -273,6 +278,32 @@ class PipeGeometry:
             distance[lo:lo + chunk] = np.sqrt(d2[rows, j])
             arc[lo:lo + chunk] = self.arc[j] + t[rows, j] * self._seg_norm[j]
         return distance, arc
+
+    def project_point(self, position) -> tuple[float, float]:
+        """:meth:`project` of one position (3,): ``(distance, arc)``, the same bits.
+
+        The env (the tip, every step) and the simulated user (the tip it perceives, a
+        reaction delay later) ask for single points: this path skips the batching, and
+        the last ``RECENT_PROJECTIONS`` answers are remembered, so the user's query of
+        a position the env has projected before costs a dictionary look-up.
+        """
+        p = np.asarray(position, dtype=np.float64)
+        if p.shape != (3,):
+            raise ValueError(f"position must have shape (3,), got {p.shape}")
+        key = p.tobytes()
+        hit = self._recent.get(key)
+        if hit is not None:
+            return hit
+        q = p - self._seg_start
+        t = np.einsum("sk,sk->s", q, self._seg) / self._seg_len2
+        t = np.minimum(np.maximum(t, 0.0), 1.0)
+        r = q - t[:, None] * self._seg
+        d2 = np.einsum("sk,sk->s", r, r)
+        j = int(d2.argmin())
+        hit = self._recent[key] = (math.sqrt(d2[j]), float(self.arc[j] + t[j] * self._seg_norm[j]))
+        if len(self._recent) > RECENT_PROJECTIONS:
+            del self._recent[next(iter(self._recent))]  # the oldest
+        return hit
 
     def gap(self, positions) -> np.ndarray:
         """Distance (m) between the tip sphere and the pipe surface, negative when inside."""

@@ -209,6 +209,8 @@ class SimulatedUser:
         self.lapse_offset = np.zeros(3)
         self.tremor_state = np.zeros(6)
         self.tremor_keep = math.exp(-2.0 * math.pi * p.tremor_hz * self.dt)
+        self._tremor_gain = math.sqrt(1.0 - self.tremor_keep * self.tremor_keep)
+        self._tremor_scale = np.array([p.tremor] * 3 + [0.05 * p.tremor] * 3)
         self.history = deque(maxlen=int(round(p.reaction_delay / self.dt)) + 1)
 
     # ------------------------------------------------------------------ helpers
@@ -264,9 +266,9 @@ class SimulatedUser:
         self.history.append(position)  # the env hands over fresh arrays
         seen_pos = self.history[0]  # what the user perceives: reaction delay
 
-        gap_dist, arc = self.pipe.project(seen_pos[None])
-        gap = float(gap_dist[0]) - (PIPE_RADIUS + TIP_RADIUS)
-        self.arc = max(self.arc, float(arc[0])) if gap < 0.03 else float(arc[0])
+        gap_dist, arc = self.pipe.project_point(seen_pos)
+        gap = gap_dist - (PIPE_RADIUS + TIP_RADIUS)
+        self.arc = max(self.arc, arc) if gap < 0.03 else arc
 
         strength = 1.0 / (1.0 + p.fatigue * self.time)
         self._update_lapse(strength)
@@ -362,9 +364,5 @@ class SimulatedUser:
             self.lapse_offset = p.lapse_lift * self.rng.uniform(0.7, 1.3) * direction
 
     def _update_tremor(self) -> None:
-        p = self.params
-        a = self.tremor_keep
-        noise = self.rng.standard_normal(6)
-        noise[:3] *= p.tremor
-        noise[3:] *= 0.05 * p.tremor
-        self.tremor_state = a * self.tremor_state + math.sqrt(1.0 - a * a) * noise
+        noise = self.rng.standard_normal(6) * self._tremor_scale
+        self.tremor_state = self.tremor_keep * self.tremor_state + self._tremor_gain * noise
