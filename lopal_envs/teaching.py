@@ -27,7 +27,6 @@ import hashlib
 import json
 import math
 import multiprocessing
-import os
 import time
 import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -40,6 +39,7 @@ import numpy as np
 
 import lopal
 from lopal import Demonstration
+from lopal.atomic import atomic_write
 from lopal.autonomy import TABLE_I
 from lopal.shared_autonomy import SharedAutonomyPolicy
 from lopal.teaching import teach
@@ -216,10 +216,8 @@ def _digest(value) -> str:
 
 def _write_json(path: Path, value) -> None:
     """Atomic write: a killed run never leaves a torn cache file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(value))
-    os.replace(tmp, path)
+    with atomic_write(path, "w") as fh:
+        fh.write(json.dumps(value))
 
 
 def initial_path_of(out_dir, config: TeachingConfig) -> Path:
