@@ -29,6 +29,7 @@ from lopal.registry import (  # noqa: E402
     UnknownMethodError,
     available_methods,
     fit,
+    has_method,
     register_method,
 )
 from lopal.rotations import e_rot  # noqa: E402
@@ -54,6 +55,7 @@ __all__ = [
     "UnknownMethodError",
     "SharedAutonomyPolicy",
     "available_methods",
+    "has_method",
     "c_from_tolerance",
     "fit",
     "impedance_gains",

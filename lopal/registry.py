@@ -22,10 +22,11 @@ from __future__ import annotations
 from importlib import metadata
 from typing import Callable
 
-__all__ = ["available_methods", "fit", "register_method", "UnknownMethodError"]
+__all__ = ["available_methods", "fit", "has_method", "register_method", "UnknownMethodError"]
 
 _METHODS: dict[str, Callable] = {}
 _PLUGINS_LOADED = False
+_ENTRIES_LOADED: set[str] = set()
 
 
 class UnknownMethodError(KeyError):
@@ -43,22 +44,46 @@ def register_method(name: str, fit_fn: Callable, *, overwrite: bool = False) -> 
     _METHODS[key] = fit_fn
 
 
+def _load_entry(entry) -> None:
+    if entry.name in _ENTRIES_LOADED:
+        return
+    _ENTRIES_LOADED.add(entry.name)
+    try:
+        entry.load()
+    except ImportError:
+        # An optional extra is missing (e.g. rlpd without torch): the method stays
+        # unavailable and `fit` says so by listing what is registered.
+        pass
+
+
 def _load_plugins() -> None:
     global _PLUGINS_LOADED
     if _PLUGINS_LOADED:
         return
     _PLUGINS_LOADED = True
     for entry in metadata.entry_points(group="lopal.methods"):
-        try:
-            entry.load()
-        except ImportError:
-            # An optional extra is missing (e.g. rlpd without torch): the method stays
-            # unavailable and `fit` says so by listing what is registered.
-            continue
+        _load_entry(entry)
+
+
+def _ensure_registered(key: str) -> bool:
+    """Import the plugin advertised under ``key`` first (the others only if that fails),
+    so that asking for one method never imports another's heavy extras (torch)."""
+    if key not in _METHODS and not _PLUGINS_LOADED:
+        for entry in metadata.entry_points(group="lopal.methods"):
+            if entry.name.lower() == key:
+                _load_entry(entry)
+    if key not in _METHODS:
+        _load_plugins()
+    return key in _METHODS
+
+
+def has_method(method: str) -> bool:
+    """Whether ``method`` is registered, importing only its own plugin if needed."""
+    return _ensure_registered(method.lower())
 
 
 def available_methods() -> list[str]:
-    """Names of every registered method, plugins included."""
+    """Names of every registered method, plugins included (imports every plugin)."""
     _load_plugins()
     return sorted(_METHODS)
 
@@ -72,9 +97,7 @@ def fit(demos, method: str, **params):
         If ``method`` is not registered; the message lists the available names.
     """
     key = method.lower()
-    if key not in _METHODS:
-        _load_plugins()
-    if key not in _METHODS:
+    if not _ensure_registered(key):
         raise UnknownMethodError(
             f"unknown method '{method}'; available: {', '.join(available_methods())}"
         )

@@ -48,6 +48,7 @@ def test_plugins_from_entry_points_are_imported_on_demand(monkeypatch):
             raise ImportError("torch is not installed")
 
     monkeypatch.setattr(registry, "_PLUGINS_LOADED", False)
+    monkeypatch.setattr(registry, "_ENTRIES_LOADED", set())
     monkeypatch.setattr(
         registry.metadata, "entry_points",
         lambda group: [BrokenEntryPoint(), FakeEntryPoint()] if group == "lopal.methods" else [],
@@ -71,3 +72,44 @@ def test_layers_keep_their_dependency_direction():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[] False"
+
+
+def test_asking_for_one_plugin_imports_only_that_plugin(monkeypatch):
+    loaded = []
+
+    def entry(name):
+        class Entry:
+            def load(self):
+                loaded.append(name)
+                lopal.register_method(name, lambda demos: name, overwrite=True)
+        Entry.name = name
+        return Entry()
+
+    monkeypatch.setattr(registry, "_PLUGINS_LOADED", False)
+    monkeypatch.setattr(registry, "_ENTRIES_LOADED", set())
+    monkeypatch.setattr(registry, "_METHODS", dict(registry._METHODS))
+    monkeypatch.setattr(
+        registry.metadata, "entry_points",
+        lambda group: [entry("heavy-one"), entry("light-one")] if group == "lopal.methods" else [],
+    )
+    assert lopal.has_method("Light-One") and lopal.fit([], "light-one") == "light-one"
+    assert loaded == ["light-one"]  # the heavy plugin (think: torch) was never imported
+    assert not lopal.has_method("missing")  # unknown: every plugin is tried, then False
+    assert loaded == ["light-one", "heavy-one"]
+
+
+def test_default_evaluation_does_not_import_torch():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from lopal_envs.cli import evaluate\n"
+        "try:\n"
+        "    evaluate.main(['--methods', 'gmr', '--sessions', '0'])\n"
+        "except SystemExit:\n"
+        "    pass\n"
+        "print('torch' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.stdout.strip().splitlines()[-1] == "False", out.stderr

@@ -225,14 +225,15 @@ def main(argv=None) -> int:
         import_plugins(args.plugin)
     except ImportError as exc:
         parser.error(str(exc))
-    available = lopal.available_methods()
     if args.list_methods:
-        print("\n".join(available))
+        print("\n".join(lopal.available_methods()))
         return 0
     methods = [m.lower() for m in args.methods]
-    unknown = [m for m in methods if m not in available]
+    # has_method imports only the plugins asked for: no torch for the default methods
+    unknown = [m for m in methods if not lopal.has_method(m)]
     if unknown:
-        parser.error(f"unknown method(s) {', '.join(unknown)}; available: {', '.join(available)}")
+        parser.error(f"unknown method(s) {', '.join(unknown)}; "
+                     f"available: {', '.join(lopal.available_methods())}")
     if len(set(methods)) != len(methods):
         parser.error(f"--methods repeats a name: {' '.join(methods)}")
     env_kwargs = dict(args.env_kwarg)
