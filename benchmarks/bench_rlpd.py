@@ -4,10 +4,18 @@ Env steps per second at UTD 20 with 10 critics (batch 256), after the random war
 for three variants measured in the same run:
 
 - ``batched``: :class:`lopal_baselines.rlpd.RLPD` (one batched LayerNorm ensemble);
+- ``compiled``: the same with ``compile_critic=True`` (critic loss through
+  ``torch.compile``; its compilation happens in the warm-up, outside the timing);
 - ``loop``: the same RLPD update with 10 separate LayerNorm ``nn.Sequential`` critics
   evaluated in a Python loop (isolates the batching);
 - ``sb3``: stock SB3 ``SAC`` with ``n_critics=10, gradient_steps=20`` (its default
   critic loop; note it also updates the actor 20 times per env step).
+
+It also prints the **matmul bound**: the env steps/s that the ensemble's matrix
+products alone allow (20 critic updates, each: forward of all members and of the
+target pair, weight gradients of every layer, input gradients of all but the first,
+timed as ``torch.bmm`` on tensors of those shapes; no layer norm, activations, optimizer,
+actor or env). No implementation of this update on this CPU can exceed it.
 
 Run: ``python benchmarks/bench_rlpd.py [--steps 20] [--arch 256 256 --arch 64 64]``.
 """
@@ -89,6 +97,27 @@ def steps_per_second(make_model, warmup: int, steps: int) -> tuple[float, float]
     return steps / (time.process_time() - cpu), steps / (time.perf_counter() - wall)
 
 
+def matmul_bound(arch, obs_dim: int, act_dim: int, batch: int = 256, n_critics: int = 10,
+                 n_target: int = 2, utd: int = 20, repeats: int = 20) -> float:
+    """Env steps/s allowed by the critic updates' batched matmuls alone (best of 3)."""
+    sizes = [obs_dim + act_dim, *arch, 1]
+    calls = []  # (batch of matrices, rows, inner, cols) of each product of one update
+    for e in (n_critics, n_target):  # forward: online members, target pair
+        calls += [(e, batch, a, b) for a, b in zip(sizes[:-1], sizes[1:], strict=True)]
+    layers = list(zip(sizes[:-1], sizes[1:], strict=True))
+    calls += [(n_critics, a, batch, b) for a, b in layers]  # dW = x^T dy
+    calls += [(n_critics, batch, b, a) for a, b in layers[1:]]  # dx = dy W^T
+    operands = [(th.randn(e, m, k), th.randn(e, k, n)) for e, m, k, n in calls]
+    best = float("inf")
+    for _ in range(3):
+        start = time.perf_counter()
+        for _ in range(repeats):
+            for x, w in operands:
+                th.bmm(x, w)
+        best = min(best, (time.perf_counter() - start) / repeats)
+    return 1.0 / (utd * best)
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--env", default="lopal/CarTrack-v0", help="env id")
@@ -106,14 +135,19 @@ def main(argv=None) -> None:
 
     print(f"env {args.env}, UTD 20, 10 critics, batch 256, {args.steps} timed steps, "
           f"{args.threads} torch thread(s)")
-    print(f"{'net_arch':>10} {'batched':>9} {'loop':>9} {'sb3':>9} "
-          f"{'batched/loop':>13} {'batched/sb3':>12}   (env steps per CPU second; wall)")
+    print(f"{'net_arch':>10} {'batched':>9} {'compiled':>9} {'loop':>9} {'sb3':>9} "
+          f"{'matmul bound':>13} {'compiled/batched':>17} {'batched/loop':>13} "
+          f"{'batched/sb3':>12} {'compiled/bound':>15}   (env steps per CPU second; wall)")
+    space = gym.make(args.env)
+    obs_dim, act_dim = space.observation_space.shape[0], space.action_space.shape[0]
     rlpd_kwargs = dict(common, utd=20, replay_buffer_kwargs={"demos": demos})
     for arch in archs:
         policy_kwargs = {"net_arch": arch, "n_critics": 10}
         variants = (
             partial(RLPD, RLPDPolicy, gym.make(args.env), policy_kwargs=policy_kwargs,
                     **rlpd_kwargs),
+            partial(RLPD, RLPDPolicy, gym.make(args.env), policy_kwargs=policy_kwargs,
+                    compile_critic=True, **rlpd_kwargs),
             partial(RLPD, LoopPolicy, gym.make(args.env), policy_kwargs=policy_kwargs,
                     **rlpd_kwargs),
             partial(SAC, "MlpPolicy", gym.make(args.env), train_freq=1, gradient_steps=20,
@@ -121,9 +155,11 @@ def main(argv=None) -> None:
         )
         cpu, wall = zip(*(steps_per_second(make, args.warmup, args.steps) for make in variants),
                         strict=True)
+        bound = matmul_bound(arch, obs_dim, act_dim)
         print(f"{'x'.join(map(str, arch)):>10} {cpu[0]:9.2f} {cpu[1]:9.2f} {cpu[2]:9.2f} "
-              f"{cpu[0] / cpu[1]:13.2f} {cpu[0] / cpu[2]:12.2f}   "
-              f"(wall: {wall[0]:.2f} {wall[1]:.2f} {wall[2]:.2f} steps/s)")
+              f"{cpu[3]:9.2f} {bound:13.2f} {cpu[1] / cpu[0]:17.2f} {cpu[0] / cpu[2]:13.2f} "
+              f"{cpu[0] / cpu[3]:12.2f} {cpu[1] / bound:15.2f}   (wall: "
+              + " ".join(f"{w:.2f}" for w in wall) + " steps/s)")
 
 
 if __name__ == "__main__":

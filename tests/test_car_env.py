@@ -196,6 +196,26 @@ def test_leaving_the_playfield_terminates_with_exit_penalty():
     assert reward < -100.0
 
 
+def test_terminate_on_penalty_ends_the_episode_at_the_first_off_road_step():
+    runs = {}
+    for flag in (False, True):
+        env = quiet_env(track=OVAL, action_mode="velocity", terminate_on_penalty=flag)
+        env.reset(seed=0)
+        penalties = []
+        for _ in range(200):  # straight outwards (+x) off the road
+            _, reward, terminated, _, info = env.step(env.twist_to_action((6.0, 4.0)))
+            penalties.append(info["penalty"])
+            if terminated:
+                break
+        runs[flag] = (penalties, terminated, reward)
+    free_run, ended = runs[False][0], runs[True][0]
+    first_off = free_run.index(1.0)
+    assert not runs[False][1] and len(free_run) == 200  # default: drives on off the road
+    # the flag ends it exactly at that step, with the same penalised reward
+    assert runs[True][1] and ended == free_run[: first_off + 1]
+    assert runs[True][2] < -1.0
+
+
 @pytest.mark.parametrize("bad, message", [
     (np.array([np.nan, 0.5, 0.0], dtype=np.float32), "finite"),
     (np.array([0.0, np.inf, 0.0]), "finite"),

@@ -109,6 +109,13 @@ def test_timeouts_and_unfinished_demos_bootstrap():
         np.testing.assert_array_equal(demos_to_transitions([demo], OBS, ACT)["dones"], [0, 0, 0])
 
 
+def test_terminal_penalties_end_transitions_where_the_online_episode_would_end():
+    # penalties [0, 1, 0]: the penalised step is terminal too, the timed-out end is not
+    for demo, expected in ((_demo(), [0, 1, 1]), (_demo(terminated=False, truncated=True), [0, 1, 0])):
+        out = demos_to_transitions([demo], OBS, ACT, terminal_penalties=True)
+        np.testing.assert_array_equal(out["dones"], expected)
+
+
 def test_transitions_concatenate_demos_and_shape_rewards():
     out = demos_to_transitions([_demo(), _demo(terminated=False)], OBS, ACT,
                                lp_weight=1.0, lp_window=1)

@@ -1,5 +1,7 @@
 """RLPD's update rule on top of SB3's SAC: target, update counts, official defaults."""
 
+import warnings
+
 import gymnasium as gym
 import pytest
 import torch as th
@@ -118,3 +120,48 @@ def test_critic_optimizer_is_fused_adam_and_targets_follow_polyak(demos):
                                 model.critic.parameters(), strict=True):
         th.testing.assert_close(new, (1 - model.tau) * old + model.tau * online.detach())
         assert not th.equal(new, old)
+
+
+def _critic_inputs(model, seed=0):
+    g = th.Generator().manual_seed(seed)
+    obs_dim, act_dim, b = model.observation_space.shape[0], model.action_space.shape[0], 16
+    return (th.randn(b, obs_dim, generator=g), th.rand(b, act_dim, generator=g) * 2 - 1,
+            th.randn(b, obs_dim, generator=g), th.rand(b, act_dim, generator=g) * 2 - 1,
+            -th.rand(b, 1, generator=g), th.randn(b, 1, generator=g),
+            (th.rand(b, 1, generator=g) < 0.2).float(), th.tensor([3, 1]), th.tensor(0.3))
+
+
+# torch's own compiler stack imports a deprecated torch.jit helper
+@pytest.mark.filterwarnings("ignore:`torch.jit.script_method` is deprecated:DeprecationWarning")
+def test_compiled_critic_loss_and_gradients_equal_the_eager_ones(demos):
+    model = _small(demos, compile_critic=True)
+    inputs = _critic_inputs(model)
+    grads = []
+    for fn in (model._critic_loss, model._critic_loss_fn):
+        model.critic.zero_grad()
+        loss = fn(*inputs)
+        loss.backward()
+        grads.append((loss.detach(), [p.grad.clone() for p in model.critic.parameters()]))
+    assert model._critic_loss_fn.compiled is not None  # it did compile
+    th.testing.assert_close(grads[1][0], grads[0][0], rtol=1e-5, atol=1e-6)
+    for compiled, eager in zip(grads[1][1], grads[0][1], strict=True):
+        th.testing.assert_close(compiled, eager, rtol=1e-4, atol=1e-6)
+    # the compiled function is not pickled into a save, and comes back on load
+    assert "_critic_loss_fn" in model._excluded_save_params()
+
+
+def test_compile_failure_falls_back_to_eager_with_a_warning(demos, monkeypatch):
+    def broken_compile(fn, **kwargs):
+        def run(*args):
+            raise RuntimeError("no C++ compiler")
+        return run
+
+    monkeypatch.setattr(th, "compile", broken_compile)
+    model = _small(demos, compile_critic=True)
+    inputs = _critic_inputs(model)
+    with pytest.warns(RuntimeWarning, match="no C.. compiler"):
+        loss = model._critic_loss_fn(*inputs)
+    th.testing.assert_close(loss, model._critic_loss(*inputs))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # warned once, then eager without retrying
+        model._critic_loss_fn(*inputs)

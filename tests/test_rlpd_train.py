@@ -18,7 +18,7 @@ import lopal
 from lopal import save_demos
 from lopal_baselines.rlpd.checkpoint import CheckpointError, latest_checkpoint
 from lopal_baselines.rlpd.sac import RLPD
-from lopal_baselines.rlpd.train import evaluate, main
+from lopal_baselines.rlpd.train import build_parser, demo_buffer_kwargs, evaluate, main
 
 TESTS = Path(__file__).parent
 CLI_ENV = f"test_rlpd_envs:{ENV_ID}"
@@ -234,3 +234,24 @@ def test_dangling_latest_pointer_is_an_error(tmp_path):
     (tmp_path / "latest").write_text("step_000000100")
     with pytest.raises(CheckpointError, match="does not exist"):
         latest_checkpoint(tmp_path)
+
+
+def test_car_demos_end_at_penalties_when_the_env_does():
+    import lopal_envs
+    from lopal_baselines.rlpd.buffer import DemoReplayBuffer
+
+    folder = lopal_envs.default_demos_dir("lopal/CarTrack-v0")
+    paths = sorted(str(p) for p in folder.glob("*.npz"))[:2]
+    dones = {}
+    for flag in (False, True):
+        args = build_parser().parse_args(
+            ["--out", "unused", "--env-kwargs", f'{{"terminate_on_penalty": {str(flag).lower()}}}'])
+        env = gym.make(args.env, **args.env_kwargs)
+        kwargs = demo_buffer_kwargs(args, paths, env)
+        assert kwargs["terminal_penalties"] is flag
+        buffer = DemoReplayBuffer(10, env.observation_space, env.action_space, **kwargs)
+        dones[flag] = buffer.demo_dones
+    penalised = np.concatenate([lopal.Demonstration.load(p).penalties for p in paths]) > 0
+    assert penalised.any()
+    np.testing.assert_array_equal(dones[True], np.maximum(dones[False], penalised))
+    assert dones[False].sum() == 2  # the two laps' last steps only

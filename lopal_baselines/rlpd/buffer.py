@@ -40,6 +40,9 @@ class DemoReplayBuffer(ReplayBuffer):
         env's :class:`~lopal_baselines.rlpd.demos.LocalPerformanceReward`.
     env_id : str, optional
         Refuse demos recorded in another env.
+    terminal_penalties : bool
+        Penalised demo transitions are terminal, for an online env that ends episodes
+        at the first penalty (see :func:`~lopal_baselines.rlpd.demos.demos_to_transitions`).
     demos : sequence of Demonstration, optional
         In-memory demonstrations used in addition to ``demo_paths`` (tests, notebooks).
         Passed through ``replay_buffer_kwargs`` they are pickled into ``model.save()``;
@@ -58,7 +61,7 @@ class DemoReplayBuffer(ReplayBuffer):
                  optimize_memory_usage: bool = False, handle_timeout_termination: bool = True,
                  demo_paths: Sequence[str | os.PathLike] = (), lp_weight: float = 0.0,
                  lp_window: int = 0, env_id: str | None = None,
-                 demos: Sequence[Demonstration] = ()):
+                 demos: Sequence[Demonstration] = (), terminal_penalties: bool = False):
         if optimize_memory_usage:
             raise ValueError("DemoReplayBuffer does not support optimize_memory_usage=True")
         super().__init__(buffer_size, observation_space, action_space, device=device,
@@ -69,7 +72,7 @@ class DemoReplayBuffer(ReplayBuffer):
         names = paths + [f"in-memory demonstration {i}" for i in range(len(demos))]
         demo = demos_to_transitions([*loaded, *demos], observation_space, action_space,
                                     lp_weight=lp_weight, lp_window=lp_window, env_id=env_id,
-                                    names=names)
+                                    names=names, terminal_penalties=terminal_penalties)
         self.demo_observations = demo["observations"]
         self.demo_next_observations = demo["next_observations"]
         self.demo_actions = demo["actions"]

@@ -159,13 +159,16 @@ def _strip_module(env_id: str) -> str:
 def demos_to_transitions(demos: Sequence[Demonstration], observation_space: spaces.Box,
                          action_space: spaces.Box, *, lp_weight: float = 0.0, lp_window: int = 0,
                          env_id: str | None = None, names: Sequence[str] | None = None,
-                         action_tolerance: float = 1e-6) -> dict[str, np.ndarray]:
+                         action_tolerance: float = 1e-6,
+                         terminal_penalties: bool = False) -> dict[str, np.ndarray]:
     """Flatten demonstrations into replay transitions in SB3's conventions.
 
     Transition ``n`` of a demo is ``(o[n], scale(a[n]), r[n], o[n + 1], done)``; the
     last one uses the demo's true final observation ``o[N]``. ``done`` is 1 only on the
     last transition of a ``terminated`` demo: time-outs (``truncated``) and unfinished
-    recordings bootstrap, as the official RLPD masks do.
+    recordings bootstrap, as the official RLPD masks do. With ``terminal_penalties``
+    every penalised transition is also terminal, as in an env that ends the episode at
+    the first penalty (``CarTrack-v0(terminate_on_penalty=True)``).
 
     Parameters
     ----------
@@ -182,6 +185,8 @@ def demos_to_transitions(demos: Sequence[Demonstration], observation_space: spac
         If given, demos recorded in another env are refused.
     names : sequence of str, optional
         One per demo (e.g. file names), used in error messages.
+    terminal_penalties : bool
+        Mark transitions with penalty > 0 as terminal (needs ``penalties``).
 
     Returns
     -------
@@ -227,6 +232,8 @@ def demos_to_transitions(demos: Sequence[Demonstration], observation_space: spac
                              "in another action mode?")
         dones = np.zeros(n, dtype=np.float32)
         dones[-1] = float(demo.terminated)
+        if terminal_penalties:
+            dones[np.asarray(demo.penalties) > 0] = 1.0
         parts["observations"].append(demo.observations[:-1])
         parts["next_observations"].append(demo.observations[1:])
         parts["actions"].append(scale_actions(np.clip(demo.actions, low, high), action_space))

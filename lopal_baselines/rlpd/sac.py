@@ -13,7 +13,8 @@ What differs from stock SAC, all in :meth:`RLPD.train` and the defaults:
 
 from __future__ import annotations
 
-from typing import Any
+import warnings
+from typing import Any, Callable
 
 import numpy as np
 import torch as th
@@ -24,6 +25,30 @@ from lopal_baselines.rlpd.buffer import DemoReplayBuffer
 from lopal_baselines.rlpd.policies import RLPDPolicy
 
 __all__ = ["RLPD", "td_target"]
+
+
+class _CompiledOrEager:
+    """``torch.compile(fn)``, falling back to ``fn`` with a warning if compiling fails.
+
+    Inductor fuses the LayerNorm / ReLU / affine element-wise passes of the ensemble's
+    forward and backward into a few C++ loops (those passes are ~1/2 of an eager critic
+    update); it needs a C++ compiler, hence the fallback. ``fn`` must be pure, so that a
+    call that failed while compiling can be repeated eagerly.
+    """
+
+    def __init__(self, fn: Callable):
+        self.fn = fn
+        self.compiled: Callable | None = th.compile(fn, dynamic=False)
+
+    def __call__(self, *args):
+        if self.compiled is not None:
+            try:
+                return self.compiled(*args)
+            except Exception as exc:  # noqa: BLE001  (any compiler failure: run eagerly)
+                warnings.warn(f"RLPD(compile_critic=True): torch.compile failed ({exc!r:.300}); "
+                              "running the critic update eagerly", RuntimeWarning, stacklevel=2)
+                self.compiled = None
+        return self.fn(*args)
 
 
 def td_target(next_q: th.Tensor, rewards: th.Tensor, dones: th.Tensor, gamma: float,
@@ -74,6 +99,12 @@ class RLPD(SAC):
         ``"auto"``: ``-|A| / 2``.
     ent_coef : str or float
         ``"auto_1.0"``: learnt temperature starting at 1.
+    compile_critic : bool
+        Run the critic loss (forward and backward) through ``torch.compile`` (False).
+        Same update, about 1.6x faster on a CPU at 64x64 (``benchmarks/bench_rlpd.py``);
+        the first update compiles (~10 s, cached by torch afterwards), and without a
+        working C++ compiler it falls back to eager with a warning. Numerics match the
+        eager update to float32 rounding, not bit for bit.
     replay_buffer_class, replay_buffer_kwargs
         Default :class:`DemoReplayBuffer` (``train`` draws the ``utd`` minibatches of an
         env step with its ``sample_minibatches``); its kwargs must name the
@@ -88,9 +119,11 @@ class RLPD(SAC):
                  replay_buffer_kwargs: dict[str, Any] | None = None,
                  ent_coef: str | float = "auto_1.0", target_entropy: str | float = "auto",
                  policy_kwargs: dict[str, Any] | None = None, seed: int | None = None,
-                 device: str | th.device = "cpu", _init_setup_model: bool = True, **kwargs):
+                 device: str | th.device = "cpu", compile_critic: bool = False,
+                 _init_setup_model: bool = True, **kwargs):
         if utd < 1:
             raise ValueError(f"utd must be >= 1, got {utd}")
+        self.compile_critic = bool(compile_critic)
         self.n_target_critics = int(n_target_critics)
         self.backup_entropy = bool(backup_entropy)
         super().__init__(policy, env, learning_rate=learning_rate, buffer_size=buffer_size,
@@ -110,6 +143,32 @@ class RLPD(SAC):
         if not 1 <= self.n_target_critics <= n_critics:
             raise ValueError(f"n_target_critics must lie in [1, {n_critics}], "
                              f"got {self.n_target_critics}")
+        self._setup_critic_loss()
+
+    def _setup_critic_loss(self) -> None:
+        self._critic_loss_fn = _CompiledOrEager(self._critic_loss) if self.compile_critic \
+            else self._critic_loss
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_critic_loss_fn"]
+
+    def _critic_loss(self, observations: th.Tensor, actions: th.Tensor,
+                     next_observations: th.Tensor, next_actions: th.Tensor,
+                     next_log_prob: th.Tensor, rewards: th.Tensor, dones: th.Tensor,
+                     members: th.Tensor, ent_coef: th.Tensor) -> th.Tensor:
+        """Sum over members of each member's SB3 critic loss ``0.5 mean((Q_e - y)^2)``.
+
+        Shapes: ``observations``, ``next_observations`` (B, o); ``actions``,
+        ``next_actions`` (B, a); ``next_log_prob``, ``rewards``, ``dones`` (B, 1);
+        ``members`` (n_target_critics,), the random target subset. Returns a scalar.
+        """
+        with th.no_grad():
+            next_q = self.critic_target.ensemble_q(next_observations, next_actions, members)
+            target_q = td_target(next_q, rewards, dones, self.gamma, ent_coef,
+                                 next_log_prob if self.backup_entropy else None)
+        current_q = self.critic.ensemble_q(observations, actions)
+        return (0.5 / observations.shape[0]) * F.mse_loss(
+            current_q, target_q.expand_as(current_q), reduction="sum")
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         """``gradient_steps`` critic updates, then one actor and one temperature update.
@@ -142,16 +201,11 @@ class RLPD(SAC):
         params = list(self.critic.parameters())
         target_params = list(self.critic_target.parameters())
         for k in range(gradient_steps):
-            with th.no_grad():
-                members = th.randperm(n_critics)[: self.n_target_critics]
-                next_q = self.critic_target.ensemble_q(batches.next_observations[k],
-                                                       next_actions[k], members)
-                target_q = td_target(next_q, batches.rewards[k], batches.dones[k], self.gamma,
-                                     ent_coef, next_log_prob[k] if self.backup_entropy else None)
-            current_q = self.critic.ensemble_q(batches.observations[k], batches.actions[k])
-            # Sum over members of each member's MSE: every critic gets SB3's per-critic loss.
-            critic_loss = (0.5 / batch_size) * F.mse_loss(
-                current_q, target_q.expand_as(current_q), reduction="sum")
+            members = th.randperm(n_critics)[: self.n_target_critics]
+            critic_loss = self._critic_loss_fn(
+                batches.observations[k], batches.actions[k], batches.next_observations[k],
+                next_actions[k], next_log_prob[k], batches.rewards[k], batches.dones[k],
+                members, ent_coef)
             self.critic.optimizer.zero_grad()
             critic_loss.backward()
             self.critic.optimizer.step()

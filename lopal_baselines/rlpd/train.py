@@ -40,7 +40,8 @@ from lopal_baselines.rlpd.demos import LocalPerformanceReward
 from lopal_baselines.rlpd.policies import DEFAULT_NET_ARCH
 from lopal_baselines.rlpd.sac import RLPD
 
-__all__ = ["EPISODE_COLUMNS", "EVAL_COLUMNS", "LEADERBOARD_COLUMNS", "build_parser", "main"]
+__all__ = ["EPISODE_COLUMNS", "EVAL_COLUMNS", "LEADERBOARD_COLUMNS", "build_parser",
+           "demo_buffer_kwargs", "main"]
 
 EPISODE_COLUMNS = ["episode", "timesteps", "return", "length", "penalty", "progress", "complete"]
 EVAL_COLUMNS = ["timesteps", "episodes", "return", "penalty", "progress", "length",
@@ -129,6 +130,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--threads", type=int, default=1,
                         help="torch CPU threads (small networks: 1 is fastest, and more "
                              "threads thrash when other jobs share the cores)")
+    parser.add_argument("--compile", action="store_true",
+                        help="run the critic update through torch.compile (needs a C++ "
+                             "compiler; ~1.3-1.6x faster on a CPU, falls back to eager)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 
@@ -275,6 +279,18 @@ class TrainingMonitor(BaseCallback):
             self.checkpoint_now()
 
 
+def demo_buffer_kwargs(args, demo_paths: list[str], env: gym.Env) -> dict:
+    """``replay_buffer_kwargs`` of the run: the demos, scored and cut like online episodes.
+
+    Demo rewards get the same local-performance term as the online env, and where the
+    env ends an episode at the first penalty (``env.unwrapped.terminate_on_penalty``)
+    penalised demo transitions are terminal too.
+    """
+    return {"demo_paths": demo_paths, "lp_weight": args.lp_weight,
+            "lp_window": args.lp_window, "env_id": args.env,
+            "terminal_penalties": bool(getattr(env.unwrapped, "terminate_on_penalty", False))}
+
+
 def _validate(args, parser) -> None:
     for name in ("steps", "utd", "n_critics", "n_target_critics", "batch_size", "eval_episodes",
                  "keep_checkpoints", "threads"):
@@ -294,7 +310,9 @@ def _validate(args, parser) -> None:
 
 
 def _config(args) -> dict:
-    return {k: v for k, v in vars(args).items() if k not in ("resume", "quiet", "threads")}
+    # how fast a run goes, not what it computes: free to change on --resume
+    return {k: v for k, v in vars(args).items()
+            if k not in ("resume", "quiet", "threads", "compile")}
 
 
 def main(argv=None) -> int:
@@ -341,6 +359,8 @@ def main(argv=None) -> int:
             print(f"lopal-train-rlpd: {exc}", file=sys.stderr)
             return 1
         model.tensorboard_log = tensorboard
+        model.compile_critic = args.compile  # a speed option: may differ from the run's
+        model._setup_critic_loss()
         for name in ("episodes.csv", "eval.csv"):
             _truncate_csv(out / name, model.num_timesteps)
     else:
@@ -350,9 +370,9 @@ def main(argv=None) -> int:
             env=vec_env, seed=args.seed, utd=args.utd, batch_size=args.batch_size,
             learning_starts=args.learning_starts, buffer_size=args.buffer_size, gamma=args.gamma,
             n_target_critics=args.n_target_critics, tensorboard_log=tensorboard,
+            compile_critic=args.compile,
             policy_kwargs={"net_arch": list(args.net_arch), "n_critics": args.n_critics},
-            replay_buffer_kwargs={"demo_paths": demo_paths, "lp_weight": args.lp_weight,
-                                  "lp_window": args.lp_window, "env_id": args.env},
+            replay_buffer_kwargs=demo_buffer_kwargs(args, demo_paths, eval_env),
         )
         state = {"episodes": 0, "first_penalty_free": None, "last_eval": None,
                  "next_eval": args.eval_every, "next_checkpoint": args.checkpoint_every}

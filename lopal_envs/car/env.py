@@ -54,7 +54,9 @@ class CarTrackEnv(gym.Env):
     Penalty        ``info["penalty"]`` = 1.0 while the car's centre is more than
                    ``track_width / 2`` from the centerline, else 0.0.
     Termination    the lap is complete (``progress`` reaches 1), or the car is more
-                   than ``playfield_margin`` m outside the track's bounding box.
+                   than ``playfield_margin`` m outside the track's bounding box, or
+                   (only with ``terminate_on_penalty=True``, for RL training) the first
+                   penalised step.
     Truncation     ``max_episode_steps`` of the registration (TimeLimit).
     info           same keys at reset and every step: ``penalty``, ``pose``
                    (ndarray [x, y] float64), ``progress`` (fraction of the lap by arc
@@ -83,6 +85,10 @@ class CarTrackEnv(gym.Env):
         Reward terms (see the table).
     playfield_margin : float
         Metres around the track's bounding box before the episode terminates.
+    terminate_on_penalty : bool
+        End the episode at the first step off the road (default False). For RL: an
+        attempt that has failed stops there instead of wandering on the grass until the
+        time limit, so episodes are attempts at a penalty-free lap.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
@@ -96,7 +102,8 @@ class CarTrackEnv(gym.Env):
                  max_speed: float = 20.0, substeps: int = 3,
                  start_offset_noise: float = 0.5, start_heading_noise: float = 0.05,
                  penalty_weight: float = 1.0, time_cost: float = 0.02,
-                 exit_penalty: float = 100.0, playfield_margin: float = 30.0):
+                 exit_penalty: float = 100.0, playfield_margin: float = 30.0,
+                 terminate_on_penalty: bool = False):
         if action_mode not in ("raw", "velocity"):
             raise ValueError(f"action_mode must be 'raw' or 'velocity', got {action_mode!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -120,6 +127,7 @@ class CarTrackEnv(gym.Env):
         self.penalty_weight = float(penalty_weight)
         self.time_cost = float(time_cost)
         self.exit_penalty = float(exit_penalty)
+        self.terminate_on_penalty = bool(terminate_on_penalty)
 
         self._lap_length = self.track.length
         self._progress_reward = 100.0 / self.track.length  # per metre of arc length
@@ -241,7 +249,8 @@ class CarTrackEnv(gym.Env):
         outside = not (x_lo <= x <= x_hi and y_lo <= y <= y_hi)
         if outside:
             reward -= self.exit_penalty
-        terminated = outside or s >= self._lap_length
+        terminated = (outside or s >= self._lap_length
+                      or (off_road and self.terminate_on_penalty))
         obs, info = self._observe(x, y)
         if self.render_mode == "human":
             self.render()
