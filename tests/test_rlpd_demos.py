@@ -10,6 +10,7 @@ from lopal import Demonstration
 from lopal_baselines.rlpd.demos import (
     LocalPerformanceReward,
     demos_to_transitions,
+    observation_statistics,
     scale_actions,
     shaped_rewards,
     trailing_local_performance,
@@ -148,3 +149,18 @@ def test_env_id_with_module_prefix_is_the_same_env():
 def test_no_demonstrations_is_an_error():
     with pytest.raises(ValueError, match="at least one demonstration"):
         demos_to_transitions([], OBS, ACT)
+
+
+def test_observation_statistics_match_hand_values():
+    # observations x: 0, .1, .2, .3 (mean .15, population std sqrt(.0125)); y: 1 .. .7
+    mean, scale = observation_statistics([_demo()])
+    np.testing.assert_allclose(mean, [0.15, 0.85])
+    np.testing.assert_allclose(scale, [np.sqrt(0.0125)] * 2)
+    constant = _demo(observations=np.array([[0.0, 3.0], [1.0, 3.0], [2.0, 3.0], [3.0, 3.0]]))
+    mean, scale = observation_statistics([_demo(), constant])  # pooled over both demos
+    np.testing.assert_allclose(mean, [(0.6 + 6.0) / 8, (3.4 + 12.0) / 8])
+    assert scale[1] > 0
+    mean, scale = observation_statistics([constant])
+    assert scale[1] == 1.0 and mean[1] == 3.0  # no spread: shifted, not blown up
+    with pytest.raises(ValueError, match="need demonstrations"):
+        observation_statistics([])

@@ -7,7 +7,12 @@ from gymnasium import spaces
 from stable_baselines3.common.torch_layers import create_mlp
 from torch import nn
 
-from lopal_baselines.rlpd.policies import EnsembleCritic, EnsembleMLP, RLPDPolicy
+from lopal_baselines.rlpd.policies import (
+    EnsembleCritic,
+    EnsembleMLP,
+    RLPDPolicy,
+    StandardizedObservation,
+)
 
 OBS = spaces.Box(-1.0, 1.0, (5,), dtype=np.float32)
 ACT = spaces.Box(np.array([-1.0, 0.0, 0.0], np.float32), np.ones(3, np.float32))
@@ -99,3 +104,33 @@ def test_policy_save_load_round_trip(tmp_path):
     assert loaded.critic.n_critics == 4
     np.testing.assert_allclose(loaded.predict(obs[0].numpy(), deterministic=True)[0],
                                policy.predict(obs[0].numpy(), deterministic=True)[0])
+
+
+def test_standardized_observation_features_and_their_round_trip(tmp_path):
+    mean, scale = [1.0, -2.0, 0.0, 10.0, 0.5], [2.0, 0.5, 1.0, 100.0, 1.0]
+    extractor = StandardizedObservation(OBS, mean, scale)
+    obs = th.tensor([[3.0, -1.0, 0.25, 60.0, 0.5]])
+    th.testing.assert_close(extractor(obs), th.tensor([[1.0, 2.0, 0.25, 0.5, 0.0]]))
+    policy = RLPDPolicy(OBS, ACT, lambda _: 3e-4, net_arch=[8], n_critics=2,
+                        features_extractor_class=StandardizedObservation,
+                        features_extractor_kwargs={"mean": mean, "scale": scale})
+    # actor and critic (separate extractors in SAC) both standardise
+    th.testing.assert_close(policy.actor.extract_features(obs, policy.actor.features_extractor),
+                            extractor(obs))
+    th.testing.assert_close(policy.critic.extract_features(obs, policy.critic.features_extractor),
+                            extractor(obs))
+    policy.save(tmp_path / "policy.pt")
+    loaded = RLPDPolicy.load(tmp_path / "policy.pt")  # the statistics travel with the weights
+    th.testing.assert_close(loaded.critic.ensemble_q(obs, th.zeros(1, 3)),
+                            policy.critic.ensemble_q(obs, th.zeros(1, 3)))
+    th.testing.assert_close(loaded.actor.features_extractor.scale, th.tensor(scale))
+
+
+@pytest.mark.parametrize("mean, scale, message", [
+    ([0.0] * 4, [1.0] * 5, "mean must be 5"),
+    ([0.0] * 5, [1.0, 1.0, float("nan"), 1.0, 1.0], "scale must be 5 finite"),
+    ([0.0] * 5, [1.0, 0.0, 1.0, 1.0, 1.0], "scale must be > 0"),
+])
+def test_standardized_observation_rejects_bad_statistics(mean, scale, message):
+    with pytest.raises(ValueError, match=message):
+        StandardizedObservation(OBS, mean, scale)

@@ -1,7 +1,9 @@
 """lopal-train-rlpd: learning, exact resume after SIGKILL, leaderboard, registry method."""
 
 import csv
+import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -152,6 +154,15 @@ def test_resume_refuses_changed_options_and_missing_runs(runs, demo_dir, tmp_pat
     with pytest.raises(SystemExit):
         main(_cli(demo_dir, tmp_path / "nothing", "--resume")[3:])
     assert "no run" in capsys.readouterr().err
+    # a run folder written before --normalize-observations existed ran without it
+    legacy = tmp_path / "legacy"
+    shutil.copytree(runs["full"], legacy)
+    config = json.loads((legacy / "config.json").read_text())
+    del config["normalize_observations"]
+    (legacy / "config.json").write_text(json.dumps(config))
+    with pytest.raises(SystemExit):
+        main(_cli(demo_dir, legacy, "--resume")[3:])
+    assert "normalize_observations (False -> True)" in capsys.readouterr().err
     with pytest.raises(SystemExit):  # a finished run is not overwritten without --resume
         main(_cli(demo_dir, runs["full"])[3:])
     assert "already holds a run" in capsys.readouterr().err

@@ -24,6 +24,7 @@ from lopal import Demonstration
 __all__ = [
     "LocalPerformanceReward",
     "demos_to_transitions",
+    "observation_statistics",
     "scale_actions",
     "shaped_rewards",
     "trailing_local_performance",
@@ -149,6 +150,32 @@ def unscale_actions(scaled, action_space: spaces.Box) -> np.ndarray:
     """Inverse of :func:`scale_actions` (``policy.unscale_action``), shape (N, a)."""
     low, high = _bounds(action_space)
     return low + 0.5 * (np.asarray(scaled, dtype=np.float64) + 1.0) * (high - low)
+
+
+def observation_statistics(demos: Sequence[Demonstration]) -> tuple[np.ndarray, np.ndarray]:
+    """Per-dimension mean and standard deviation of the demonstrations' observations.
+
+    For :class:`~lopal_baselines.rlpd.policies.StandardizedObservation`. A dimension
+    that does not vary in the demos (std below ``1e-6 * (1 + |mean|)``) gets scale 1,
+    so it is shifted but not blown up.
+
+    Parameters
+    ----------
+    demos : sequence of Demonstration
+        With ``observations (N + 1, o)``.
+
+    Returns
+    -------
+    mean, scale : ndarray, shape (o,)
+    """
+    if len(demos) == 0 or any(d.observations is None for d in demos):
+        raise ValueError("observation statistics need demonstrations with observations")
+    obs = np.concatenate([np.asarray(d.observations, dtype=np.float64).reshape(len(d) + 1, -1)
+                          for d in demos])
+    if not np.all(np.isfinite(obs)):
+        raise ValueError("demonstration observations must be finite")
+    mean, std = obs.mean(axis=0), obs.std(axis=0)
+    return mean, np.where(std > 1e-6 * (1.0 + np.abs(mean)), std, 1.0)
 
 
 def _strip_module(env_id: str) -> str:

@@ -14,10 +14,11 @@ from __future__ import annotations
 import math
 from typing import Sequence
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import ContinuousCritic
-from stable_baselines3.common.preprocessing import get_action_dim
+from stable_baselines3.common.preprocessing import get_action_dim, get_flattened_obs_dim
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.sac.policies import SACPolicy
 from torch import nn
@@ -30,6 +31,7 @@ __all__ = [
     "EnsembleCritic",
     "EnsembleMLP",
     "RLPDPolicy",
+    "StandardizedObservation",
 ]
 
 # Project default for low-dimensional state; the official RLPD code uses [256, 256]
@@ -205,6 +207,43 @@ class EnsembleCritic(ContinuousCritic):
     def q1_forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         with th.no_grad():
             return self.ensemble_q(obs, actions, th.zeros(1, dtype=th.long))[0]
+
+
+class StandardizedObservation(BaseFeaturesExtractor):
+    """Features ``(obs - mean) / scale`` with fixed statistics (SB3 features extractor).
+
+    Some envs mix scales (the car: positions in the hundreds of metres beside
+    curvatures of ~0.05 1/m), which the first dense layer sees unnormalised. Fixed
+    statistics, unlike a running ``VecNormalize``, do not drift while the replay buffer
+    holds old data, and they travel with the policy's weights (registered buffers), so
+    a loaded actor standardises its input itself. Pass as
+    ``policy_kwargs={"features_extractor_class": StandardizedObservation,
+    "features_extractor_kwargs": {"mean": m, "scale": s}}``; see
+    :func:`~lopal_baselines.rlpd.demos.observation_statistics`.
+
+    Parameters
+    ----------
+    observation_space : gymnasium.spaces.Box
+    mean, scale : array_like, shape (obs_dim,)
+        Finite; ``scale > 0``.
+    """
+
+    def __init__(self, observation_space: spaces.Box, mean, scale):
+        dim = get_flattened_obs_dim(observation_space)
+        super().__init__(observation_space, dim)
+        mean = np.asarray(mean, dtype=np.float64).reshape(-1)
+        scale = np.asarray(scale, dtype=np.float64).reshape(-1)
+        for name, value in (("mean", mean), ("scale", scale)):
+            if value.shape != (dim,) or not np.all(np.isfinite(value)):
+                raise ValueError(f"{name} must be {dim} finite numbers (the observation "
+                                 f"size), got shape {value.shape}")
+        if np.any(scale <= 0):
+            raise ValueError("scale must be > 0 in every dimension")
+        self.register_buffer("mean", th.as_tensor(mean, dtype=th.float32))
+        self.register_buffer("scale", th.as_tensor(scale, dtype=th.float32))
+
+    def forward(self, observations: th.Tensor) -> th.Tensor:
+        return (th.flatten(observations, 1) - self.mean) / self.scale
 
 
 class RLPDPolicy(SACPolicy):

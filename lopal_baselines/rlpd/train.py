@@ -27,6 +27,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from tqdm import tqdm
 
 import lopal
+from lopal import Demonstration
 from lopal.atomic import atomic_write
 from lopal_baselines.rlpd.checkpoint import (
     CheckpointError,
@@ -36,8 +37,8 @@ from lopal_baselines.rlpd.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from lopal_baselines.rlpd.demos import LocalPerformanceReward
-from lopal_baselines.rlpd.policies import DEFAULT_NET_ARCH
+from lopal_baselines.rlpd.demos import LocalPerformanceReward, observation_statistics
+from lopal_baselines.rlpd.policies import DEFAULT_NET_ARCH, StandardizedObservation
 from lopal_baselines.rlpd.sac import RLPD
 
 __all__ = ["EPISODE_COLUMNS", "EVAL_COLUMNS", "LEADERBOARD_COLUMNS", "build_parser",
@@ -54,11 +55,13 @@ LEADERBOARD_COLUMNS = [
 ]
 # Hyperparameters recorded in the leaderboard's "params" column.
 _PARAMS = ["utd", "n_critics", "n_target_critics", "net_arch", "batch_size", "learning_starts",
-           "gamma", "lp_weight", "lp_window", "success_progress"]
+           "gamma", "lp_weight", "lp_window", "success_progress", "normalize_observations"]
 # Options a resumed run must share with the run it continues (--steps may grow).
 RESUME_FIXED = ["env", "env_kwargs", "demos", "seed", "utd", "n_critics", "n_target_critics",
                 "net_arch", "batch_size", "learning_starts", "buffer_size", "lp_weight",
-                "lp_window", "gamma", "success_progress"]
+                "lp_window", "gamma", "success_progress", "normalize_observations"]
+# Values of options added later, for run folders written before them.
+_LEGACY_DEFAULTS = {"normalize_observations": False}
 
 
 def _json_object(text: str) -> dict:
@@ -117,6 +120,10 @@ def build_parser() -> argparse.ArgumentParser:
                              "added to demo and online rewards alike (0: the env's reward)")
     parser.add_argument("--lp-window", type=int, default=0,
                         help="half-window q of the trailing local performance l_t")
+    parser.add_argument("--normalize-observations", action=argparse.BooleanOptionalAction,
+                        default=True,
+                        help="standardise the networks' inputs with the demonstrations' "
+                             "observation mean and std (fixed, saved with the policy)")
     parser.add_argument("--success-progress", type=float, default=1.0,
                         help="final info['progress'] at which a terminated episode counts "
                              "as complete (envs that report info['is_success'] use that)")
@@ -335,6 +342,7 @@ def main(argv=None) -> int:
         if not config_path.exists():
             parser.error(f"--resume: {out} holds no run (no config.json)")
         saved = json.loads(config_path.read_text())
+        saved = {**_LEGACY_DEFAULTS, **saved}
         changed = [k for k in RESUME_FIXED if saved.get(k) != _config(args).get(k)]
         if changed:
             parser.error(f"--resume: options differ from the run in {out}: "
@@ -366,12 +374,18 @@ def main(argv=None) -> int:
     else:
         for name in ("episodes.csv", "eval.csv"):
             (out / name).unlink(missing_ok=True)
+        policy_kwargs = {"net_arch": list(args.net_arch), "n_critics": args.n_critics}
+        if args.normalize_observations:
+            mean, scale = observation_statistics([Demonstration.load(p) for p in demo_paths])
+            policy_kwargs.update(features_extractor_class=StandardizedObservation,
+                                 features_extractor_kwargs={"mean": mean.tolist(),
+                                                            "scale": scale.tolist()})
         model = RLPD(
             env=vec_env, seed=args.seed, utd=args.utd, batch_size=args.batch_size,
             learning_starts=args.learning_starts, buffer_size=args.buffer_size, gamma=args.gamma,
             n_target_critics=args.n_target_critics, tensorboard_log=tensorboard,
             compile_critic=args.compile,
-            policy_kwargs={"net_arch": list(args.net_arch), "n_critics": args.n_critics},
+            policy_kwargs=policy_kwargs,
             replay_buffer_kwargs=demo_buffer_kwargs(args, demo_paths, eval_env),
         )
         state = {"episodes": 0, "first_penalty_free": None, "last_eval": None,
