@@ -10,6 +10,12 @@ from pathlib import Path
 __all__ = ["atomic_write"]
 
 
+def _umask() -> int:
+    mask = os.umask(0)  # the only portable way to read it
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike, mode: str = "wb", **open_kwargs):
     """Write to a temporary file beside ``path``, fsync it and rename it over ``path``.
@@ -34,6 +40,13 @@ def atomic_write(path: str | os.PathLike, mode: str = "wb", **open_kwargs):
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        # mkstemp makes the file 0600; give it the mode a plain open() would (the old
+        # file's mode when replacing one), so results stay readable by the group/others.
+        try:
+            mode_bits = path.stat().st_mode & 0o777
+        except FileNotFoundError:
+            mode_bits = 0o666 & ~_umask()
+        os.chmod(fd, mode_bits)
         with os.fdopen(fd, mode, **open_kwargs) as fh:
             yield fh
             fh.flush()

@@ -81,3 +81,19 @@ def test_track_figure_draws_geometry_demos_penalties_and_references():
     lp = next(line for line in ax.lines if line.get_label() == "lp-gmr")
     np.testing.assert_allclose(lp.get_xydata(), ref)
     plots.plt.close(fig)
+
+
+def test_training_curve_splits_episodes_by_penalty_and_marks_the_first_clean_lap():
+    episodes = [{"timesteps": str(t), "progress": str(p), "penalty": str(pen)}
+                for t, p, pen in ((100, 0.2, 3.0), (250, 1.0, 0.0), (400, 0.6, 1.0), (520, 1.0, 0.0))]
+    evaluations = [{"timesteps": "200", "progress": "0.5"}, {"timesteps": "500", "progress": "0.9"}]
+    fig = plots.plot_training(episodes, evaluations,
+                              first_penalty_free={"episodes": 2, "steps": 250})
+    ax = fig.axes[0]
+    points = {c.get_label(): c.get_offsets() for c in ax.collections}
+    np.testing.assert_array_equal(points["penalty-free episode"], [[250, 1.0], [520, 1.0]])
+    np.testing.assert_array_equal(points["episode with penalties"], [[100, 0.2], [400, 0.6]])
+    lines = {line.get_label(): line for line in ax.lines}
+    np.testing.assert_array_equal(lines["evaluation (deterministic)"].get_ydata(), [0.5, 0.9])
+    marker = lines["first penalty-free lap: episode 2"]
+    assert list(marker.get_xdata()) == [250, 250]

@@ -108,6 +108,7 @@ def test_logs_and_leaderboard_row(runs):
         evals = list(csv.DictReader(fh))
     assert [int(e["timesteps"]) for e in evals] == [200, 400]
     assert row["eval_return"] == evals[-1]["return"]
+    assert (runs["full"] / "training.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_registry_method_loads_the_trained_actor(runs, demo_dir):

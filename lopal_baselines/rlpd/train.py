@@ -4,7 +4,8 @@ Writes into ``--out``: ``config.json``, ``episodes.csv`` (one row per training e
 ``eval.csv`` (one row per evaluation), ``checkpoints/`` (see
 :mod:`lopal_baselines.rlpd.checkpoint`), ``tensorboard/`` if TensorBoard is installed,
 and one row in the leaderboard CSV when the run ends: the number of episodes and env
-steps until the first penalty-free complete training episode.
+steps until the first penalty-free complete training episode; ``training.png``, the
+learning curve (:func:`lopal_envs.evaluation.plots.plot_training`).
 """
 
 from __future__ import annotations
@@ -406,11 +407,31 @@ def main(argv=None) -> int:
     if progress is not None:
         progress.close()
     _write_leaderboard(args, model, state, len(demo_paths))
+    _plot_training(out, state, title=f"RLPD on {args.env}, seed {args.seed}")
     first = state["first_penalty_free"]
     print(f"lopal-train-rlpd: {model.num_timesteps} steps, {state['episodes']} episodes; first "
           "penalty-free complete episode: "
           + (f"episode {first['episodes']} (step {first['steps']})" if first else "none"))
     return 0
+
+
+def _read_rows(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _plot_training(out: Path, state: dict, title: str) -> None:
+    import matplotlib.pyplot as plt
+
+    from lopal_envs.evaluation.plots import plot_training
+
+    fig = plot_training(_read_rows(out / "episodes.csv"), _read_rows(out / "eval.csv"),
+                        first_penalty_free=state["first_penalty_free"], title=title)
+    with atomic_write(out / "training.png", "wb") as fh:
+        fig.savefig(fh, format="png", dpi=110)
+    plt.close(fig)
 
 
 def _write_leaderboard(args, model, state: dict, n_demos: int) -> None:

@@ -5,6 +5,8 @@
   dashed / dotted lines (the paper's Fig. 5).
 - :func:`plot_track`: the task geometry with demonstrations, their penalised samples
   (red) and each method's generated motion for one training set (the paper's Fig. 4).
+- :func:`plot_training`: an online learner's episodes (final progress, penalised or
+  not) against env steps, with its evaluations and the first penalty-free episode.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from lopal_envs.evaluation.metrics import demo_metric_for  # noqa: E402
 
-__all__ = ["method_style", "plot_penalties_vs_demos", "plot_track"]
+__all__ = ["method_style", "plot_penalties_vs_demos", "plot_track", "plot_training"]
 
 # The paper's colours (Fig. 4-5); other methods get the default colour cycle.
 _PAPER_STYLES = {
@@ -220,4 +222,45 @@ def plot_track(env, demos: Sequence, references: Mapping[str, np.ndarray], *, ax
     if title:
         ax.set_title(title, fontsize=9)
     ax.legend(fontsize=8, loc="best")
+    return fig
+
+
+def plot_training(episodes: Sequence[Mapping], evaluations: Sequence[Mapping] = (), *,
+                  first_penalty_free: Mapping | None = None, title: str = ""):
+    """Learning curve of an online run (``lopal-train-rlpd``'s ``episodes.csv``).
+
+    Parameters
+    ----------
+    episodes : sequence of mapping
+        Rows with ``timesteps`` (env steps at the episode's end), ``progress``,
+        ``penalty`` (sum of the step penalties); strings are accepted (CSV rows).
+    evaluations : sequence of mapping
+        Rows with ``timesteps`` and ``progress`` (deterministic evaluations).
+    first_penalty_free : mapping, optional
+        ``{"episodes": n, "steps": t}``: marked with a vertical line.
+    title : str
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    t = np.array([_float(r["timesteps"]) for r in episodes])
+    progress = np.array([_float(r["progress"]) for r in episodes])
+    clean = np.array([_float(r["penalty"]) == 0.0 for r in episodes], dtype=bool)
+    ax.scatter(t[~clean], progress[~clean], s=14, color="tab:red", label="episode with penalties")
+    ax.scatter(t[clean], progress[clean], s=14, color="tab:green", label="penalty-free episode")
+    if len(evaluations):
+        ax.plot([_float(r["timesteps"]) for r in evaluations],
+                [_float(r["progress"]) for r in evaluations], "k.-", lw=1,
+                label="evaluation (deterministic)")
+    if first_penalty_free:
+        ax.axvline(first_penalty_free["steps"], color="tab:green", ls="--", lw=1,
+                   label=f"first penalty-free lap: episode {first_penalty_free['episodes']}")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("final progress (fraction of the lap)")
+    ax.set_ylim(-0.02, 1.05)
+    ax.set_title(title)
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
     return fig
