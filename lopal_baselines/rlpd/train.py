@@ -136,11 +136,11 @@ def build_parser() -> argparse.ArgumentParser:
                              "or 'default'")
     parser.add_argument("--session", type=int, default=0, help="session label in the leaderboard")
     parser.add_argument("--threads", type=int, default=1,
-                        help="torch CPU threads (small networks: 1 is fastest, and more "
+                        help="torch CPU threads (at 64x64 a second thread gains little; "
                              "threads thrash when other jobs share the cores)")
     parser.add_argument("--compile", action="store_true",
                         help="run the critic update through torch.compile (needs a C++ "
-                             "compiler; ~1.3-1.6x faster on a CPU, falls back to eager)")
+                             "compiler; ~1.3-1.5x faster on a CPU, falls back to eager)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 
