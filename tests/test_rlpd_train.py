@@ -17,6 +17,7 @@ import torch as th
 from test_rlpd_envs import ENV_ID, record_demos
 
 import lopal
+import lopal_envs
 from lopal import save_demos
 from lopal_baselines.rlpd.checkpoint import CheckpointError, latest_checkpoint
 from lopal_baselines.rlpd.sac import RLPD
@@ -167,6 +168,42 @@ def test_resume_refuses_changed_options_and_missing_runs(runs, demo_dir, tmp_pat
     with pytest.raises(SystemExit):  # a finished run is not overwritten without --resume
         main(_cli(demo_dir, runs["full"])[3:])
     assert "already holds a run" in capsys.readouterr().err
+
+
+def test_bad_demos_are_refused_before_anything_is_written(demo_dir, tmp_path, capsys):
+    bad = tmp_path / "demos"
+    shutil.copytree(demo_dir, bad)
+    corrupt = sorted(bad.glob("*.npz"))[1]
+    corrupt.write_bytes(b"not an archive")
+    out = tmp_path / "run"
+    with pytest.raises(SystemExit):
+        main(_cli(bad, out)[3:])
+    err = capsys.readouterr().err
+    assert str(corrupt) in err and "not a readable .npz archive" in err
+    assert not out.exists()
+
+
+def _shipped_car_cli(tmp_path, *extra):
+    demos = tmp_path / "car_demos"
+    demos.mkdir()
+    shutil.copy(sorted((lopal_envs.DATA_DIR / "car_default").glob("*.npz"))[0], demos)
+    return [sys.executable, "-m", "lopal_baselines.rlpd.train", "--demos", str(demos),
+            "--out", str(tmp_path / "run"), "--steps", "10", "--quiet", *extra]
+
+
+@pytest.mark.parametrize("env_args, message", [
+    # a fresh interpreter: lopal/ ids resolve without a module prefix (the env exists, so
+    # the error is about its kwargs, not 'Namespace lopal not found')
+    (["--env", "lopal/CarTrack-v0", "--env-kwargs", '{"wheels": 3}'],
+     "unexpected keyword argument 'wheels'"),
+    (["--env", "nope/Nothing-v0"], "Namespace nope not found"),
+])
+def test_bad_env_is_a_one_line_error(tmp_path, env_args, message):
+    result = subprocess.run(_shipped_car_cli(tmp_path, *env_args), env=_env(),
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode != 0
+    assert "Traceback" not in result.stderr
+    assert result.stderr.startswith("lopal-train-rlpd: --env ") and message in result.stderr
 
 
 def test_training_improves_the_evaluation_return(demo_dir):

@@ -28,7 +28,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from tqdm import tqdm
 
 import lopal
-from lopal import Demonstration
+import lopal_envs  # registers the lopal/ envs, which --env names without a module prefix
+from lopal import Demonstration, DemonstrationError
 from lopal.atomic import atomic_write
 from lopal_baselines.rlpd.checkpoint import (
     CheckpointError,
@@ -150,15 +151,17 @@ def _tensorboard_available() -> bool:
 
 
 def _make_env(args, shaped: bool) -> gym.Env:
-    env = gym.make(args.env, **args.env_kwargs)
+    try:
+        env = gym.make(args.env, **args.env_kwargs)
+    except (gym.error.Error, TypeError) as exc:  # unknown id / namespace, bad env kwargs
+        raise SystemExit(f"lopal-train-rlpd: --env {args.env} "
+                         f"--env-kwargs {json.dumps(args.env_kwargs)}: {exc}") from exc
     if shaped and args.lp_weight:
         env = LocalPerformanceReward(env, weight=args.lp_weight, q=args.lp_window)
     return env
 
 
 def _default_demos_dir(env_id: str) -> Path:
-    import lopal_envs
-
     try:
         return lopal_envs.default_demos_dir(env_id.split(":", 1)[-1])
     except KeyError as exc:
@@ -336,6 +339,10 @@ def main(argv=None) -> int:
         if Path(args.demos).is_dir() else []
     if not demo_paths:
         parser.error(f"--demos {args.demos}: no .npz demonstrations there")
+    try:  # before anything is written to --out
+        demos = [Demonstration.load(p) for p in demo_paths]
+    except DemonstrationError as exc:
+        parser.error(f"--demos {args.demos}: {exc}")
 
     ckpt = latest_checkpoint(out / "checkpoints") if args.resume else None
     config_path = out / "config.json"
@@ -377,7 +384,7 @@ def main(argv=None) -> int:
             (out / name).unlink(missing_ok=True)
         policy_kwargs = {"net_arch": list(args.net_arch), "n_critics": args.n_critics}
         if args.normalize_observations:
-            mean, scale = observation_statistics([Demonstration.load(p) for p in demo_paths])
+            mean, scale = observation_statistics(demos)
             policy_kwargs.update(features_extractor_class=StandardizedObservation,
                                  features_extractor_kwargs={"mean": mean.tolist(),
                                                             "scale": scale.tolist()})
