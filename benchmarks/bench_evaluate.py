@@ -1,10 +1,12 @@
-"""Where the time of one ``lopal-evaluate`` unit goes, and what its safety costs.
+"""Where the time of ``lopal-evaluate`` units goes, and what the runner's safety costs.
 
 Prints, each as a ratio against a baseline measured in the same run:
 
 1. fitting with one BLAS thread (what the protocol does) vs the library default;
 2. the share of fit / reference / rollout in one unit on the shipped car demos;
-3. a file-locked, fsynced leaderboard append vs a plain ``csv`` append.
+3. the runner's overhead: the same units through :func:`run_study` (claims, key index,
+   locked and fsynced appends, progress bar) vs calling ``evaluate_unit`` directly;
+4. a locked, fsynced, exactly-once leaderboard append vs a plain ``csv`` append.
 
 Usage: ``python benchmarks/bench_evaluate.py [--demos 5] [--repeats 3]``
 """
@@ -21,8 +23,9 @@ from threadpoolctl import threadpool_limits
 
 import lopal
 import lopal_envs
-from lopal_envs.evaluation import leaderboard
-from lopal_envs.evaluation.protocol import COLUMNS, EnvCache, EvaluationConfig, evaluate_unit
+from lopal_envs.experiments.leaderboard import Leaderboard
+from lopal_envs.experiments.lfd import SCHEMA, EnvCache, EvaluationConfig, LfDStudy, evaluate_unit
+from lopal_envs.experiments.runner import InProcessBackend, run_study
 
 ENV = "lopal/CarTrack-v0"
 
@@ -41,7 +44,8 @@ def main() -> None:
     parser.add_argument("--demos", type=int, default=5, help="training-set size")
     parser.add_argument("--repeats", type=int, default=3, help="repeats (best is kept)")
     args = parser.parse_args()
-    demos = lopal_envs.default_demos(ENV)[:args.demos]
+    all_demos = lopal_envs.default_demos(ENV)
+    demos = all_demos[:args.demos]
 
     fit = lambda: lopal.fit(demos, "lp-gmr")  # noqa: E731
     default = _best(fit, args.repeats)
@@ -50,35 +54,51 @@ def main() -> None:
     print(f"lp-gmr fit on {len(demos)} demos: default BLAS threads {default:.2f} s, "
           f"1 thread {single:.2f} s -> ratio {default / single:.2f}x")
 
-    config = EvaluationConfig(env_id=ENV, sessions=1)
+    study = LfDStudy(EvaluationConfig(env_id=ENV, sessions=1, max_demos=args.demos),
+                     tuple(all_demos))
     envs = EnvCache(ENV, {})
     with threadpool_limits(1):
         start = time.perf_counter()
-        rows, _ = evaluate_unit(config, lopal_envs.default_demos(ENV), 0, args.demos, envs=envs)
+        rows, _ = evaluate_unit(study, 0, args.demos, envs=envs)
         unit = time.perf_counter() - start
-    envs.close()
     parts = {c: sum(r[c] for r in rows) for c in ("fit_time_s", "reference_time_s",
                                                   "rollout_time_s")}
     shares = ", ".join(f"{k[:-7]} {v:.2f} s ({v / unit:.0%})" for k, v in parts.items())
     print(f"one unit ({len(rows)} methods, n_demos {args.demos}): {unit:.2f} s = {shares}; "
-          f"protocol overhead ratio {unit / sum(parts.values()):.3f}")
+          f"evaluate_unit overhead ratio {unit / sum(parts.values()):.3f}")
+
+    # the same units with and without the runner (warm caches for both: the env is made)
+    with threadpool_limits(1):
+        start = time.perf_counter()
+        for n in range(1, args.demos + 1):
+            evaluate_unit(study, 0, n, envs=envs)
+        direct = time.perf_counter() - start
+    envs.close()
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        run_study(study, Path(tmp) / "leaderboard.csv", backend=InProcessBackend(),
+                  progress=True)
+        through_runner = time.perf_counter() - start
+    print(f"{args.demos} units: direct {direct:.2f} s, through run_study {through_runner:.2f} s "
+          f"-> runner overhead {through_runner / direct - 1:+.1%} of the units' time "
+          "(goal <= 3 %)")
 
     row = rows[0]
     with tempfile.TemporaryDirectory() as tmp:
         n = 200
-        locked = Path(tmp) / "locked.csv"
+        board = Leaderboard.of(Path(tmp) / "locked.csv", SCHEMA)
         plain = Path(tmp) / "plain.csv"
         start = time.perf_counter()
-        for _ in range(n):
-            leaderboard.append_rows(locked, [row], COLUMNS)
+        for i in range(n):
+            board.append([{**row, "session": i}])
         t_locked = (time.perf_counter() - start) / n
         start = time.perf_counter()
         for _ in range(n):
             with open(plain, "a", newline="") as fh:
-                csv.writer(fh).writerow([row[c] for c in COLUMNS])
+                csv.writer(fh).writerow([row[c] for c in SCHEMA.columns])
         t_plain = (time.perf_counter() - start) / n
-    print(f"leaderboard append: locked + fsync {t_locked * 1e3:.2f} ms/row, plain csv "
-          f"{t_plain * 1e3:.3f} ms/row -> ratio {t_locked / t_plain:.1f}x "
+    print(f"leaderboard append: locked + exactly-once + fsync {t_locked * 1e3:.2f} ms/row, "
+          f"plain csv {t_plain * 1e3:.3f} ms/row -> ratio {t_locked / t_plain:.1f}x "
           f"({t_locked / unit:.2%} of a unit)")
 
 

@@ -23,8 +23,8 @@ import sys
 from pathlib import Path
 
 from lopal_envs.cli import evaluate
-from lopal_envs.evaluation.leaderboard import parse_float, read_rows
-from lopal_envs.evaluation.statistics import format_table
+from lopal_envs.experiments.leaderboard import parse_float, read_rows
+from lopal_envs.experiments.statistics import format_table
 
 METRIC = "ref_penalty_path_fraction"
 CLAIMS = [

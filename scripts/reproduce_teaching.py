@@ -15,9 +15,10 @@ import sys
 import time
 from pathlib import Path
 
-from lopal_envs.cli.teach import write_reports
-from lopal_envs.evaluation import statistics
-from lopal_envs.teaching import TeachingConfig, run_teaching
+from lopal_envs.experiments import statistics
+from lopal_envs.experiments.teaching.analysis import CLAIM_COLUMNS, write_reports
+from lopal_envs.experiments.teaching.config import TeachingConfig
+from lopal_envs.experiments.teaching.run import run_teaching
 
 #: What Sec. V-C reports (8 real participants).
 PAPER = {
@@ -42,21 +43,24 @@ def main(argv=None) -> int:
 
     config = TeachingConfig(seed=args.seed)
     start = time.perf_counter()
-    rows = run_teaching(config, args.out, jobs=args.jobs)
+    rows, failures = run_teaching(config, args.out, jobs=args.jobs)
     wall = time.perf_counter() - start
-    reports = write_reports(rows, config, args.out, n_resamples=args.bootstrap_resamples)
+    reports = write_reports(rows, config.modes, args.out,
+                            n_resamples=args.bootstrap_resamples)
 
     means = [s for s in reports["summary"] if s["metric"] in (
         "performance", "user_energy", "user_peak_force", "user_correction_time")]
     print(statistics.format_table(means, ["mode", "trial", "metric", "n", "mean", "std"]))
     print("\nClaims of Sec. V-C (r < 0: the first mode is lower; holds = direction and "
           "p < 0.05):")
-    print(statistics.format_table(reports["claims"], reports["claim_columns"]))
+    print(statistics.format_table(reports["claims"], CLAIM_COLUMNS))
     print("\nThe paper (8 real participants):")
     for claim, text in PAPER.items():
         print(f"  {claim}: {text}")
     print(f"\n{len(rows)} rows, wall time of this invocation {wall:.0f} s; files in {args.out}")
-    return 0
+    for failure in failures:
+        print(f"failed: {failure}", file=sys.stderr)
+    return 1 if failures else 0
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 import lopal_envs
-from lopal_envs.evaluation import leaderboard
+from lopal_envs.experiments import leaderboard
 
 ENV = "lopal/CarTrack-v0"
 SCRIPT = Path(__file__).parents[1] / "scripts" / "reproduce_car_figure.py"

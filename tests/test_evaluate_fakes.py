@@ -28,6 +28,8 @@ class LineEnv(gym.Env):
     metadata = {"render_modes": []}
     dt = 0.1
     max_speed = 0.5
+    twist_action_kwargs = {"action_mode": "velocity"}
+    ds_policy_defaults: dict = {}
 
     def __init__(self, action_mode: str = "raw", start_spread: float = 0.02, track=0):
         # ``track`` is only recorded: the line has one geometry (it exercises --track).
@@ -65,6 +67,8 @@ class LineEnv(gym.Env):
 
 class SingleModeLineEnv(LineEnv):
     """The line with one action mode and no ``action_mode`` kwarg (as the pipe env)."""
+
+    twist_action_kwargs: dict = {}
 
     def __init__(self, start_spread: float = 0.02):
         super().__init__(action_mode="velocity", start_spread=start_spread)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import test_evaluate_fakes as fakes
 
-from lopal_envs.evaluation import plots
+from lopal_envs.experiments import plots
 
 
 def _rows():

@@ -14,20 +14,19 @@ import pytest
 import test_evaluate_fakes as fakes
 
 import lopal
-from lopal_envs.evaluation import leaderboard
-from lopal_envs.evaluation.metrics import demo_set_metrics, penalty_metrics
-from lopal_envs.evaluation.protocol import (
-    COLUMNS,
+from lopal_envs.experiments import leaderboard
+from lopal_envs.experiments.lfd import (
     KEY_COLUMNS,
-    TIMING_COLUMNS,
+    SCHEMA,
     EnvCache,
     EvaluationConfig,
+    LfDStudy,
     evaluate_unit,
-    planned_keys,
     rollout_seed,
     run_protocol,
     session_order,
 )
+from lopal_envs.experiments.metrics import METRICS, demo_set_metrics, penalty_metrics
 from lopal_envs.rollout import rollout, twist_controller
 
 TESTS = Path(__file__).parent
@@ -43,7 +42,7 @@ def _config(**kw):
 
 def _comparable(rows):
     """Rows keyed by their key, without the columns that legitimately differ between runs."""
-    drop = set(TIMING_COLUMNS) | {"timestamp"}
+    drop = {m.name for m in METRICS.values() if m.timing} | {"timestamp"}
     return {leaderboard.row_key(r, KEY_COLUMNS): {k: v for k, v in r.items() if k not in drop}
             for r in rows}
 
@@ -75,7 +74,7 @@ def test_tiny_protocol_rows_match_direct_calls(tmp_path, demos):
     failures = run_protocol(config, demos, path, progress=False)
     assert failures == []
     header = path.read_text().splitlines()[0].split(",")
-    assert header == COLUMNS
+    assert header == SCHEMA.columns
     rows = leaderboard.read_rows(path)
     assert len(rows) == 2 * 3 * 2
     assert {(r["session"], r["n_demos"], r["method"]) for r in rows} == {
@@ -121,7 +120,7 @@ def test_tiny_protocol_rows_match_direct_calls(tmp_path, demos):
 
 def test_an_unfinished_episode_is_not_completed(demos):
     config = _config(methods=("fake-mean",), rollout_max_steps=5, sessions=1, max_demos=1)
-    rows, failures = evaluate_unit(config, demos, 0, 1)
+    rows, failures = evaluate_unit(LfDStudy(config, demos), 0, 1)
     assert failures == []
     assert rows[0]["rollout_steps"] == 5 and rows[0]["rollout_completed"] is False
     assert math.isnan(rows[0]["rollout_lap_time"]) and rows[0]["rollout_progress"] < 1.0
@@ -129,39 +128,45 @@ def test_an_unfinished_episode_is_not_completed(demos):
 
 def test_envs_without_action_mode_serve_twist_policies_with_their_one_mode(demos):
     envs = EnvCache(fakes.SINGLE_MODE_ENV_ID, {})
-    assert envs.get("velocity") is envs.get(None)
+    assert envs.get(twist=True) is envs.get()
     envs.close()
     two = EnvCache(fakes.ENV_ID, {})
-    assert two.get("velocity").unwrapped.action_mode == "velocity"
-    assert two.get(None).unwrapped.action_mode == "raw"
+    assert two.get(twist=True).unwrapped.action_mode == "velocity"
+    assert two.get().unwrapped.action_mode == "raw"
     two.close()
     config = _config(env_id=fakes.SINGLE_MODE_ENV_ID, sessions=1, max_demos=1)
-    rows, failures = evaluate_unit(config, demos, 0, 1)
+    rows, failures = evaluate_unit(LfDStudy(config, demos), 0, 1)
     assert failures == [] and [r["rollout_completed"] for r in rows] == [True, True]
 
 
 def test_method_params_reach_fit_and_enter_the_key(tmp_path, demos):
     config = _config(methods=("fake-mean",), method_params={"fake-mean": {"offset": 0.5}},
                      sessions=1, max_demos=1)
-    rows, _ = evaluate_unit(config, demos, 0, 1)
+    rows, _ = evaluate_unit(LfDStudy(config, demos), 0, 1)
     # offset 0.5 puts the whole reference outside the band
     assert rows[0]["ref_penalty_fraction"] == 1.0
     assert '"offset":0.5' in rows[0]["params"]
     plain = _config(methods=("fake-mean",), sessions=1, max_demos=1)
-    assert planned_keys(config, 4) != planned_keys(plain, 4)
+    keys = [u.keys for u in LfDStudy(config, demos).plan()]
+    assert keys != [u.keys for u in LfDStudy(plain, demos).plan()]
 
 
 def test_failures_are_reported_not_written_and_retried(tmp_path, demos):
     config = _config(methods=("fake-mean", "fake-broken"))
     path = tmp_path / "leaderboard.csv"
     failures = run_protocol(config, demos, path, progress=False)
-    assert {(f.session, f.n_demos, f.method) for f in failures} == {
-        (0, 2, "fake-broken"), (1, 2, "fake-broken")}
+    assert {(f.unit, f.part) for f in failures} == {
+        ("session 0, n_demos 2", "method 'fake-broken'"),
+        ("session 1, n_demos 2", "method 'fake-broken'")}
     assert "broken on purpose" in str(failures[0])
+    log = (tmp_path / "failures.log").read_text()
+    assert log.count("RuntimeError: broken on purpose") == 4  # message + traceback, x2
+    assert "Traceback (most recent call last)" in log
     assert len(leaderboard.read_rows(path)) == 2 * 3 * 2 - 2
     seen = []
     again = run_protocol(config, demos, path, progress=False,
-                         on_unit=lambda s, n, rows, f: seen.append((s, n, len(rows))))
+                         on_unit=lambda unit, result: seen.append((*unit.spec,
+                                                                    len(result.rows))))
     assert len(again) == 2 and sorted(seen) == [(0, 2, 0), (1, 2, 0)]  # only those retried
     assert len(leaderboard.read_rows(path)) == 10
 
@@ -172,7 +177,7 @@ def test_resume_runs_only_missing_units(tmp_path, demos):
     first = leaderboard.read_rows(path)
     seen = []
     run_protocol(_config(max_demos=3), demos, path, progress=False,
-                 on_unit=lambda s, n, rows, f: seen.append((s, n)))
+                 on_unit=lambda unit, result: seen.append(unit.spec))
     assert sorted(seen) == [(0, 3), (1, 3)]
     rows = leaderboard.read_rows(path)
     assert rows[:len(first)] == first and len(rows) == 12
@@ -192,6 +197,10 @@ def test_config_rejects_nonsense():
         _config(sessions=0)
     with pytest.raises(ValueError, match="repeated"):
         _config(methods=("fake-mean", "fake-mean"))
+    with pytest.raises(ValueError, match="seed must be an integer >= 0"):
+        _config(seed=-1)
+    with pytest.raises(ValueError, match="ref_points"):
+        _config(ref_points=1)
     with pytest.raises(ValueError, match="no demonstrations"):
         run_protocol(_config(), [], "unused.csv", progress=False)
 
@@ -232,7 +241,7 @@ def test_cli_end_to_end(tmp_path, demo_dir, capsys):
     assert '"offset":0.02' in mean["params"] and '"speed":0.3' in mean["params"]
     stats_rows = leaderboard.read_rows(out / "statistics.csv")
     # the raw fake has no reference: only the rollout metric compares the two
-    assert {r["metric"] for r in stats_rows} == {"rollout_penalty_fraction"}
+    assert {r["metric"] for r in stats_rows} == {"rollout_penalty_path_fraction"}
     assert {r["n_demos"] for r in stats_rows} == {"1", "2"}
     summary = leaderboard.read_rows(out / "summary.csv")
     steps = next(s for s in summary if s["method"] == "fake-mean" and s["n_demos"] == "1"
@@ -241,7 +250,7 @@ def test_cli_end_to_end(tmp_path, demo_dir, capsys):
               if r["method"] == "fake-mean" and r["n_demos"] == "1"]
     assert float(steps["mean"]) == pytest.approx(np.mean(values)) and steps["n"] == "3"
     for name in ("ref_penalty_path_fraction_vs_demos.png",
-                 "rollout_penalty_fraction_vs_demos.png", "track_session0_n2.png"):
+                 "rollout_penalty_path_fraction_vs_demos.png", "track_session0_n2.png"):
         assert (out / name).stat().st_size > 10_000
     # a re-run computes nothing and leaves the leaderboard as it was
     before = (out / "leaderboard.csv").read_bytes()
@@ -257,7 +266,9 @@ def test_cli_returns_1_when_a_method_fails(tmp_path, demo_dir, capsys):
                  "--methods", "fake-broken", "--sessions", "1", "--no-plots", "--no-progress",
                  "--bootstrap-resamples", "100", "--out", str(tmp_path)])
     assert code == 1
-    assert "fake-broken' failed at session 0, n_demos 2" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "method 'fake-broken' failed in session 0, n_demos 2" in err
+    assert "failures.log" in err and (tmp_path / "failures.log").exists()
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -306,7 +317,7 @@ def test_cli_warns_when_demos_were_recorded_on_another_track(tmp_path, demos, ca
     assert _cli(argv + ["--track", "7"]) == 0
     assert "recorded on track" not in capsys.readouterr().err
     rows = leaderboard.read_rows(tmp_path / "out" / "leaderboard.csv")
-    assert sorted(r["track"] for r in rows) == ["3", "7"]
+    assert sorted(r["env_kwargs"] for r in rows) == ['{"track":3}', '{"track":7}']
 
 
 def test_list_methods(capsys):
@@ -350,7 +361,7 @@ def test_killed_run_resumes_without_lost_or_duplicate_rows(tmp_path, demo_dir, d
     config = _config(methods=("fake-mean",), sessions=3, max_demos=None, ref_points=1000,
                      method_params={"fake-mean": {"delay": 0.1}}, demos_label=str(demo_dir))
     run_protocol(config, demos, board, progress=False,
-                 on_unit=lambda s, n, rows, f: seen.append((s, n)))
+                 on_unit=lambda unit, result: seen.append(unit.spec))
     assert len(seen) == 12 - partial  # only the lost units were computed again
     rows = leaderboard.read_rows(board)
     keys = [leaderboard.row_key(r, KEY_COLUMNS) for r in rows]

@@ -7,14 +7,14 @@ import pytest
 from scipy import stats
 
 from lopal import Demonstration
-from lopal_envs.evaluation.metrics import (
+from lopal_envs.experiments.metrics import (
     demo_metric_for,
     demo_set_metrics,
     path_penalty_fraction,
     penalty_metrics,
     rollout_metrics,
 )
-from lopal_envs.evaluation.statistics import (
+from lopal_envs.experiments.statistics import (
     compare_methods,
     format_table,
     paired_test,
@@ -58,13 +58,24 @@ def test_penalty_metrics_reject_bad_input(poses, penalties, match):
         penalty_metrics(poses, penalties)
 
 
-def test_rollout_metrics_lap_time_only_when_completed():
-    done = rollout_metrics([0, 1, 1, 0], progress=1.0, completed=True, dt=0.02)
-    assert done["steps"] == 4 and done["penalty_count"] == 2.0
-    assert done["penalty_fraction"] == 0.5
-    assert done["lap_time"] == pytest.approx(0.08)
-    stuck = rollout_metrics([0, 0], progress=0.4, completed=False, dt=0.02)
+def test_rollout_metrics_by_step_and_by_driven_distance():
+    # A car that slows down where it is penalised (as eq. 6 makes a LOPAL policy do):
+    # segments 1, 0.25, 0.25, 1 (total 2.5); the penalised points 2 and 3 carry
+    # (0.125 + 0.125) + (0.125 + 0.5) = 0.875 of it, while they are 2 of the 5 steps.
+    poses = np.array([[1.0, 0.0], [2.0, 0.0], [2.25, 0.0], [2.5, 0.0], [3.5, 0.0]])
+    progress = [0.0, 0.2, 0.4, 0.45, 0.5, 0.7]
+    done = rollout_metrics(poses, [0, 0, 1, 1, 0], progress, completed=True, dt=0.02)
+    assert done["steps"] == 5 and done["penalty_count"] == 2.0
+    assert done["penalty_fraction"] == pytest.approx(0.4)
+    assert done["penalty_path_fraction"] == pytest.approx(0.875 / 2.5)
+    assert done["path_length"] == pytest.approx(2.5)
+    # progress gained on unpenalised steps: 0.2 + 0.2 + 0.2 of the task
+    assert done["traced_without_penalty"] == pytest.approx(60.0)
+    assert done["progress"] == 0.7 and done["lap_time"] == pytest.approx(0.1)
+    stuck = rollout_metrics(poses[:2], [0, 0], [0.0, 0.2, 0.4], completed=False, dt=0.02)
     assert math.isnan(stuck["lap_time"]) and stuck["progress"] == 0.4
+    with pytest.raises(ValueError, match="poses must have shape"):
+        rollout_metrics(poses[:3], [0, 0], [0.0, 0.1, 0.2], completed=False, dt=0.02)
 
 
 def test_demo_set_metrics_mean_and_min():

@@ -22,6 +22,7 @@ from lopal import save_demos
 from lopal_baselines.rlpd.checkpoint import CheckpointError, latest_checkpoint
 from lopal_baselines.rlpd.sac import RLPD
 from lopal_baselines.rlpd.train import build_parser, demo_buffer_kwargs, evaluate, main
+from lopal_envs.experiments.leaderboard import read_rows
 
 TESTS = Path(__file__).parent
 CLI_ENV = f"test_rlpd_envs:{ENV_ID}"
@@ -86,8 +87,12 @@ def test_killed_run_resumes_exactly_where_its_checkpoint_left_it(runs):
     assert pa.keys() == pb.keys()
     for key in pa:
         assert th.equal(pa[key], pb[key]), key
-    for name in ("episodes.csv", "eval.csv", "leaderboard.csv"):
+    for name in ("episodes.csv", "eval.csv"):
         assert (runs["full"] / name).read_text() == (runs["killed"] / name).read_text(), name
+    rows = [read_rows(runs[run] / "leaderboard.csv") for run in ("full", "killed")]
+    for row in rows:
+        assert len(row) == 1 and row[0].pop("timestamp")
+    assert rows[0] == rows[1]
 
 
 def test_logs_and_leaderboard_row(runs):
@@ -99,7 +104,7 @@ def test_logs_and_leaderboard_row(runs):
         (row,) = list(csv.DictReader(fh))
     assert row["env"] == ENV_ID and row["method"] == "rlpd" and row["n_demos"] == "4"
     assert row["steps"] == str(STEPS) and row["episodes"] == str(len(episodes))
-    clean = [e for e in episodes if e["complete"] == "True" and float(e["penalty"]) == 0]
+    clean = [e for e in episodes if e["complete"] == "1" and float(e["penalty"]) == 0]
     if clean:
         assert row["episodes_to_penalty_free"] == clean[0]["episode"]
         assert row["steps_to_penalty_free"] == clean[0]["timesteps"]
@@ -202,8 +207,9 @@ def test_bad_env_is_a_one_line_error(tmp_path, env_args, message):
     result = subprocess.run(_shipped_car_cli(tmp_path, *env_args), env=_env(),
                             capture_output=True, text=True, timeout=120)
     assert result.returncode != 0
-    assert "Traceback" not in result.stderr
-    assert result.stderr.startswith("lopal-train-rlpd: --env ") and message in result.stderr
+    assert "Traceback" not in result.stderr and result.stderr.count("\n") == 1
+    assert result.stderr.startswith("lopal-train-rlpd: error: --env ")
+    assert message in result.stderr
 
 
 def test_training_improves_the_evaluation_return(demo_dir):

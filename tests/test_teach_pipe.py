@@ -11,16 +11,16 @@ from lopal import Demonstration, Reference
 from lopal.ds import DSPolicy
 from lopal.shared_autonomy import SharedAutonomyPolicy
 from lopal_envs.cli.teach import main
-from lopal_envs.evaluation import leaderboard
+from lopal_envs.experiments import leaderboard
+from lopal_envs.experiments.metrics import traced_without_penalty
+from lopal_envs.experiments.teaching.config import KEY_COLUMNS, TeachingConfig, trial_seed
+from lopal_envs.experiments.teaching.run import (
+    StallTruncation,
+    initial_demonstration,
+    run_teaching,
+)
 from lopal_envs.pipe.user import SimulatedUser
 from lopal_envs.rollout import rollout, twist_controller
-from lopal_envs.teaching import (
-    KEY_COLUMNS,
-    TeachingConfig,
-    run_teaching,
-    traced_without_penalty,
-    trial_seed,
-)
 
 LIFT = 0.05  # the user wants the probe 5 cm above its start
 PUSH_STEPS = range(10, 110)  # 1 s at 100 Hz
@@ -132,6 +132,12 @@ def test_config_rejects_bad_input():
         TeachingConfig(arbitration={"gain": 1.0})
     with pytest.raises(ValueError, match="user"):
         TeachingConfig(env_kwargs={"user": "P1"})
+    with pytest.raises(ValueError, match="r_plus"):
+        TeachingConfig(arbitration={"r_plus": 2.0})
+    with pytest.raises(ValueError, match="unknown gc_method 'foo'"):
+        TeachingConfig(gc_method="foo")
+    with pytest.raises(ValueError, match="seed"):
+        TeachingConfig(seed=-1)
 
 
 FAST = dict(participants=("P2",), trials=2, max_steps=120,
@@ -141,7 +147,8 @@ FAST = dict(participants=("P2",), trials=2, max_steps=120,
 
 def test_teaching_run_grows_the_dataset_writes_rows_and_resumes(tmp_path):
     config = TeachingConfig(modes=("lopal", "gc"), **FAST)
-    rows = run_teaching(config, tmp_path, progress=False)
+    rows, failures = run_teaching(config, tmp_path, progress=False)
+    assert failures == []
     by = {(r["mode"], int(r["trial"])): r for r in rows}
     assert sorted(by) == [(m, t) for m in ("gc", "lopal") for t in (0, 1, 2)]
     for mode in ("gc", "lopal"):
@@ -168,15 +175,16 @@ def test_teaching_run_grows_the_dataset_writes_rows_and_resumes(tmp_path):
     run_teaching(config, tmp_path, progress=False)
     assert len(csv.read_text().splitlines()) == n_lines
 
-    # killed after the trial-2 demo was saved, before its row: the row is recomputed
-    # from the saved demonstration (the trial is not run again) and is identical
+    # a lost row (a run killed before it was written) is recomputed, identically: the
+    # unit is seeded; only the wall times differ
     lines = csv.read_text().splitlines(keepends=True)
     kept = [ln for ln in lines if not (",lopal," in ln and ",P2,2," in ln)]
     assert len(kept) == len(lines) - 1
     csv.write_text("".join(kept))
     again = {(r["mode"], int(r["trial"])): r for r in run_teaching(config, tmp_path,
-                                                                     progress=False)}
-    for column in ("performance", "user_energy", "user_peak_force", "trial_time_s"):
+                                                                     progress=False)[0]}
+    assert len(csv.read_text().splitlines()) == n_lines
+    for column in ("performance", "user_energy", "user_peak_force", "trial_max_gap"):
         assert again["lopal", 2][column] == by["lopal", 2][column]
 
 
@@ -201,7 +209,7 @@ def test_cli_runs_writes_reports_and_rejects_bad_options(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["--trials", "0"])
     with pytest.raises(SystemExit):
-        main(["--initial-demo", str(tmp_path / "missing.npz")])
+        main(["--initial-demo", str(tmp_path / "missing.npz"), "--out", str(tmp_path)])
     assert "missing.npz" in capsys.readouterr().err
 
 
@@ -209,7 +217,7 @@ def test_cli_runs_writes_reports_and_rejects_bad_options(tmp_path, capsys):
 def test_default_protocol_end_to_end(tmp_path):
     """The full default run (4 modes x 8 participants x 3 trials): ~4 min on 2 cores."""
     config = TeachingConfig()
-    rows = run_teaching(config, tmp_path, jobs=2, progress=False)
+    rows, _ = run_teaching(config, tmp_path, jobs=2, progress=False)
     assert len(rows) == 4 * 8 * 4
     gc = [r for r in rows if r["mode"] == "gc" and r["trial"] != "0"]
     assert all(float(r["trial_mean_compliance"]) == 0.0 for r in gc)
@@ -219,16 +227,18 @@ def test_default_protocol_end_to_end(tmp_path):
 
 def test_initial_demonstration_is_low_performance_and_shared(tmp_path):
     config = TeachingConfig(modes=("gc",), **FAST)
-    from lopal_envs.teaching import initial_demonstration
-
     first = initial_demonstration(config)
     second = initial_demonstration(config)
     np.testing.assert_array_equal(first.poses, second.poses)
     assert first.penalties.mean() > 0.1  # contact is lost along part of the pipe
+    # a given initial demonstration keys its rows apart from the generated one
     path = first.save(tmp_path / "mine.npz")
-    loaded = initial_demonstration(TeachingConfig(modes=("gc",), initial_demo=str(path),
-                                                  **FAST))
-    np.testing.assert_array_equal(loaded.poses, first.poses)
+    mine, _ = run_teaching(config, tmp_path / "a", initial=Demonstration.load(path),
+                           initial_label=str(path), progress=False)
+    generated, _ = run_teaching(config, tmp_path / "b", progress=False)
+    assert {r["demos"] for r in mine} == {str(path)}
+    assert {r["demos"] for r in generated} == {"generated"}
+    assert {r["demo_set"] for r in mine} == {r["demo_set"] for r in generated}
 
 
 def test_rollout_of_gc_mode_is_driven_by_the_user_alone():
@@ -261,8 +271,6 @@ class CreepingEnv(gym.Env):
 
 
 def test_stall_truncation_ends_episodes_that_stopped_progressing():
-    from lopal_envs.teaching import StallTruncation
-
     env = StallTruncation(CreepingEnv(), stall_time=1.5)  # 3 steps of 0.5 s
     env.reset()
     truncated = [env.step(np.zeros(1))[3] for _ in range(6)]

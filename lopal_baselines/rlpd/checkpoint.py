@@ -23,6 +23,7 @@ import json
 import os
 import random
 import shutil
+import zipfile
 from pathlib import Path
 
 import gymnasium as gym
@@ -37,6 +38,7 @@ __all__ = [
     "episode_complete",
     "latest_checkpoint",
     "load_checkpoint",
+    "remove_stale_temporaries",
     "rng_state",
     "save_checkpoint",
     "set_rng_state",
@@ -250,6 +252,19 @@ def save_checkpoint(directory: str | os.PathLike, model, recorder: EpisodeRecord
     return final
 
 
+def remove_stale_temporaries(directory: str | os.PathLike) -> list[Path]:
+    """Delete the ``.tmp_*`` folders that killed runs left in ``directory``.
+
+    Only call it while holding the run folder's lock (no other process is writing a
+    checkpoint there). Returns the folders removed.
+    """
+    directory = Path(directory)
+    stale = sorted(p for p in directory.glob(".tmp_*") if p.is_dir())
+    for path in stale:
+        shutil.rmtree(path, ignore_errors=True)
+    return stale
+
+
 def latest_checkpoint(directory: str | os.PathLike) -> Path | None:
     """The folder named by ``directory/latest``, or None if there is no checkpoint yet."""
     directory = Path(directory)
@@ -292,8 +307,10 @@ def load_checkpoint(path: str | os.PathLike, model_class, env, recorder: Episode
         model = model_class.load(path / "model.zip", env=None, device="cpu")
         with np.load(path / "buffer.npz", allow_pickle=False) as arrays:
             model.replay_buffer.load_state_arrays(arrays)
-    except (OSError, ValueError, KeyError) as exc:
-        raise CheckpointError(f"{path}: cannot read checkpoint ({exc})") from exc
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        # a truncated or corrupt file: name it, no traceback
+        raise CheckpointError(f"{path}: cannot read checkpoint ({type(exc).__name__}: "
+                              f"{exc})") from exc
     if state.get("version") != STATE_VERSION:
         raise CheckpointError(f"{path}: state.json has version {state.get('version')}, "
                               f"expected {STATE_VERSION}")

@@ -5,7 +5,10 @@ Writes into ``--out``: ``config.json``, ``episodes.csv`` (one row per training e
 :mod:`lopal_baselines.rlpd.checkpoint`), ``tensorboard/`` if TensorBoard is installed,
 and one row in the leaderboard CSV when the run ends: the number of episodes and env
 steps until the first penalty-free complete training episode; ``training.png``, the
-learning curve (:func:`lopal_envs.evaluation.plots.plot_training`).
+learning curve (:func:`lopal_envs.experiments.plots.plot_training`). The CSVs are written
+through the experiments layer's leaderboard (file-locked, each row once, a ``seed``
+column), and the whole run holds an exclusive lock on ``--out`` (``.<out>.lock`` beside
+it): a second launch into the same folder is refused while the first one runs.
 """
 
 from __future__ import annotations
@@ -15,13 +18,13 @@ import csv
 import importlib.util
 import json
 import math
-import os
 import sys
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import torch as th
+from filelock import FileLock, Timeout
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
@@ -37,24 +40,25 @@ from lopal_baselines.rlpd.checkpoint import (
     episode_complete,
     latest_checkpoint,
     load_checkpoint,
+    remove_stale_temporaries,
     save_checkpoint,
 )
 from lopal_baselines.rlpd.demos import LocalPerformanceReward, observation_statistics
 from lopal_baselines.rlpd.policies import DEFAULT_NET_ARCH, StandardizedObservation
 from lopal_baselines.rlpd.sac import RLPD
+from lopal_envs.cli.arguments import OneLineParser, nonnegative_int, one_line, positive_int
+from lopal_envs.experiments.leaderboard import Leaderboard, Schema, format_value
+from lopal_envs.experiments.provenance import demo_set_hash
 
-__all__ = ["EPISODE_COLUMNS", "EVAL_COLUMNS", "LEADERBOARD_COLUMNS", "build_parser",
+__all__ = ["EPISODE_COLUMNS", "EVAL_COLUMNS", "SCHEMA", "build_parser",
            "demo_buffer_kwargs", "main"]
 
-EPISODE_COLUMNS = ["episode", "timesteps", "return", "length", "penalty", "progress", "complete"]
-EVAL_COLUMNS = ["timesteps", "episodes", "return", "penalty", "progress", "length",
+EPISODE_COLUMNS = ["seed", "episode", "timesteps", "return", "length", "penalty", "progress",
+                   "complete"]
+EVAL_COLUMNS = ["seed", "timesteps", "episodes", "return", "penalty", "progress", "length",
                 "complete_fraction", "penalty_free_complete_fraction"]
-LEADERBOARD_KEYS = ["env", "track", "env_kwargs", "demos", "method", "params", "n_demos",
-                    "session", "seed"]
-LEADERBOARD_COLUMNS = [
-    *LEADERBOARD_KEYS, "episodes_to_penalty_free", "steps_to_penalty_free", "episodes",
-    "steps", "eval_return", "eval_penalty", "eval_progress", "lopal_version",
-]
+SCHEMA = Schema.for_study("rlpd", ("env", "env_kwargs", "demos", "demo_set", "method",
+                                   "params", "n_demos", "session", "seed"))
 # Hyperparameters recorded in the leaderboard's "params" column.
 _PARAMS = ["utd", "n_critics", "n_target_critics", "net_arch", "batch_size", "learning_starts",
            "gamma", "lp_weight", "lp_window", "success_progress", "normalize_observations"]
@@ -77,7 +81,7 @@ def _json_object(text: str) -> dict:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="lopal-train-rlpd",
         description="Train RLPD (SAC + symmetric demo sampling, LayerNorm critic ensemble, "
                     "high UTD) on a LOPAL env from its demonstrations; checkpoints atomically "
@@ -91,36 +95,39 @@ def build_parser() -> argparse.ArgumentParser:
                         help="JSON dict of keyword arguments for gym.make, e.g. '{\"track\": 7}'")
     parser.add_argument("--demos", default=None,
                         help="folder of .npz demonstrations; None: the env's shipped set")
-    parser.add_argument("--steps", type=int, default=200_000, help="total env steps")
+    parser.add_argument("--steps", type=positive_int, default=200_000, help="total env steps")
     parser.add_argument("--out", required=True, help="run folder (created)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of everything random")
-    parser.add_argument("--eval-every", type=int, default=10_000,
+    parser.add_argument("--seed", type=nonnegative_int, default=0,
+                        help="seed of everything random")
+    parser.add_argument("--eval-every", type=nonnegative_int, default=10_000,
                         help="env steps between evaluations (0: only at the end)")
-    parser.add_argument("--eval-episodes", type=int, default=1,
+    parser.add_argument("--eval-episodes", type=positive_int, default=1,
                         help="deterministic-policy episodes per evaluation")
-    parser.add_argument("--checkpoint-every", type=int, default=10_000,
+    parser.add_argument("--checkpoint-every", type=nonnegative_int, default=10_000,
                         help="env steps between checkpoints (0: only at the end)")
-    parser.add_argument("--keep-checkpoints", type=int, default=2,
+    parser.add_argument("--keep-checkpoints", type=positive_int, default=2,
                         help="number of checkpoints kept")
     parser.add_argument("--resume", action="store_true",
                         help="continue the run in --out from its last checkpoint")
-    parser.add_argument("--utd", type=int, default=20, help="critic updates per env step")
-    parser.add_argument("--n-critics", type=int, default=10, help="critic ensemble size")
-    parser.add_argument("--n-target-critics", type=int, default=2,
+    parser.add_argument("--utd", type=positive_int, default=20,
+                        help="critic updates per env step")
+    parser.add_argument("--n-critics", type=positive_int, default=10,
+                        help="critic ensemble size")
+    parser.add_argument("--n-target-critics", type=positive_int, default=2,
                         help="random subset of target critics whose minimum is the TD target")
-    parser.add_argument("--net-arch", type=int, nargs="+", default=DEFAULT_NET_ARCH,
+    parser.add_argument("--net-arch", type=positive_int, nargs="+", default=DEFAULT_NET_ARCH,
                         help="hidden layer sizes of actor and critics (official RLPD: 256 256)")
-    parser.add_argument("--batch-size", type=int, default=256,
+    parser.add_argument("--batch-size", type=positive_int, default=256,
                         help="batch size (half demonstrations, half online)")
-    parser.add_argument("--learning-starts", type=int, default=5000,
+    parser.add_argument("--learning-starts", type=nonnegative_int, default=5000,
                         help="uniformly random env steps before the first update")
-    parser.add_argument("--buffer-size", type=int, default=1_000_000,
+    parser.add_argument("--buffer-size", type=positive_int, default=1_000_000,
                         help="online replay buffer capacity")
     parser.add_argument("--gamma", type=float, default=0.99, help="discount")
     parser.add_argument("--lp-weight", type=float, default=1.0,
                         help="weight of the local-performance reward term w * (l_t - 1), "
                              "added to demo and online rewards alike (0: the env's reward)")
-    parser.add_argument("--lp-window", type=int, default=0,
+    parser.add_argument("--lp-window", type=nonnegative_int, default=0,
                         help="half-window q of the trailing local performance l_t")
     parser.add_argument("--normalize-observations", action=argparse.BooleanOptionalAction,
                         default=True,
@@ -132,11 +139,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--leaderboard", default=None,
                         help="leaderboard CSV to append the result row to; None: "
                              "OUT/leaderboard.csv")
-    parser.add_argument("--track", default=None,
-                        help="track label in the leaderboard; None: env_kwargs['track'] "
-                             "or 'default'")
-    parser.add_argument("--session", type=int, default=0, help="session label in the leaderboard")
-    parser.add_argument("--threads", type=int, default=1,
+    parser.add_argument("--session", type=nonnegative_int, default=0,
+                        help="session label in the leaderboard")
+    parser.add_argument("--threads", type=positive_int, default=1,
                         help="torch CPU threads (at 64x64 a second thread gains little; "
                              "threads thrash when other jobs share the cores)")
     parser.add_argument("--compile", action="store_true",
@@ -151,11 +156,7 @@ def _tensorboard_available() -> bool:
 
 
 def _make_env(args, shaped: bool) -> gym.Env:
-    try:
-        env = gym.make(args.env, **args.env_kwargs)
-    except (gym.error.Error, TypeError) as exc:  # unknown id / namespace, bad env kwargs
-        raise SystemExit(f"lopal-train-rlpd: --env {args.env} "
-                         f"--env-kwargs {json.dumps(args.env_kwargs)}: {exc}") from exc
+    env = gym.make(args.env, **args.env_kwargs)
     if shaped and args.lp_weight:
         env = LocalPerformanceReward(env, weight=args.lp_weight, q=args.lp_window)
     return env
@@ -169,18 +170,12 @@ def _default_demos_dir(env_id: str) -> Path:
                          "pass --demos DIR") from exc
 
 
-def _append_csv(path: Path, columns: list[str], row: dict) -> None:
-    new = not path.exists()
-    with open(path, "a", newline="") as fh:
-        writer = csv.writer(fh, lineterminator="\n")
-        if new:
-            writer.writerow(columns)
-        writer.writerow([row[c] for c in columns])
-        fh.flush()
-        os.fsync(fh.fileno())
+def _log(path: Path, columns: list[str], key_columns: list[str]) -> Leaderboard:
+    """A training log CSV, written like a leaderboard (locked, each key once)."""
+    return Leaderboard(path, columns, key_columns)
 
 
-def _truncate_csv(path: Path, max_timesteps: int) -> None:
+def _truncate_log(path: Path, max_timesteps: int) -> None:
     """Drop rows logged after the checkpoint a run resumes from (they will be redone)."""
     if not path.exists():
         return
@@ -241,6 +236,8 @@ class TrainingMonitor(BaseCallback):
         self.args, self.out, self.recorder, self.eval_env = args, out, recorder, eval_env
         self.state = state
         self.progress = progress
+        self.episode_log = _log(out / "episodes.csv", EPISODE_COLUMNS, ["seed", "episode"])
+        self.eval_log = _log(out / "eval.csv", EVAL_COLUMNS, ["seed", "timesteps"])
 
     def _on_step(self) -> bool:
         if self.progress is not None:
@@ -250,9 +247,9 @@ class TrainingMonitor(BaseCallback):
             if episode is None:
                 continue
             self.state["episodes"] += 1
-            row = {"episode": self.state["episodes"], "timesteps": self.model.num_timesteps,
-                   **episode}
-            _append_csv(self.out / "episodes.csv", EPISODE_COLUMNS, row)
+            row = {"seed": self.args.seed, "episode": self.state["episodes"],
+                   "timesteps": self.model.num_timesteps, **episode}
+            self.episode_log.append([row])
             if self.state["first_penalty_free"] is None and episode["complete"] \
                     and episode["penalty"] == 0.0:
                 self.state["first_penalty_free"] = {"episodes": self.state["episodes"],
@@ -267,8 +264,9 @@ class TrainingMonitor(BaseCallback):
                           seed=self.args.seed + 1_000_003, success_progress=self.args.success_progress)
         self.state["last_eval"] = result
         t = self.model.num_timesteps
-        row = {"timesteps": t, "episodes": self.state["episodes"], **result}
-        _append_csv(self.out / "eval.csv", EVAL_COLUMNS, row)
+        row = {"seed": self.args.seed, "timesteps": t, "episodes": self.state["episodes"],
+               **result}
+        self.eval_log.append([row])
         logger = getattr(self.model, "_logger", None)  # unset if learn() never ran
         if logger is not None:
             for key, value in result.items():
@@ -303,13 +301,6 @@ def demo_buffer_kwargs(args, demo_paths: list[str], env: gym.Env) -> dict:
 
 
 def _validate(args, parser) -> None:
-    for name in ("steps", "utd", "n_critics", "n_target_critics", "batch_size", "eval_episodes",
-                 "keep_checkpoints", "threads"):
-        if getattr(args, name) < 1:
-            parser.error(f"--{name.replace('_', '-')} must be >= 1")
-    for name in ("eval_every", "checkpoint_every", "learning_starts", "lp_window"):
-        if getattr(args, name) < 0:
-            parser.error(f"--{name.replace('_', '-')} must be >= 0")
     if not 0.0 < args.gamma <= 1.0:
         parser.error("--gamma must lie in (0, 1]")
     if not args.n_target_critics <= args.n_critics:
@@ -318,38 +309,55 @@ def _validate(args, parser) -> None:
         parser.error("--lp-weight must be a finite number >= 0")
     if args.batch_size < 2:
         parser.error("--batch-size must be >= 2 (half demonstrations, half online)")
+    if not math.isfinite(args.success_progress) or not 0 < args.success_progress <= 1:
+        parser.error("--success-progress must lie in (0, 1]")
 
 
 def _config(args) -> dict:
     # how fast a run goes, not what it computes: free to change on --resume
     return {k: v for k, v in vars(args).items()
-            if k not in ("resume", "quiet", "threads", "compile")}
+            if k not in ("resume", "quiet", "threads", "compile", "demo_paths")}
 
 
-def main(argv=None) -> int:
-    """Entry point of ``lopal-train-rlpd``; returns the exit status."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+def _prepare(args, parser) -> list[Demonstration]:
+    """Every argument and file checked before anything is written (one line each)."""
     _validate(args, parser)
-    th.set_num_threads(args.threads)
-    out = Path(args.out)
     # Absolute: the buffer stores these paths, and a resume may start from elsewhere.
     args.demos = str(Path(args.demos or _default_demos_dir(args.env)).resolve())
     demo_paths = sorted(str(p) for p in Path(args.demos).glob("*.npz")) \
         if Path(args.demos).is_dir() else []
     if not demo_paths:
         parser.error(f"--demos {args.demos}: no .npz demonstrations there")
-    try:  # before anything is written to --out
+    try:
         demos = [Demonstration.load(p) for p in demo_paths]
     except DemonstrationError as exc:
-        parser.error(f"--demos {args.demos}: {exc}")
+        parser.error(f"--demos {args.demos}: {one_line(exc)}")
+    try:
+        _make_env(args, shaped=False).close()
+    except Exception as exc:  # unknown id / namespace, the env's own kwarg checks
+        parser.error(f"--env {args.env} --env-kwargs {json.dumps(args.env_kwargs)}: "
+                     f"{one_line(exc)}")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        parser.error(f"--out {out}: is a file, not a folder")
+    board = Path(args.leaderboard) if args.leaderboard else out / "leaderboard.csv"
+    if board.exists() and not board.is_file():
+        parser.error(f"--leaderboard {board}: is not a file")
+    args.demo_paths = demo_paths
+    return demos
 
-    ckpt = latest_checkpoint(out / "checkpoints") if args.resume else None
+
+def _check_resume(args, parser, out: Path) -> None:
     config_path = out / "config.json"
     if args.resume:
         if not config_path.exists():
             parser.error(f"--resume: {out} holds no run (no config.json)")
-        saved = json.loads(config_path.read_text())
+        try:
+            saved = json.loads(config_path.read_text())
+            if not isinstance(saved, dict):
+                raise ValueError("not a JSON object")
+        except (OSError, ValueError) as exc:
+            parser.error(f"--resume: {config_path} is corrupt ({one_line(exc)})")
         saved = {**_LEGACY_DEFAULTS, **saved}
         changed = [k for k in RESUME_FIXED if saved.get(k) != _config(args).get(k)]
         if changed:
@@ -359,8 +367,45 @@ def main(argv=None) -> int:
     elif (out / "checkpoints" / "latest").exists():
         parser.error(f"{out} already holds a run; pass --resume to continue it or use "
                      "another --out")
+
+
+def run_lock(out: Path) -> FileLock:
+    """The exclusive lock of a run folder (a file beside it, so that it exists before
+    the folder does and holds nothing inside it)."""
+    out = Path(out).resolve()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    return FileLock(str(out.parent / f".{out.name}.lock"))
+
+
+def main(argv=None) -> int:
+    """Entry point of ``lopal-train-rlpd``; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    demos = _prepare(args, parser)
+    out = Path(args.out)
+    lock = run_lock(out)
+    try:
+        lock.acquire(timeout=0)
+    except Timeout:
+        parser.error(f"--out {out}: another lopal-train-rlpd is running in it "
+                     f"(lock {lock.lock_file})")
+    try:
+        _check_resume(args, parser, out)  # under the lock: no other run can race it
+        return train(args, demos, out)
+    finally:
+        lock.release()
+
+
+def train(args, demos: list[Demonstration], out: Path) -> int:
+    """One run (the caller holds :func:`run_lock` of ``out``)."""
+    th.set_num_threads(args.threads)
+    ckpt = latest_checkpoint(out / "checkpoints") if args.resume else None
     out.mkdir(parents=True, exist_ok=True)
-    config_path.write_text(json.dumps(_config(args), indent=2))
+    removed = remove_stale_temporaries(out / "checkpoints")
+    if removed:
+        print(f"lopal-train-rlpd: removed {len(removed)} temporary checkpoint folder(s) of "
+              "a killed run", file=sys.stderr)
+    (out / "config.json").write_text(json.dumps(_config(args), indent=2))
 
     recorder = EpisodeRecorder(Monitor(_make_env(args, shaped=True)),
                                success_progress=args.success_progress)
@@ -372,13 +417,13 @@ def main(argv=None) -> int:
         try:
             model, state = load_checkpoint(ckpt, RLPD, vec_env, recorder)
         except CheckpointError as exc:
-            print(f"lopal-train-rlpd: {exc}", file=sys.stderr)
+            print(f"lopal-train-rlpd: error: {one_line(exc)}", file=sys.stderr)
             return 1
         model.tensorboard_log = tensorboard
         model.compile_critic = args.compile  # a speed option: may differ from the run's
         model._setup_critic_loss()
         for name in ("episodes.csv", "eval.csv"):
-            _truncate_csv(out / name, model.num_timesteps)
+            _truncate_log(out / name, model.num_timesteps)
     else:
         for name in ("episodes.csv", "eval.csv"):
             (out / name).unlink(missing_ok=True)
@@ -394,7 +439,7 @@ def main(argv=None) -> int:
             n_target_critics=args.n_target_critics, tensorboard_log=tensorboard,
             compile_critic=args.compile,
             policy_kwargs=policy_kwargs,
-            replay_buffer_kwargs=demo_buffer_kwargs(args, demo_paths, eval_env),
+            replay_buffer_kwargs=demo_buffer_kwargs(args, args.demo_paths, eval_env),
         )
         state = {"episodes": 0, "first_penalty_free": None, "last_eval": None,
                  "next_eval": args.eval_every, "next_checkpoint": args.checkpoint_every}
@@ -413,7 +458,7 @@ def main(argv=None) -> int:
         monitor.checkpoint_now()
     if progress is not None:
         progress.close()
-    _write_leaderboard(args, model, state, len(demo_paths))
+    _write_leaderboard(args, model, state, demos)
     _plot_training(out, state, title=f"RLPD on {args.env}, seed {args.seed}")
     first = state["first_penalty_free"]
     print(f"lopal-train-rlpd: {model.num_timesteps} steps, {state['episodes']} episodes; first "
@@ -422,47 +467,36 @@ def main(argv=None) -> int:
     return 0
 
 
-def _read_rows(path: Path) -> list[dict]:
-    if not path.exists():
-        return []
-    with open(path, newline="") as fh:
-        return list(csv.DictReader(fh))
-
-
 def _plot_training(out: Path, state: dict, title: str) -> None:
-    import matplotlib.pyplot as plt
+    from lopal_envs.experiments.leaderboard import read_rows
+    from lopal_envs.experiments.plots import plot_training, plt
 
-    from lopal_envs.evaluation.plots import plot_training
-
-    fig = plot_training(_read_rows(out / "episodes.csv"), _read_rows(out / "eval.csv"),
+    fig = plot_training(read_rows(out / "episodes.csv"), read_rows(out / "eval.csv"),
                         first_penalty_free=state["first_penalty_free"], title=title)
     with atomic_write(out / "training.png", "wb") as fh:
         fig.savefig(fh, format="png", dpi=110)
     plt.close(fig)
 
 
-def _write_leaderboard(args, model, state: dict, n_demos: int) -> None:
-    from lopal_envs.evaluation.leaderboard import append_rows, existing_keys, format_value
+def _write_leaderboard(args, model, state: dict, demos: list[Demonstration]) -> None:
+    from datetime import datetime, timezone
 
     first = state["first_penalty_free"] or {}
     last = state["last_eval"] or {}
-    track = args.track if args.track is not None else args.env_kwargs.get("track", "default")
     row = {
-        "env": args.env.split(":", 1)[-1], "track": format_value(track),
-        "env_kwargs": format_value(args.env_kwargs), "demos": str(args.demos),
-        "method": "rlpd", "params": format_value({k: getattr(args, k) for k in _PARAMS}),
-        "n_demos": n_demos, "session": args.session, "seed": args.seed,
+        "env": args.env.split(":", 1)[-1], "env_kwargs": format_value(args.env_kwargs),
+        "demos": str(args.demos), "demo_set": demo_set_hash(demos), "method": "rlpd",
+        "params": format_value({k: getattr(args, k) for k in _PARAMS}),
+        "n_demos": len(demos), "session": args.session, "seed": args.seed,
         "episodes_to_penalty_free": first.get("episodes"),
         "steps_to_penalty_free": first.get("steps"),
         "episodes": state["episodes"], "steps": int(model.num_timesteps),
         "eval_return": last.get("return"), "eval_penalty": last.get("penalty"),
         "eval_progress": last.get("progress"), "lopal_version": lopal.__version__,
+        "timestamp": datetime.now(timezone.utc).isoformat(timespec="seconds"),
     }
     path = Path(args.leaderboard) if args.leaderboard else Path(args.out) / "leaderboard.csv"
-    key = tuple(format_value(row[c]) for c in LEADERBOARD_KEYS)
-    if path.exists() and key in existing_keys(path, LEADERBOARD_KEYS):
-        return  # a resumed, already finished run: the row is there
-    append_rows(path, [row], LEADERBOARD_COLUMNS)
+    Leaderboard.of(path, SCHEMA).append([row])  # a resumed, finished run: already there
 
 
 if __name__ == "__main__":

@@ -96,6 +96,8 @@ class CarTrackEnv(gym.Env):
     # stiff robot arm; the car accelerates at ~2 m/s^2, so that gain makes the commanded
     # speed chatter and laps take ~2x longer. 10/s tracks the reference smoothly.
     ds_policy_defaults = {"k_ds_translation": 10.0}
+    # gym.make kwargs of the action space that twist_to_action serves (the studies' contract)
+    twist_action_kwargs = {"action_mode": "velocity"}
 
     def __init__(self, track=DEFAULT_TRACK, track_width: float = 10.0,
                  action_mode: str = "raw", render_mode: str | None = None,

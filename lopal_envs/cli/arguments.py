@@ -1,11 +1,41 @@
-"""argparse value types shared by the command-line tools."""
+"""argparse value types and up-front checks shared by the command-line tools.
+
+Every tool validates all of its arguments before it computes anything or writes a file:
+a bad argument or file is one line on stderr naming it (exit status 2), and the output
+folder is not even created.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+from pathlib import Path
 
-__all__ = ["key_value", "method_key_value", "positive_int", "scalar"]
+__all__ = [
+    "OneLineParser",
+    "check_env",
+    "check_output_folder",
+    "key_value",
+    "method_key_value",
+    "nonnegative_int",
+    "one_line",
+    "positive_int",
+    "scalar",
+    "unit_interval",
+]
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line on stderr (exit status 2).
+
+    argparse prints the whole usage before the message; with a dozen options that buries
+    what was wrong. ``--help`` still shows the usage.
+    """
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {' '.join(str(message).split())} "
+                     f"(see {self.prog} --help)\n")
 
 
 def scalar(text: str):
@@ -33,12 +63,104 @@ def method_key_value(text: str) -> tuple[str, str, object]:
     return method.lower(), param, value
 
 
+def _int(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got '{text}'") from None
+
+
 def positive_int(text: str) -> int:
     """An integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got '{text}'") from None
+    value = _int(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
     return value
+
+
+def nonnegative_int(text: str) -> int:
+    """An integer >= 0 (seeds: numpy's SeedSequence takes no negative words)."""
+    value = _int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
+    return value
+
+
+def unit_interval(text: str) -> float:
+    """A finite number in (0, 1]."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
+    if not (math.isfinite(value) and 0.0 < value <= 1.0):
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 1], got {value}")
+    return value
+
+
+def one_line(exc: BaseException) -> str:
+    """An exception as one line: its type where the message alone is unclear."""
+    text = " ".join(str(exc).split())
+    if isinstance(exc, KeyError) and len(exc.args) == 1:
+        text = str(exc.args[0])
+    return text or type(exc).__name__
+
+
+def _writable(folder: Path) -> bool:
+    """Whether a file can be created in ``folder`` (tried for real: ``os.access`` says
+    yes to root everywhere, even on read-only or virtual file systems)."""
+    import tempfile
+
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            return True
+    except OSError:
+        return False
+
+
+def check_output_folder(parser: argparse.ArgumentParser, folder: Path,
+                        option: str = "--out", files=()) -> None:
+    """Fail (exit 2) unless ``folder`` is, or can be created as, a writable folder whose
+    ``files`` (names inside it) are files or absent. Leaves nothing behind."""
+    folder = Path(folder)
+    if folder.exists():
+        if not folder.is_dir():
+            parser.error(f"{option} {folder}: is a file, not a folder")
+        if not _writable(folder):
+            parser.error(f"{option} {folder}: folder is not writable")
+        for name in files:
+            if (folder / name).exists() and not (folder / name).is_file():
+                parser.error(f"{option} {folder}: {folder / name} is not a file")
+        return
+    parent = folder.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        parser.error(f"{option} {folder}: {parent} is a file, not a folder")
+    if not _writable(parent):
+        parser.error(f"{option} {folder}: cannot create it ({parent} is not writable)")
+
+
+def check_env(parser: argparse.ArgumentParser, env_id: str, env_kwargs: dict,
+              option: str = "--env-kwarg"):
+    """Build the env once (and close it): a bad id or kwarg is one line naming it.
+
+    Returns
+    -------
+    gymnasium.EnvSpec
+    """
+    import gymnasium as gym
+
+    import lopal_envs  # noqa: F401  (registers the env ids)
+
+    try:
+        spec = gym.spec(env_id)
+    except gym.error.Error:
+        parser.error(f"unknown env id '{env_id}'; registered lopal envs: "
+                     f"{', '.join(sorted(e for e in gym.registry if e.startswith('lopal')))}")
+    try:
+        env = gym.make(env_id, **env_kwargs)
+    except Exception as exc:  # the env's own validation: name what it said
+        shown = json.dumps(env_kwargs, default=str)
+        parser.error(f"{option}: {env_id} with {shown}: {one_line(exc)}")
+    env.close()
+    return spec

@@ -4,9 +4,10 @@ Example (the README's main job, a few minutes on 2 cores)::
 
     lopal-evaluate --env lopal/CarTrack-v0 --out results
 
-and the paper's 50 sessions on 2 processes::
+the paper's 50 sessions on 2 processes, and the pipe study's six datasets of four::
 
     lopal-evaluate --sessions 50 --jobs 2 --out results
+    lopal-evaluate --env lopal/PipeTrace-v0 --dataset-size 4 --jobs 2 --out results/pipe
 """
 
 from __future__ import annotations
@@ -20,42 +21,50 @@ from pathlib import Path
 from threadpoolctl import threadpool_limits
 
 import lopal
-from lopal_envs.cli.arguments import key_value, method_key_value, positive_int, scalar
-from lopal_envs.evaluation import leaderboard, statistics
-from lopal_envs.evaluation.metrics import demo_metric_for
-from lopal_envs.evaluation.protocol import (
-    COLUMNS,
+from lopal_envs.cli.arguments import (
+    OneLineParser,
+    check_env,
+    check_output_folder,
+    key_value,
+    method_key_value,
+    nonnegative_int,
+    one_line,
+    positive_int,
+    scalar,
+)
+from lopal_envs.experiments import leaderboard, statistics
+from lopal_envs.experiments.lfd import (
     DEFAULT_METHODS,
-    KEY_COLUMNS,
-    METRIC_COLUMNS,
-    TIMING_COLUMNS,
     EvaluationConfig,
+    LfDStudy,
     import_plugins,
-    planned_keys,
-    run_protocol,
     session_order,
 )
+from lopal_envs.experiments.metrics import demo_metric_for, study_metrics
 
 __all__ = ["build_parser", "main"]
 
 DEFAULT_ENV = "lopal/CarTrack-v0"
 PRIMARY_METRIC = "ref_penalty_path_fraction"
-DEFAULT_STAT_METRICS = ("ref_penalty_path_fraction", "rollout_penalty_fraction")
-# Numeric columns summarized in summary.csv (text and seed columns are not).
-SUMMARY_METRICS = [c for c in METRIC_COLUMNS if c not in ("demo_order", "rollout_seed")] \
-    + TIMING_COLUMNS
+OUTPUT_FILES = ("leaderboard.csv", "summary.csv", "statistics.csv", "failures.log")
+
+
+def _metrics(flag: str) -> list[str]:
+    return [m.name for m in study_metrics("lfd") if getattr(m, flag)]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="lopal-evaluate",
         description=(
             "Run the paper's incremental protocol (Sec. IV): in each session the "
-            "demonstrations are added one by one in a seeded random order; after each "
+            "demonstrations are added one by one in a seeded random order (or, with "
+            "--dataset-size, disjoint datasets are grown one by one); after each "
             "addition every method is fitted and evaluated (its reference scored by the "
             "env's pose penalties, and one closed-loop episode). Rows go to "
-            "OUT/leaderboard.csv as each unit finishes (a re-run skips rows already "
-            "there), then OUT/summary.csv, OUT/statistics.csv and the plots are written."
+            "OUT/leaderboard.csv as each unit finishes (a re-run, or another run on the "
+            "same OUT at the same time, skips rows already there), then OUT/summary.csv, "
+            "OUT/statistics.csv and the plots are written."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -76,11 +85,16 @@ def build_parser() -> argparse.ArgumentParser:
     g = parser.add_argument_group("protocol")
     g.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS), metavar="METHOD",
                    help="registered method names (see --list-methods)")
-    g.add_argument("--sessions", type=positive_int, default=3,
-                   help="number of sessions (the paper: 50)")
+    g.add_argument("--sessions", type=positive_int, default=None,
+                   help="number of sessions (the paper: 50); default 3, or every dataset "
+                        "with --dataset-size")
+    g.add_argument("--dataset-size", type=positive_int, default=None, metavar="K",
+                   help="sessions are disjoint datasets of K demos, each grown one by one "
+                        "(the pipe study: six datasets of four, --dataset-size 4); default: "
+                        "every session orders all demos")
     g.add_argument("--max-demos", type=positive_int, default=None, metavar="N",
                    help="largest training set (default: every demonstration)")
-    g.add_argument("--seed", type=int, default=0,
+    g.add_argument("--seed", type=nonnegative_int, default=0,
                    help="base seed; session s orders the demos with default_rng([seed, s])")
     g.add_argument("--param", type=method_key_value, action="append", default=[],
                    metavar="METHOD.PARAM=VALUE",
@@ -90,7 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="METHOD.PARAM=VALUE",
                    help="parameter of one method's model.policy() (repeatable)")
     g.add_argument("--ref-points", type=positive_int, default=1000, metavar="M",
-                   help="reference points, evenly spaced in phase, scored open loop")
+                   help="reference points (>= 2), evenly spaced in phase, scored open loop")
     g.add_argument("--no-rollout", action="store_true",
                    help="skip the closed-loop episodes (open-loop reference metrics only)")
     g.add_argument("--rollout-max-steps", type=positive_int, default=None, metavar="N",
@@ -101,20 +115,22 @@ def build_parser() -> argparse.ArgumentParser:
     g = parser.add_argument_group("execution and output")
     g.add_argument("--jobs", type=positive_int, default=1,
                    help="parallel worker processes (results do not depend on it)")
+    g.add_argument("--backend", choices=("local",), default="local",
+                   help="where units run: 'local' (this machine: --jobs processes)")
     g.add_argument("--out", type=Path, default=Path("results"), metavar="DIR",
                    help="output folder")
     g.add_argument("--no-plots", action="store_true", help="write no figures")
     g.add_argument("--plot-metric", default=PRIMARY_METRIC,
-                   help="leaderboard column of the penalties-vs-demos figure and the "
-                        "printed tables")
+                   help="leaderboard column of the first penalties-vs-demos figure and the "
+                        f"printed tables (the others plotted: {', '.join(_metrics('plot'))})")
     g.add_argument("--band", choices=("iqr", "std"), default="iqr",
                    help="spread in the penalties-vs-demos figure: median + 25-75%% band, "
                         "or mean +- std")
-    g.add_argument("--figure-session", type=int, default=0, metavar="S",
+    g.add_argument("--figure-session", type=nonnegative_int, default=0, metavar="S",
                    help="session whose training set the track figure shows")
     g.add_argument("--figure-demos", type=positive_int, default=2, metavar="N",
-                   help="training-set size the track figure shows")
-    g.add_argument("--stat-metrics", nargs="+", default=list(DEFAULT_STAT_METRICS),
+                   help="training-set size the track figure shows (at most the largest)")
+    g.add_argument("--stat-metrics", nargs="+", default=_metrics("compare"),
                    metavar="COLUMN",
                    help="leaderboard columns compared with Wilcoxon tests per n_demos")
     g.add_argument("--bootstrap-resamples", type=positive_int, default=9999, metavar="N",
@@ -141,15 +157,20 @@ def _load_demos(args, parser):
     if args.demos is not None:
         if not args.demos.exists():
             parser.error(f"--demos {args.demos}: no such file or folder")
-        return lopal.load_demos(args.demos), str(args.demos)
+        source, label = args.demos, str(args.demos)
+    else:
+        try:
+            source = lopal_envs.default_demos_dir(args.env)
+        except KeyError:
+            parser.error(f"--env {args.env} has no shipped demonstrations: pass --demos PATH")
+        if not source.is_dir() or not any(source.glob("*.npz")):
+            parser.error(f"the shipped demonstrations of {args.env} are missing ({source}): "
+                         "pass --demos PATH")
+        label = "default"
     try:
-        folder = lopal_envs.default_demos_dir(args.env)
-    except KeyError:
-        parser.error(f"--env {args.env} has no shipped demonstrations: pass --demos PATH")
-    if not folder.is_dir() or not any(folder.glob("*.npz")):
-        parser.error(f"the shipped demonstrations of {args.env} are missing ({folder}): "
-                     "pass --demos PATH")
-    return lopal.load_demos(folder), "default"
+        return lopal.load_demos(source), label
+    except lopal.DemonstrationError as exc:
+        parser.error(f"--demos: {one_line(exc)}")
 
 
 def _pivot(rows, metric) -> list[dict]:
@@ -177,24 +198,27 @@ def _stats_pivot(stats_rows) -> list[dict]:
     return [by_n[n] for n in sorted(by_n)]
 
 
-def _write_plots(args, config, demos, rows, out: Path) -> list[Path]:
-    from lopal_envs.evaluation import plots
-    from lopal_envs.evaluation.protocol import EnvCache
+def _plot_metrics(args, config) -> list[str]:
+    metrics = [args.plot_metric] + [m for m in _metrics("plot") if m != args.plot_metric]
+    return [m for m in metrics if config.rollout or not m.startswith("rollout_")]
 
+
+def _write_plots(args, study: LfDStudy, rows, out: Path) -> list[Path]:
+    from lopal_envs.experiments import plots
+    from lopal_envs.experiments.lfd import EnvCache
+
+    config, demos = study.config, study.demos
     written = []
-    metrics = [args.plot_metric]
-    if config.rollout and args.plot_metric != "rollout_penalty_fraction":
-        metrics.append("rollout_penalty_fraction")
-    for metric in metrics:
+    for metric in _plot_metrics(args, config):
         fig = plots.plot_penalties_vs_demos(rows, metric, band=args.band,
                                             methods=list(config.methods))
         path = out / f"{metric}_vs_demos.png"
         fig.savefig(path, dpi=150)
         plots.plt.close(fig)
         written.append(path)
-    session = min(args.figure_session, config.sessions - 1)
-    n = min(args.figure_demos, len(config.n_demos_range(len(demos))))
-    subset = [demos[i] for i in session_order(len(demos), config.seed, session)[:n]]
+    session, n = args.figure_session, min(args.figure_demos, len(config.n_demos_range(len(demos))))
+    subset = [demos[i] for i in session_order(len(demos), config.seed, session,
+                                              config.dataset_size)[:n]]
     references = {}
     for method in config.methods:
         try:
@@ -207,7 +231,7 @@ def _write_plots(args, config, demos, rows, out: Path) -> list[Path]:
             references[method] = model.reference(config.ref_points).poses
     envs = EnvCache(config.env_id, config.env_kwargs)
     try:
-        fig = plots.plot_track(envs.any(), subset, references,
+        fig = plots.plot_track(envs.get(), subset, references,
                                title=f"{config.env_id}: session {session}, {n} demonstration(s)")
     finally:
         envs.close()
@@ -218,16 +242,12 @@ def _write_plots(args, config, demos, rows, out: Path) -> list[Path]:
     return written
 
 
-def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+def _validate(args, parser) -> tuple[LfDStudy, list[str]]:
+    """Every argument and file, checked before anything runs or is written."""
     try:
         import_plugins(args.plugin)
     except ImportError as exc:
-        parser.error(str(exc))
-    if args.list_methods:
-        print("\n".join(lopal.available_methods()))
-        return 0
+        parser.error(one_line(exc))
     methods = [m.lower() for m in args.methods]
     # has_method imports only the plugins asked for: no torch for the default methods
     unknown = [m for m in methods if not lopal.has_method(m)]
@@ -236,65 +256,87 @@ def main(argv=None) -> int:
                      f"available: {', '.join(lopal.available_methods())}")
     if len(set(methods)) != len(methods):
         parser.error(f"--methods repeats a name: {' '.join(methods)}")
+    if args.ref_points < 2:
+        parser.error(f"--ref-points must be >= 2 (a reference needs two points), got "
+                     f"{args.ref_points}")
     env_kwargs = dict(args.env_kwarg)
     if args.track is not None:
         env_kwargs["track"] = args.track
-    import gymnasium as gym
-
-    import lopal_envs  # noqa: F401  (registers the env ids)
-
-    if args.env not in gym.registry:
-        parser.error(f"unknown env id '{args.env}'; registered lopal envs: "
-                     f"{', '.join(sorted(e for e in gym.registry if e.startswith('lopal')))}")
-    try:
-        demos, label = _load_demos(args, parser)
-    except lopal.DemonstrationError as exc:
-        parser.error(f"bad demonstrations: {exc}")
+    check_env(parser, args.env, env_kwargs,
+              option="--track / --env-kwarg" if args.track is not None else "--env-kwarg")
+    check_output_folder(parser, args.out, files=OUTPUT_FILES)
+    columns = leaderboard.Schema.for_study("lfd", ()).columns
+    if args.plot_metric not in columns:
+        parser.error(f"--plot-metric {args.plot_metric} is not a leaderboard column")
+    bad = [m for m in args.stat_metrics if m not in columns]
+    if bad:
+        parser.error(f"--stat-metrics: not leaderboard columns: {', '.join(bad)}")
+    demos, label = _load_demos(args, parser)
     recorded = {json.dumps(d.meta["track"]) for d in demos if "track" in d.meta}
     if "track" in env_kwargs and recorded and recorded != {json.dumps(env_kwargs["track"])}:
         print(f"warning: the demonstrations were recorded on track(s) {', '.join(recorded)}, "
               f"not on --track {json.dumps(env_kwargs['track'])}: their penalties do not "
               "describe this track", file=sys.stderr)
-    config = EvaluationConfig(
-        env_id=args.env, env_kwargs=env_kwargs, methods=tuple(methods),
-        sessions=args.sessions, max_demos=args.max_demos, seed=args.seed,
-        method_params=_per_method(args.param, methods, parser, "--param"),
-        policy_params=_per_method(args.policy_param, methods, parser, "--policy-param"),
-        ref_points=args.ref_points, rollout=not args.no_rollout,
-        rollout_max_steps=args.rollout_max_steps, demos_label=label,
-        plugins=tuple(args.plugin),
-    )
-    if args.plot_metric not in COLUMNS:
-        parser.error(f"--plot-metric {args.plot_metric} is not a leaderboard column")
-    bad = [m for m in args.stat_metrics if m not in COLUMNS]
-    if bad:
-        parser.error(f"--stat-metrics: not leaderboard columns: {', '.join(bad)}")
+    try:
+        config = EvaluationConfig(
+            env_id=args.env, env_kwargs=env_kwargs, methods=tuple(methods),
+            sessions=args.sessions, max_demos=args.max_demos, seed=args.seed,
+            method_params=_per_method(args.param, methods, parser, "--param"),
+            policy_params=_per_method(args.policy_param, methods, parser, "--policy-param"),
+            ref_points=args.ref_points, rollout=not args.no_rollout,
+            rollout_max_steps=args.rollout_max_steps, demos_label=label,
+            dataset_size=args.dataset_size, plugins=tuple(args.plugin))
+        study = LfDStudy(config, tuple(demos))
+    except ValueError as exc:
+        parser.error(one_line(exc))
+    sessions = config.n_sessions(len(demos))
+    if args.figure_session >= sessions:
+        parser.error(f"--figure-session {args.figure_session}: the run has sessions "
+                     f"0..{sessions - 1}")
+    return study, methods
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.list_methods:
+        try:
+            import_plugins(args.plugin)
+        except ImportError as exc:
+            parser.error(one_line(exc))
+        print("\n".join(lopal.available_methods()))
+        return 0
+    study, methods = _validate(args, parser)
+    config, demos = study.config, study.demos
+
+    from lopal_envs.experiments.runner import make_backend, run_study, study_rows
 
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     board = out / "leaderboard.csv"
-    n_units = config.sessions * len(config.n_demos_range(len(demos)))
-    print(f"{config.env_id}: {len(demos)} demos ({label}), {config.sessions} session(s) x "
-          f"{len(config.n_demos_range(len(demos)))} training-set sizes = {n_units} units, "
-          f"methods {' '.join(methods)}; jobs {args.jobs}; leaderboard {board}")
+    n_sizes = len(config.n_demos_range(len(demos)))
+    n_units = config.n_sessions(len(demos)) * n_sizes
+    print(f"{config.env_id}: {len(demos)} demos ({config.demos_label}, set {study.demo_set}), "
+          f"{config.n_sessions(len(demos))} session(s) x {n_sizes} training-set sizes = "
+          f"{n_units} units, methods {' '.join(methods)}; jobs {args.jobs}; leaderboard {board}")
     start = time.perf_counter()
     try:
-        failures = run_protocol(config, demos, board, jobs=args.jobs,
-                                progress=not args.no_progress)
+        failures = run_study(study, board, backend=make_backend(args.backend, jobs=args.jobs),
+                             progress=not args.no_progress)
+        rows = study_rows(study, board)
     except leaderboard.LeaderboardError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"lopal-evaluate: error: {one_line(exc)}", file=sys.stderr)
         return 2
     elapsed = time.perf_counter() - start
     print(f"protocol done in {elapsed:.1f} s")
 
-    wanted = set(planned_keys(config, len(demos)))
-    rows = [r for r in leaderboard.read_rows(board)
-            if leaderboard.row_key(r, KEY_COLUMNS) in wanted]
-    summary = statistics.summarize(rows, SUMMARY_METRICS)
+    summary_metrics = [m.name for m in study_metrics("lfd") if m.summary]
+    summary = statistics.summarize(rows, summary_metrics,
+                                   group_columns=("env", "env_kwargs", "method", "n_demos"))
     leaderboard.write_csv(out / "summary.csv", summary,
-                          ["env", "track", "method", "n_demos", "metric", "n", "mean", "std",
-                           "median", "q25", "q75"])
-    group = ["env", "track", "n_demos"]
+                          ["env", "env_kwargs", "method", "n_demos", "metric", "n", "mean",
+                           "std", "median", "q25", "q75"])
+    group = ["env", "env_kwargs", "n_demos"]
     stats_rows = []
     for metric in args.stat_metrics:
         stats_rows += statistics.compare_methods(
@@ -315,11 +357,11 @@ def main(argv=None) -> int:
               f"other metrics in {out / 'statistics.csv'}")
         print(statistics.format_table(table, list(table[0])))
     if not args.no_plots and rows:
-        for path in _write_plots(args, config, demos, rows, out):
+        for path in _write_plots(args, study, rows, out):
             print(f"wrote {path}")
     if failures:
-        print(f"\n{len(failures)} method fit(s) failed (not written; a re-run retries them):",
-              file=sys.stderr)
+        print(f"\n{len(failures)} failure(s) (not written; a re-run retries them; "
+              f"tracebacks in {out / 'failures.log'}):", file=sys.stderr)
         for f in failures:
             print(f"  {f}", file=sys.stderr)
         return 1

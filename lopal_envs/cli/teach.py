@@ -16,24 +16,32 @@ import sys
 import time
 from pathlib import Path
 
-from lopal_envs.cli.arguments import method_key_value, positive_int
-from lopal_envs.evaluation import leaderboard, statistics
+from lopal_envs.cli.arguments import (
+    OneLineParser,
+    check_env,
+    check_output_folder,
+    key_value,
+    method_key_value,
+    nonnegative_int,
+    one_line,
+    positive_int,
+)
+from lopal_envs.experiments import leaderboard, statistics
 
 __all__ = ["build_parser", "main"]
 
-SUMMARY_METRICS = ["performance", "user_energy", "user_peak_force", "user_correction_time",
-                   "trial_performance", "trial_duration", "trial_mean_compliance",
-                   "trial_led_time", "trial_max_gap", "auto_progress"]
 ARBITRATION_OPTIONS = (("a", "wrench_a"), ("b", "wrench_b"), ("c", "wrench_c"),
                        ("r_plus", "r_plus"), ("r_minus", "r_minus"),
                        ("r_q_minus", "r_q_minus"), ("rise_on", "rise_on"))
+OUTPUT_FILES = ("leaderboard.csv", "summary.csv", "statistics.csv", "claims.csv",
+                "failures.log")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from lopal_envs.experiments.teaching.config import TEACHING_MODES
     from lopal_envs.pipe.user import PARTICIPANTS
-    from lopal_envs.teaching import TEACHING_MODES
 
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="lopal-teach",
         description=(
             "Incremental teaching on lopal/PipeTrace-v0 (Sec. V, Algorithm 2): for every "
@@ -41,9 +49,10 @@ def build_parser() -> argparse.ArgumentParser:
             "demonstration, run TRIALS teaching trials (the robot executes the current "
             "model under shared autonomy and the participant corrects it; in gc the "
             "participant demonstrates alone), refit after each, and score the model's "
-            "autonomous execution after each. Rows go to OUT/leaderboard.csv as trials "
-            "finish (a re-run resumes), then OUT/summary.csv, OUT/statistics.csv, "
-            "OUT/claims.csv and the plots."
+            "autonomous execution after each. Rows go to OUT/leaderboard.csv as units "
+            "finish (a re-run, or another run on the same OUT, skips rows already "
+            "there), then OUT/summary.csv, OUT/statistics.csv, OUT/claims.csv and the "
+            "plots."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -56,9 +65,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"simulated participants ({', '.join(PARTICIPANTS)})")
     g.add_argument("--trials", type=positive_int, default=3,
                    help="teaching trials per participant and mode (the paper: 3)")
-    g.add_argument("--seed", type=int, default=0, help="base seed of every episode")
-    g.add_argument("--pipe", type=int, default=0, metavar="SEED",
+    g.add_argument("--seed", type=nonnegative_int, default=0, help="base seed of every episode")
+    g.add_argument("--pipe", type=nonnegative_int, default=0, metavar="SEED",
                    help="pipe of lopal/PipeTrace-v0 (its 'pipe' kwarg)")
+    g.add_argument("--env-kwarg", type=key_value, action="append", default=[],
+                   metavar="KEY=VALUE",
+                   help="extra gym.make kwarg of the pipe env (repeatable), e.g. "
+                        "n_substeps=1 for the paper's 1 kHz control loop")
     g.add_argument("--initial-demo", type=Path, default=None, metavar="NPZ",
                    help="initial low-performance demonstration; default: recorded once "
                         "per run from a careless instructor in gravity compensation")
@@ -80,7 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--wrench-c", type=float, default=None, metavar="C",
                    help="eq. 7 'c': tolerance shape (Table I: 0.434, i.e. eps = 0.001)")
     g.add_argument("--r-plus", type=float, default=None,
-                   help="eq. 9 r+ per 1 kHz step (Table I: 0.03)")
+                   help="eq. 9 r+ per 1 kHz step, in (0, 1] (Table I: 0.03)")
     g.add_argument("--r-minus", type=float, default=None,
                    help="eq. 9 r- per 1 kHz step (Table I: 0.002)")
     g.add_argument("--r-q-minus", type=float, default=None,
@@ -91,6 +104,8 @@ def build_parser() -> argparse.ArgumentParser:
     g = parser.add_argument_group("execution and output")
     g.add_argument("--jobs", type=positive_int, default=1,
                    help="parallel worker processes (results do not depend on it)")
+    g.add_argument("--backend", choices=("local",), default="local",
+                   help="where units run: 'local' (this machine: --jobs processes)")
     g.add_argument("--out", type=Path, default=Path("runs/teach"), metavar="DIR",
                    help="output folder")
     g.add_argument("--no-plots", action="store_true", help="write no figures")
@@ -100,65 +115,63 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def config_from_args(args, parser):
-    from lopal_envs.teaching import TeachingConfig
+def _validate(args, parser):
+    """Every argument and file, checked before anything runs or is written."""
+    import lopal
+    from lopal_envs.experiments.teaching.config import ENV_ID, TeachingConfig
 
     method_params: dict = {}
     for method, param, value in args.param:
         method_params.setdefault(method, {})[param] = value
     arbitration = {key: getattr(args, name) for key, name in ARBITRATION_OPTIONS
                    if getattr(args, name) is not None}
-    if args.initial_demo is not None and not args.initial_demo.is_file():
-        parser.error(f"--initial-demo {args.initial_demo}: no such file")
+    if args.stall_time < 0:
+        parser.error(f"--stall-time must be >= 0 (0: never), got {args.stall_time}")
+    env_kwargs = {"pipe": args.pipe, **dict(args.env_kwarg)}
+    if "user" in env_kwargs:
+        parser.error("--env-kwarg user=...: the user is set per participant")
     try:
-        return TeachingConfig(
-            env_kwargs={"pipe": args.pipe}, modes=tuple(dict.fromkeys(args.modes)),
+        config = TeachingConfig(
+            env_kwargs=env_kwargs, modes=tuple(dict.fromkeys(args.modes)),
             participants=tuple(dict.fromkeys(args.participants)), trials=args.trials,
-            seed=args.seed, gc_method=args.gc_method, method_params=method_params,
+            seed=args.seed, gc_method=args.gc_method.lower(), method_params=method_params,
             arbitration=arbitration, max_steps=args.max_steps,
-            initial_demo=None if args.initial_demo is None else str(args.initial_demo),
             stall_time=args.stall_time or None)
     except ValueError as exc:
-        parser.error(str(exc))
-
-
-def write_reports(rows, config, out: Path, *, plots: bool = True,
-                  n_resamples: int = 9999) -> dict:
-    """summary.csv, statistics.csv, claims.csv and the plots of a finished run."""
-    from lopal_envs.teaching import STAT_COLUMNS, check_claims, plot_teaching, teaching_statistics
-
-    summary = statistics.summarize(rows, SUMMARY_METRICS, group_columns=("mode", "trial"))
-    leaderboard.write_csv(out / "summary.csv", summary,
-                          ["mode", "trial", "metric", "n", "mean", "std", "median", "q25",
-                           "q75"])
-    stats = teaching_statistics(rows, config.modes, n_resamples=n_resamples)
-    leaderboard.write_csv(out / "statistics.csv", stats, STAT_COLUMNS)
-    claims = check_claims(stats)
-    claim_columns = ["claim", "median_low", "median_high", "r", "ci_low", "ci_high",
-                     "p_value", "n_pairs", "direction", "holds"]
-    leaderboard.write_csv(out / "claims.csv", claims, claim_columns)
-    figures = plot_teaching(rows, config.modes, out) if plots else []
-    return {"summary": summary, "statistics": stats, "claims": claims,
-            "claim_columns": claim_columns, "figures": figures}
+        parser.error(one_line(exc))
+    check_env(parser, ENV_ID, env_kwargs, option="--pipe / --env-kwarg")
+    check_output_folder(parser, args.out, files=OUTPUT_FILES)
+    initial = None
+    if args.initial_demo is not None:
+        if not args.initial_demo.is_file():
+            parser.error(f"--initial-demo {args.initial_demo}: no such file")
+        try:
+            initial = lopal.Demonstration.load(args.initial_demo)
+        except lopal.DemonstrationError as exc:
+            parser.error(f"--initial-demo: {one_line(exc)}")
+    return config, initial
 
 
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    config = config_from_args(args, parser)
-    from lopal_envs.teaching import UnitFailure, run_teaching
+    config, initial = _validate(args, parser)
+    from lopal_envs.experiments.runner import make_backend
+    from lopal_envs.experiments.teaching.analysis import CLAIM_COLUMNS, write_reports
+    from lopal_envs.experiments.teaching.run import run_teaching
 
+    args.out.mkdir(parents=True, exist_ok=True)
+    label = "generated" if args.initial_demo is None else str(args.initial_demo)
     start = time.perf_counter()
     try:
-        rows = run_teaching(config, args.out, jobs=args.jobs, progress=not args.no_progress)
-    except UnitFailure as exc:
-        print(f"lopal-teach: {exc}", file=sys.stderr)
-        return 1
+        rows, failures = run_teaching(config, args.out, initial=initial, initial_label=label,
+                                      backend=make_backend(args.backend, jobs=args.jobs),
+                                      progress=not args.no_progress)
     except leaderboard.LeaderboardError as exc:
-        print(f"lopal-teach: {exc}", file=sys.stderr)
+        print(f"lopal-teach: error: {one_line(exc)}", file=sys.stderr)
         return 2
     elapsed = time.perf_counter() - start
-    reports = write_reports(rows, config, args.out, plots=not args.no_plots,
+    reports = write_reports(rows, config.modes, args.out, plots=not args.no_plots,
                             n_resamples=args.bootstrap_resamples)
     table = [s for s in reports["summary"]
              if s["metric"] in ("performance", "user_energy", "user_peak_force",
@@ -166,8 +179,14 @@ def main(argv=None) -> int:
     print(statistics.format_table(table, ["mode", "trial", "metric", "n", "mean", "std"]))
     if reports["claims"]:
         print("\nThe paper's claims (Sec. V-C), measured:")
-        print(statistics.format_table(reports["claims"], reports["claim_columns"]))
+        print(statistics.format_table(reports["claims"], CLAIM_COLUMNS))
     print(f"\n{len(rows)} rows in {args.out / 'leaderboard.csv'} ({elapsed:.0f} s)")
+    if failures:
+        print(f"\n{len(failures)} unit(s) failed (not written; a re-run retries them; "
+              f"tracebacks in {args.out / 'failures.log'}):", file=sys.stderr)
+        for f in failures:
+            print(f"  {f}", file=sys.stderr)
+        return 1
     return 0
 
 

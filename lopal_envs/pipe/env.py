@@ -108,6 +108,9 @@ class PipeTraceEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}  # 1 / dt
+    # the studies' contract: the one action space is twist-driven, Table I's DS gains fit
+    twist_action_kwargs: dict = {}
+    ds_policy_defaults: dict = {}
 
     def __init__(self, pipe=0, user=None, render_mode: str | None = None,
                  n_substeps: int = 10, max_speed: float = 0.1,

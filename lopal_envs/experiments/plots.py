@@ -23,7 +23,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-from lopal_envs.evaluation.metrics import demo_metric_for  # noqa: E402
+from lopal_envs.experiments.metrics import demo_metric_for  # noqa: E402
 
 __all__ = ["method_style", "plot_penalties_vs_demos", "plot_track", "plot_training"]
 

@@ -1,0 +1,45 @@
+"""Content hashes of demonstrations: which data a leaderboard row was computed from.
+
+A row's key holds the hash of the whole demo set (so rows of a changed set are keyed
+apart, never mixed with the old ones) and its metrics the hash of the training subset.
+The hash covers every data field of :class:`lopal.Demonstration` (arrays as float64 with
+their shapes, ``dt``, the episode flags, ``env_id``), not ``meta``: two files with the
+same data and other notes hash the same.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from typing import Sequence
+
+import numpy as np
+
+__all__ = ["HASH_LENGTH", "demo_hash", "demo_set_hash"]
+
+HASH_LENGTH = 16  # hex digits: 64 bits, ample to tell demo sets apart
+
+_ARRAYS = ("poses", "penalties", "actions", "observations", "rewards")
+
+
+def demo_hash(demo) -> str:
+    """Hash of one demonstration's data (hex, :data:`HASH_LENGTH` digits)."""
+    h = hashlib.sha256()
+    for name in _ARRAYS:
+        value = getattr(demo, name)
+        if value is None:
+            h.update(f"{name}:none;".encode())
+            continue
+        array = np.ascontiguousarray(value, dtype=np.float64)
+        h.update(f"{name}:{array.shape};".encode())
+        h.update(array.tobytes())
+    h.update(repr((demo.dt, bool(demo.terminated), bool(demo.truncated),
+                   demo.env_id)).encode())
+    return h.hexdigest()[:HASH_LENGTH]
+
+
+def demo_set_hash(demos: Sequence) -> str:
+    """Hash of an ordered sequence of demonstrations (order matters)."""
+    h = hashlib.sha256()
+    for demo in demos:
+        h.update(demo_hash(demo).encode())
+    return h.hexdigest()[:HASH_LENGTH]
