@@ -32,6 +32,7 @@ __all__ = [
     "penalty_metrics",
     "rollout_metrics",
     "study_metrics",
+    "sync_markdown",
     "traced_without_penalty",
 ]
 
@@ -366,6 +367,26 @@ def demo_metric_for(metric: str) -> str | None:
     return None
 
 
+def sync_markdown(text: str) -> str:
+    """``text`` with every ``<!-- metrics:STUDY -->`` ... ``<!-- /metrics -->`` block
+    replaced by :func:`markdown_table` of that study (how the docs stay equal to the
+    registry: ``python -m lopal_envs.experiments.metrics --write docs/*.md``)."""
+    import re
+
+    def table(match):
+        return f"{match.group(1)}\n{markdown_table(match.group(2))}\n{match.group(3)}"
+
+    return re.sub(r"(<!-- metrics:(\w+) -->)\n(?:.*?\n)?(<!-- /metrics -->)", table, text,
+                  flags=re.S)
+
+
 if __name__ == "__main__":
-    for name in sys.argv[1:] or ["lfd", "teaching", "rlpd"]:
-        print(f"### {name}\n\n{markdown_table(name)}\n")
+    if sys.argv[1:2] == ["--write"]:
+        from pathlib import Path
+
+        for doc in sys.argv[2:]:
+            path = Path(doc)
+            path.write_text(sync_markdown(path.read_text()))
+    else:
+        for name in sys.argv[1:] or ["lfd", "teaching", "rlpd"]:
+            print(f"### {name}\n\n{markdown_table(name)}\n")
