@@ -21,6 +21,7 @@ __all__ = [
     "nonnegative_int",
     "one_line",
     "positive_int",
+    "report_failures",
     "scalar",
     "unit_interval",
 ]
@@ -164,3 +165,16 @@ def check_env(parser: argparse.ArgumentParser, env_id: str, env_kwargs: dict,
         parser.error(f"{option}: {env_id} with {shown}: {one_line(exc)}")
     env.close()
     return spec
+
+
+def report_failures(failures, out: Path) -> int:
+    """Print a run's failures on stderr; the exit status (1 if any failed, else 0)."""
+    import sys
+
+    if not failures:
+        return 0
+    print(f"\n{len(failures)} failure(s), not written (a re-run retries them; tracebacks "
+          f"in {Path(out) / 'failures.log'}):", file=sys.stderr)
+    for failure in failures:
+        print(f"  {failure}", file=sys.stderr)
+    return 1

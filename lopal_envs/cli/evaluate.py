@@ -30,6 +30,7 @@ from lopal_envs.cli.arguments import (
     nonnegative_int,
     one_line,
     positive_int,
+    report_failures,
     scalar,
 )
 from lopal_envs.experiments import leaderboard, statistics
@@ -359,13 +360,7 @@ def main(argv=None) -> int:
     if not args.no_plots and rows:
         for path in _write_plots(args, study, rows, out):
             print(f"wrote {path}")
-    if failures:
-        print(f"\n{len(failures)} failure(s) (not written; a re-run retries them; "
-              f"tracebacks in {out / 'failures.log'}):", file=sys.stderr)
-        for f in failures:
-            print(f"  {f}", file=sys.stderr)
-        return 1
-    return 0
+    return report_failures(failures, out)
 
 
 if __name__ == "__main__":

@@ -25,6 +25,7 @@ from lopal_envs.cli.arguments import (
     nonnegative_int,
     one_line,
     positive_int,
+    report_failures,
 )
 from lopal_envs.experiments import leaderboard, statistics
 
@@ -181,13 +182,7 @@ def main(argv=None) -> int:
         print("\nThe paper's claims (Sec. V-C), measured:")
         print(statistics.format_table(reports["claims"], CLAIM_COLUMNS))
     print(f"\n{len(rows)} rows in {args.out / 'leaderboard.csv'} ({elapsed:.0f} s)")
-    if failures:
-        print(f"\n{len(failures)} unit(s) failed (not written; a re-run retries them; "
-              f"tracebacks in {args.out / 'failures.log'}):", file=sys.stderr)
-        for f in failures:
-            print(f"  {f}", file=sys.stderr)
-        return 1
-    return 0
+    return report_failures(failures, args.out)
 
 
 if __name__ == "__main__":
