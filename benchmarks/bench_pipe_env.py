@@ -1,8 +1,11 @@
 """Throughput of ``lopal/PipeTrace-v0`` against a minimal raw PyBullet impedance loop.
 
 Both run on the same robot in the same scene, in the same process, interleaved: the raw
-loop does only joint-state read + Jacobian + inverse dynamics + torque command + physics
-step per 1 kHz control step, holding the probe still 1 mm above the pipe; the env adds
+loop does only joint-state read + Jacobian + inverse dynamics (on the controller's model
+client, as the env: PyBullet's inverse dynamics cannot take the arm with its rotor
+inertias) + torque command + physics step per 1 kHz control step, holding the probe still
+1 mm above the pipe, with the env's default joint friction (velocity motors) in the
+physics of both; the env adds
 the impedance law, energy tank, nullspace task, desired-pose integration and, once per
 policy step, sensing, penalty, progress, observation and info. "holding" is the same
 physical situation as the raw loop (the ratio the speed goal refers to); "tracing" and
@@ -30,9 +33,10 @@ def raw_loop(env: PipeTraceEnv, n: int) -> float:
     """Control steps per second of the minimal loop on ``env``'s robot and scene."""
     env.reset(seed=0)
     cid, uid = env.sim.client._client, env.robot.uid
+    mid, model = env.robot.model._client, env.robot.model_uid
     states = functools.partial(pybullet.getJointStates, physicsClientId=cid)
-    jacobian = functools.partial(pybullet.calculateJacobian, physicsClientId=cid)
-    inverse_dynamics = functools.partial(pybullet.calculateInverseDynamics, physicsClientId=cid)
+    jacobian = functools.partial(pybullet.calculateJacobian, physicsClientId=mid)
+    inverse_dynamics = functools.partial(pybullet.calculateInverseDynamics, physicsClientId=mid)
     command = functools.partial(pybullet.setJointMotorControlArray, physicsClientId=cid)
     step = functools.partial(pybullet.stepSimulation, physicsClientId=cid)
     zeros, origin = [0.0] * 7, [0.0, 0.0, 0.0]
@@ -40,8 +44,8 @@ def raw_loop(env: PipeTraceEnv, n: int) -> float:
     for _ in range(n):
         js = states(uid, ARM_JOINTS)
         q, qd = [s[0] for s in js], [s[1] for s in js]
-        jacobian(uid, TIP_LINK, origin, q, qd, zeros)
-        tau = inverse_dynamics(uid, q, qd, zeros)
+        jacobian(model, TIP_LINK, origin, q, qd, zeros)
+        tau = inverse_dynamics(model, q, qd, zeros)
         command(uid, ARM_JOINTS, pybullet.TORQUE_CONTROL, forces=tau)
         step()
     return n / (time.perf_counter() - start)

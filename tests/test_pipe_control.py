@@ -207,6 +207,8 @@ def test_gravity_compensation_mode_floats_and_stiff_mode_tracks():
         for _ in range(100):
             _, _, _, _, info = env.step(move)
         np.testing.assert_allclose(info["pose"][:3], start + [0.0, -0.05, 0.0], atol=1e-3)
-        assert np.abs(info["pose"][3:]).max() < 0.01  # orientation held
+        # orientation held against the wrist's joint friction (breakaway 0.25-0.76 Nm,
+        # k_r = 15 Nm/rad): 0.013 rad (0.001 rad without friction)
+        assert np.abs(info["pose"][3:]).max() < 0.02
     finally:
         env.close()

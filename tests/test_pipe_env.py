@@ -16,8 +16,9 @@ ENV_ID = "lopal/PipeTrace-v0"
 INFO_KEYS = {
     "penalty", "progress", "pose", "wrench", "contact", "gap", "support_collision",
     "support_collision_steps", "tank_energy", "tank_released", "user_energy",
-    "user_peak_force", "user_correction_time", "user_correcting", "compliance",
-    "speed_scale", "led",
+    "user_impulse", "user_force_sq_integral", "user_peak_force", "user_correction_time",
+    "user_corrections", "user_cocontraction_time", "led_red_unattended_time",
+    "friction_energy", "user_correcting", "compliance", "speed_scale", "led",
 }
 
 

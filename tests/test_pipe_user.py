@@ -18,8 +18,13 @@ def calm_user(**kw):
     return SimulatedUser(UserParams(tremor=0.0, lapse_rate=0.0, **kw))
 
 
+def hand_only(**kw):
+    """The hand's spring and damper alone: no voluntary push or steering, no stiffening."""
+    return calm_user(push_gain=0.0, steer_gain=0.0, escalation=1.0, **kw)
+
+
 def test_force_law_by_hand_with_fatigue():
-    user = calm_user(stiffness=200.0, damping=30.0, speed=0.05, press_depth=0.004,
+    user = hand_only(stiffness=200.0, damping=30.0, speed=0.05, press_depth=0.004,
                      fatigue=0.1, max_force=100.0, lookahead=0.03, mode="kinesthetic")
     dt = 0.01
     user.reset(np.random.default_rng(0), STRAIGHT, dt, np.eye(3))
@@ -59,7 +64,7 @@ def test_reaction_delay_in_steps():
 def test_hand_impedance_acts_on_the_current_state():
     # the hand holds the handle: its spring and damper see where the handle is now,
     # only the choice of the target comes from the delayed percept
-    user = calm_user(stiffness=200.0, damping=30.0, reaction_delay=0.05, speed=0.05,
+    user = hand_only(stiffness=200.0, damping=30.0, reaction_delay=0.05, speed=0.05,
                      press_depth=0.0, fatigue=0.0, max_force=100.0, mode="kinesthetic")
     user.reset(np.random.default_rng(0), STRAIGHT, 0.01, np.eye(3))
     on = np.array([0.5, 0.0, 0.3 + CONTACT])
@@ -67,6 +72,71 @@ def test_hand_impedance_acts_on_the_current_state():
     moving = np.array([0.0, 0.0, 0.2, 0.0, 0.0, 0.0])
     w = user.wrench(on + [0.01, 0.0, 0.0], np.eye(3), moving, 0.0, 1.0)
     np.testing.assert_allclose(w[:3], [-200.0 * 0.01, 30.0 * 0.05, -30.0 * 0.2], atol=1e-9)
+
+
+def test_voluntary_push_integrates_the_perceived_speed_shortfall():
+    # push <- clip(push + dt k_p (speed - v_seen), 0, strength F_max), along the pipe
+    user = calm_user(stiffness=0.0, damping=0.0, push_gain=100.0, steer_gain=0.0,
+                     escalation=1.0, speed=0.05, fatigue=0.0, max_force=20.0,
+                     reaction_delay=0.0, mode="kinesthetic")
+    user.reset(np.random.default_rng(0), STRAIGHT, 0.01, np.eye(3))
+    on = np.array([0.5, 0.0, 0.3 + CONTACT])
+    pushes = []
+    for v in (0.0, 0.02, 0.2):
+        w = user.wrench(on, np.eye(3), np.array([0.0, v, 0.0, 0.0, 0.0, 0.0]), 0.0, 1.0)
+        pushes.append(w[1])
+        np.testing.assert_allclose(w[[0, 2]], 0.0, atol=1e-12)
+    # 0.01 * 100 * 0.05 = 0.05; + 0.01 * 100 * 0.03; then too fast: - 0.15, clipped at 0
+    np.testing.assert_allclose(pushes, [0.05, 0.08, 0.0], atol=1e-12)
+    # while stalled it builds up to the user's strength and no further
+    for _ in range(1000):
+        w = user.wrench(on, np.eye(3), np.zeros(6), 0.0, 1.0)
+    assert w[1] == pytest.approx(20.0)
+    # corrective: no push on a stiff robot (it drives itself), a push once it has yielded
+    user = calm_user(stiffness=0.0, damping=0.0, push_gain=100.0, steer_gain=0.0,
+                     speed=0.05, fatigue=0.0, reaction_delay=0.0, mode="corrective")
+    user.reset(np.random.default_rng(0), STRAIGHT, 0.01, np.eye(3))
+    lifted = on + [0.0, 0.0, 0.01]  # off the pipe: the user corrects
+    assert user.wrench(lifted, np.eye(3), np.zeros(6), 1.0, 1.0)[1] == 0.0
+    assert user.wrench(lifted, np.eye(3), np.zeros(6), 0.2, 1.0)[1] == pytest.approx(0.05)
+
+
+def test_voluntary_steering_towards_the_top_of_the_pipe():
+    # steer <- steer + dt (k_s e_seen - steer / leak), e_seen from the probe to the pipe's
+    # top line perpendicular to the pipe, never lifting the probe
+    def steering(pos, calls=2):
+        user = calm_user(stiffness=0.0, damping=0.0, push_gain=0.0, steer_gain=300.0,
+                         steer_leak=1.0, escalation=1.0, press_depth=0.004, fatigue=0.0,
+                         reaction_delay=0.0, mode="kinesthetic")
+        user.reset(np.random.default_rng(0), STRAIGHT, 0.01, np.eye(3))
+        for _ in range(calls):
+            w = user.wrench(pos, np.eye(3), np.zeros(6), 0.0, 1.0)
+        return w[:3]
+    on = np.array([0.5, 0.0, 0.3 + CONTACT])
+    # 1 cm to the side: -0.03 N after one step, then -0.03 + 0.01 (-3 + 0.03) = -0.0597 N
+    np.testing.assert_allclose(steering(on + [0.01, 0.0, 0.0]), [-0.0597, 0.0, 0.0],
+                               atol=1e-12)
+    np.testing.assert_allclose(steering(on + [0.0, 0.0, 0.01]), [0.0, 0.0, -0.0597],
+                               atol=1e-12)  # 1 cm above: down
+    np.testing.assert_allclose(steering(on - [0.0, 0.0, 0.003]), 0.0, atol=1e-12)  # pressed
+
+
+def test_kinesthetic_user_stiffens_off_the_pipe_and_relaxes_on_it():
+    # co-contraction: + (escalation - 1) / escalation_time per s off the pipe, decaying
+    # with relax_time on it; the hand's spring scales with it
+    user = calm_user(stiffness=100.0, damping=0.0, press_depth=0.0, fatigue=0.0,
+                     reaction_delay=0.0, push_gain=0.0, steer_gain=0.0, escalation=8.0,
+                     escalation_time=1.0, relax_time=1.0, mode="kinesthetic")
+    user.reset(np.random.default_rng(0), STRAIGHT, 0.01, np.eye(3))
+    off = np.array([0.5, 0.0, 0.3 + CONTACT + 0.01])
+    for _ in range(50):
+        w = user.wrench(off, np.eye(3), np.zeros(6), 0.0, 1.0)
+    assert user.cocontraction == pytest.approx(1.0 + 7.0 * 0.5)
+    assert w[2] == pytest.approx(-100.0 * 4.5 * 0.01)
+    on = off - [0.0, 0.0, 0.01]
+    for _ in range(100):
+        user.wrench(on, np.eye(3), np.zeros(6), 0.0, 1.0)
+    assert user.cocontraction == pytest.approx(1.0 + 7.0 * 0.5 * np.exp(-1.0))
 
 
 def test_saturation_serves_the_damper_first():
@@ -107,6 +177,10 @@ def test_presets_and_validation():
         UserParams(mode="lazy")
     with pytest.raises(ValueError, match="escalation"):
         UserParams(escalation=0.5)
+    with pytest.raises(ValueError, match="steer_leak"):
+        UserParams(steer_leak=0.0)
+    with pytest.raises(ValueError, match="push_gain"):
+        UserParams(push_gain=-1.0)
 
 
 def _top(env, fraction, gap):

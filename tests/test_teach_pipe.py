@@ -100,9 +100,11 @@ def test_user_who_pushes_takes_over_and_robot_resumes_when_released(push_env):
     assert lifted[pushed].max() > 0.6 * LIFT > 2.5 * stiff[pushed].max()
     # released: autonomy comes back gradually and the DS returns the probe to its pose
     after = slice(PUSH_STEPS.stop, None)
-    # alpha_h shrinks by 0.978^10 = 0.80 per 10 ms step once alpha_w ~ 0: from
-    # alpha_h <= 0.8 to 0.1 takes ln(0.125) / ln(0.80) ~ 9 steps
-    assert 5 <= np.argmax(compliance[after] > 0.9) <= 20
+    # alpha_h shrinks by 0.978^10 = 0.80 per 10 ms step once alpha_w ~ 0: from its value
+    # a at release to 0.1 it takes ln(0.1 / a) / ln(0.80) steps (~4 from a = 0.21)
+    released = 1.0 - compliance[after][0]
+    steps = max(0, int(np.ceil(np.log(0.1 / released) / np.log(0.80))))
+    assert abs(np.argmax(compliance[after] > 0.9) - steps) <= 1
     assert compliance[-1] > 0.99
     assert abs(lifted[-1]) < 0.003
 
@@ -238,10 +240,12 @@ def test_rollout_of_gc_mode_is_driven_by_the_user_alone():
     def gc(obs, info):
         return unwrapped.twist_to_action(np.zeros(6), compliance=0.0)
 
-    demo = rollout(env, gc, seed=1, max_steps=150)
+    demo = rollout(env, gc, seed=1, max_steps=300)
     env.close()
     travelled = np.linalg.norm(demo.poses[-1, :3] - demo.poses[0, :3])
-    assert travelled > 0.02  # ~0.04 m/s for 1.5 s, all of it the user's doing
+    # ~0.05 m/s once the user's push has broken the joints away (~1.5 s): all of it the
+    # user's doing (7.7 cm in 3 s)
+    assert travelled > 0.04
 
 
 class CreepingEnv(gym.Env):

@@ -12,7 +12,8 @@ Action              ``Box(-1, 1, (7,), float32)``: ``a[0:3] * max_speed`` desire
                     clipped; NaN/inf or a wrong shape raise ``ValueError``.
 Observation         ``Box(low, high, (34,), float32)``: tip pose (6: position, rotation
                     vector), tip twist (6), joint positions (7), joint velocities (7), sensed
-                    user wrench (6), gap between tip and pipe surface (1, m), progress (1);
+                    user wrench (6; the wrist F/T sensor, low-pass ``wrench_cutoff``), gap
+                    between tip and pipe surface (1, m), progress (1);
                     clipped to the bounds (``OBS_LOW``/``OBS_HIGH``: +-2 m, +-pi, +-5 m/s,
                     +-20 rad/s, joint limits, 2x velocity limits, +-200 N, +-20 Nm).
 Reward              ``100 * delta_progress - 0.1 * penalty - 1.0 * support_collision``.
@@ -22,6 +23,8 @@ Termination         the probe reaches the pipe's end (arc length within 1 cm of 
                     tip within 3 cm of the axis). Truncation: ``max_episode_steps`` (2000).
 Policy period       ``dt = n_substeps * 1 ms`` (default 10 ms, 100 Hz); physics and the
                     impedance controller run at 1 kHz.
+Robot               the FR3's link inertias and rotor inertia; joint friction (Stribeck +
+                    viscous, static breakaway) in every mode unless ``joint_friction=False``.
 ==================  ==========================================================================
 
 See ``docs/pipe.md`` for the controller, the simulated user and every ``info`` key.
@@ -42,7 +45,7 @@ from lopal_envs.pipe.robot import (
     JOINT_LOWER,
     JOINT_UPPER,
     JOINT_VELOCITY_MAX,
-    TIP_LINK,
+    WRENCH_CUTOFF,
     FR3Probe,
     quat_error,
     quat_multiply,
@@ -105,6 +108,13 @@ class PipeTraceEnv(gym.Env):
     leash : float
         The desired position stays within this distance (m) of the tip (the desired
         orientation within ``4 * leash`` rad): no wind-up while blocked or in GC mode.
+    joint_friction : bool
+        The FR3's joint friction (Stribeck + viscous, static breakaway; ``docs/pipe.md``)
+        in every mode, so that moving the arm costs what it costs on the real robot.
+        False: frictionless joints (the rotor inertia stays: it is the robot's mass).
+    wrench_cutoff : float or None
+        Cut-off (Hz) of the 2nd-order Butterworth low-pass on the force-torque sensor,
+        run at 1 kHz (Table I's ``f_c = 150``). None: the unfiltered reading.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}  # 1 / dt
@@ -113,7 +123,8 @@ class PipeTraceEnv(gym.Env):
                  n_substeps: int = 10, max_speed: float = 0.1,
                  max_angular_speed: float = 0.5, supports=(1 / 3, 2 / 3),
                  support_sides=(1.0, -1.0), contact_tolerance: float = CONTACT_TOLERANCE,
-                 led_threshold: float = 0.7, leash: float = 0.02):
+                 led_threshold: float = 0.7, leash: float = 0.02,
+                 joint_friction: bool = True, wrench_cutoff: float | None = WRENCH_CUTOFF):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
         if not (isinstance(n_substeps, (int, np.integer)) and n_substeps >= 1):
@@ -122,6 +133,13 @@ class PipeTraceEnv(gym.Env):
                             ("leash", leash)):
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
+        if not isinstance(joint_friction, (bool, np.bool_)):
+            raise ValueError(f"joint_friction must be True or False, got {joint_friction!r}")
+        if wrench_cutoff is not None and not (
+                isinstance(wrench_cutoff, (int, float, np.integer, np.floating))
+                and 0 < wrench_cutoff < 500):
+            raise ValueError("wrench_cutoff must be None or a frequency in (0, 500) Hz "
+                             f"(below the 1 kHz sensor rate's Nyquist), got {wrench_cutoff!r}")
         self.render_mode = render_mode
         self.n_substeps = int(n_substeps)
         self.physics_dt = 1e-3
@@ -144,7 +162,8 @@ class PipeTraceEnv(gym.Env):
         self.speed_scale = 1.0
 
         self.sim = PipeSim(render_mode, self.physics_dt)
-        self.robot = FR3Probe(self.sim.client, self.physics_dt)
+        self.robot = FR3Probe(self.sim.client, self.physics_dt, bool(joint_friction),
+                              None if wrench_cutoff is None else float(wrench_cutoff))
         self._q_start, self._reference_quat = self._start_configuration()
 
     @staticmethod
@@ -170,16 +189,8 @@ class PipeTraceEnv(gym.Env):
     def _inverse_kinematics(self, position, quat, what: str) -> np.ndarray:
         """Joint positions (7,) putting the tip at ``position`` with orientation ``quat``."""
         c, uid = self.sim.client, self.robot.uid
-        for j in ARM_JOINTS:
-            c.resetJointState(uid, j, HOME[j])
-        for _ in range(30):  # IK iterated on the model for sub-mm accuracy
-            q = c.calculateInverseKinematics(
-                uid, TIP_LINK, list(position), quat, lowerLimits=JOINT_LOWER.tolist(),
-                upperLimits=JOINT_UPPER.tolist(), jointRanges=(JOINT_UPPER - JOINT_LOWER).tolist(),
-                restPoses=HOME.tolist(), maxNumIterations=200, residualThreshold=1e-6)
-            for j in ARM_JOINTS:
-                c.resetJointState(uid, j, q[j])
-        q = np.clip(np.array(q[:7]), JOINT_LOWER + 0.05, JOINT_UPPER - 0.05)
+        q = np.clip(self.robot.inverse_kinematics(position, quat, HOME),
+                    JOINT_LOWER + 0.05, JOINT_UPPER - 0.05)
         for j in ARM_JOINTS:
             c.resetJointState(uid, j, q[j])
         err = float(np.linalg.norm(self.robot.tip_pose()[0] - np.asarray(position)))
@@ -266,8 +277,14 @@ class PipeTraceEnv(gym.Env):
             "tank_energy": self.robot.tank,
             "tank_released": self.robot.tank_released,
             "user_energy": self._user_energy,
+            "user_impulse": self._user_impulse,
+            "user_force_sq_integral": self._user_force_sq,
             "user_peak_force": self._user_peak_force,
             "user_correction_time": self._user_correction_time,
+            "user_corrections": self._corrections,
+            "user_cocontraction_time": self._user_cocontraction_time,
+            "led_red_unattended_time": self._red_unattended_time,
+            "friction_energy": self.robot.friction_energy,
             "user_correcting": float(self.user is not None and self.user.correcting),
             "compliance": self._compliance,
             "speed_scale": self.speed_scale,
@@ -298,6 +315,9 @@ class PipeTraceEnv(gym.Env):
         self._progress, self._at_end = 0.0, False
         self._support_steps = 0
         self._user_energy = self._user_peak_force = self._user_correction_time = 0.0
+        self._user_impulse = self._user_force_sq = self._user_cocontraction_time = 0.0
+        self._red_unattended_time = 0.0
+        self._corrections, self._was_correcting = 0, False
         self._compliance = 1.0
         self.speed_scale = 1.0
         obs = self._observe(track_progress=False)  # nothing traced yet
@@ -342,10 +362,22 @@ class PipeTraceEnv(gym.Env):
         if self.user is not None:
             s = self._state
             wrench = self.user.wrench(s[0], s[3], s[4], self._compliance, self.speed_scale)
-            if self.user.correcting:
-                self._user_correction_time += self.dt
+            correcting, dt = bool(self.user.correcting), self.dt
+            if correcting:
+                self._user_correction_time += dt
+                self._corrections += not self._was_correcting
+            self._was_correcting = correcting
             force = wrench[:3]
-            self._user_peak_force = max(self._user_peak_force, math.sqrt(float(force @ force)))
+            # the wrench is held for the whole step: the integrals are exact sums
+            squared = float(force @ force)
+            magnitude = math.sqrt(squared)
+            self._user_peak_force = max(self._user_peak_force, magnitude)
+            self._user_impulse += magnitude * dt
+            self._user_force_sq += squared * dt
+            if getattr(self.user, "cocontraction", 1.0) > 1.0:
+                self._user_cocontraction_time += dt
+            if self.speed_scale < self.led_threshold and not correcting:
+                self._red_unattended_time += dt
         self._target_pos, self._target_quat, user_energy = self.robot.control(
             self.n_substeps, self._target_pos, self._target_quat, twist, self._compliance,
             wrench)
@@ -374,6 +406,8 @@ class PipeTraceEnv(gym.Env):
         return None
 
     def close(self):
+        if getattr(self, "robot", None) is not None:
+            self.robot.close()
         if getattr(self, "sim", None) is not None:
             self.sim.close()
             self.sim = None

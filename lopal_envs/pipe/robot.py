@@ -24,6 +24,20 @@ spring), up to ``TANK_MAX``. When it would fall below ``TANK_MIN`` the non-passi
 never releases more energy than the tank held: ``tank >= TANK_MIN > 0`` always.
 Gravity/Coriolis compensation and the joint-limit potential are conservative and stay
 outside the tank. The accounting is discrete-time at the 1 kHz rate.
+
+The robot the controller acts on is a real FR3's drive train, not rigid frictionless
+links (see ``docs/pipe.md``, "Joint friction and rotor inertia"):
+
+* every joint carries its reflected rotor inertia ``ROTOR_INERTIA`` (added to the link's
+  inertia about its joint axis; the controller's model, used for ``g + c``, Jacobians and
+  IK, is the arm without it, as libfranka's model is);
+* with ``joint_friction=True`` (the default) every joint has Stribeck friction with a
+  static breakaway, ``tau_f = -sign(qd) [F_c + (F_s - F_c) exp(-(qd / v_s)^2)] - F_v qd``
+  and ``|tau_f| <= F_s`` at rest (:func:`joint_friction`), in every mode: the controller
+  and the user both work against it.
+
+The wrist force-torque sensor is sampled at 1 kHz and low-pass filtered (Table I's
+``f_c = 150 Hz``, 2nd-order Butterworth, :func:`wrench_filter`) before anything reads it.
 """
 
 from __future__ import annotations
@@ -32,6 +46,7 @@ import functools
 import hashlib
 import math
 import os
+import re
 import tempfile
 from itertools import chain
 from pathlib import Path
@@ -39,9 +54,17 @@ from pathlib import Path
 import numpy as np
 import pybullet
 import pybullet_data
+import scipy.signal
+from pybullet_utils.bullet_client import BulletClient
 
 __all__ = [
+    "FRICTION_BREAKAWAY",
+    "FRICTION_COULOMB",
+    "FRICTION_VISCOUS",
     "FR3Probe",
+    "ROTOR_INERTIA",
+    "STRIBECK_VELOCITY",
+    "WRENCH_CUTOFF",
     "JOINT_LOWER",
     "JOINT_UPPER",
     "JOINT_VELOCITY_MAX",
@@ -53,8 +76,10 @@ __all__ = [
     "quat_to_matrix",
     "rotvec_to_quat",
     "stiffness_damping",
+    "joint_friction",
     "tank_gain",
     "tank_update",
+    "wrench_filter",
 ]
 
 # FR3 limits: Franka Robotics, "Control parameters", section "Limits for Franka Research 3"
@@ -65,7 +90,7 @@ TORQUE_MAX = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
 
 K_IMP = np.array([2500.0, 2500.0, 2500.0, 15.0, 15.0, 15.0])  # Table I: k_t N/m, k_r Nm/rad
 POSTURE_STIFFNESS = 5.0  # kn, Nm/rad
-POSTURE_DAMPING = 0.5  # dn, Nms/rad: also stands in for joint friction in GC mode
+POSTURE_DAMPING = 0.5  # dn, Nms/rad (scaled with the compliance when the joints have friction)
 DLS_DAMPING = 1e-4 * np.eye(6)  # damped least squares for the nullspace projector
 EYE7 = np.eye(7)
 STOP_INSET = 0.005  # rad
@@ -84,6 +109,27 @@ NEAR_LOWER = JOINT_LOWER + LIMIT_MARGIN + 0.05
 NEAR_UPPER = JOINT_UPPER - LIMIT_MARGIN - 0.05
 NEAR_VELOCITY = VELOCITY_SOFT * JOINT_VELOCITY_MAX - 1.2
 
+# The FR3's drive train (docs/pipe.md, "Joint friction and rotor inertia", gives the sources).
+# Reflected rotor inertia (kg m^2) and viscous friction (Nms/rad): the FR3 armature and
+# damping identified in torque control (MuJoCo Menagerie franka_fr3, 2025-04-25).
+ROTOR_INERTIA = np.array([0.195, 0.195, 0.195, 0.195, 0.074, 0.074, 0.074])
+FRICTION_VISCOUS = np.full(7, 0.21)
+# Breakaway (static) friction F_s (Nm): the FR3's dry friction from the same identification.
+FRICTION_BREAKAWAY = np.array([1.137, 1.137, 1.137, 1.137, 0.763, 0.44, 0.248])
+# Sliding (Coulomb) level F_c and Stribeck velocity v_s: the Panda's identified sigmoid
+# friction phi_1 / (1 + exp(-phi_2 (qd + phi_3))) - const (Gaz et al., RA-L 2019), whose
+# level is phi_1 / 2 (mean of its two asymptotes) and whose width is 1 / phi_2; F_c is
+# capped at F_s (joint 7: 0.282 > 0.248, so its friction has no Stribeck dip).
+_GAZ_PHI1 = np.array([0.54615, 0.87224, 0.64068, 1.2794, 0.83904, 0.30301, 0.56489])
+_GAZ_PHI2 = np.array([5.1181, 9.0657, 10.136, 5.5903, 8.3469, 17.133, 10.336])
+FRICTION_COULOMB = np.minimum(0.5 * _GAZ_PHI1, FRICTION_BREAKAWAY)
+STRIBECK_VELOCITY = 1.0 / _GAZ_PHI2
+# for the friction the control loop adds: copysign((F_s - F_c)(1 - exp(-(qd/v_s)^2)), qd)
+_DROP_NEG = FRICTION_COULOMB - FRICTION_BREAKAWAY
+_INV_VS2_NEG = -1.0 / STRIBECK_VELOCITY ** 2
+WRENCH_CUTOFF = 150.0  # Hz, Table I's f_c: low-pass of the force-torque sensor
+WRENCH_FILTER_ORDER = 2
+
 HOME = np.array([0.0, -0.25, 0.0, -2.3, 0.0, 2.05, 0.785])  # probe pointing down, ~45 cm ahead
 URDF = Path(__file__).parent / "assets" / "fr3_probe.urdf"
 ARM_JOINTS = list(range(7))
@@ -91,17 +137,65 @@ HANDLE_LINK = 8  # child of the force-torque sensor joint; the user pushes here
 FT_JOINT = 8  # fr3_ft_sensor_joint
 TIP_LINK = 10  # centre of the probe's tip sphere
 HANDLE_MASS = 0.1
+GRAVITY = 9.81  # m/s^2, as set by PipeSim
 HANDLE_OFFSET = np.array([0.0, 0.0, -0.135])  # handle origin in the tip frame (URDF)
 
 
-def resolved_urdf() -> str:
+_INERTIA_RE = re.compile(
+    r'(<link name="fr3_link([1-7])">\s*<inertial>)<origin rpy="0 0 0" xyz="([^"]+)"/>'
+    r'(<mass value="[^"]+"/>)<inertia ixx="([^"]+)" ixy="([^"]+)" ixz="([^"]+)" '
+    r'iyy="([^"]+)" iyz="([^"]+)" izz="([^"]+)"/>')
+
+
+def _with_rotor_inertia(text: str, rotor_inertia: np.ndarray) -> tuple[str, list]:
+    """URDF text whose links 1-7 also hold their joint's rotor inertia, and the moments.
+
+    Link ``i``'s inertia tensor (link frame, z = joint axis) becomes ``I_i + B_i z z^T``:
+    the joint's own entry of the mass matrix gains exactly ``B_i`` (the rotor's share of
+    the other entries is ``B_i`` instead of ``B_i / N``, ``N`` the gear ratio: see
+    docs/pipe.md). Such a tensor violates the triangle inequality, which PyBullet's URDF
+    importer rejects; so the file gets the tensor's principal axes as the inertial
+    frame with a valid stand-in diagonal, and the returned principal moments (one
+    ``(3,)`` list a link) are set with ``changeDynamics`` after loading.
+    """
+    moments = [None] * 7
+
+    def replace(match):
+        link = int(match.group(2))
+        xx, xy, xz, yy, yz, zz = (float(v) for v in match.groups()[4:])
+        tensor = np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz + rotor_inertia[link - 1]]])
+        values, axes = np.linalg.eigh(tensor)
+        if np.linalg.det(axes) < 0:
+            axes[:, 0] = -axes[:, 0]
+        # URDF rpy: R = Rz(yaw) Ry(pitch) Rx(roll)
+        pitch = math.asin(max(-1.0, min(1.0, -axes[2, 0])))
+        roll, yaw = math.atan2(axes[2, 1], axes[2, 2]), math.atan2(axes[1, 0], axes[0, 0])
+        moments[link - 1] = values.tolist()
+        top = float(values.max())
+        return (f'{match.group(1)}<origin rpy="{roll!r} {pitch!r} {yaw!r}" xyz="{match.group(3)}"/>'
+                f'{match.group(4)}<inertia ixx="{top!r}" ixy="0" ixz="0" iyy="{top!r}" iyz="0" '
+                f'izz="{top!r}"/>')
+
+    text, n = _INERTIA_RE.subn(replace, text)
+    if n != 7:
+        raise RuntimeError(f"{URDF}: expected 7 arm link inertias in the link frame, found {n}")
+    return text, moments
+
+
+def resolved_urdf(rotor_inertia: np.ndarray | None = None) -> str | tuple[str, list]:
     """Path of the FR3 URDF with its mesh names pointing into the installed pybullet_data.
 
     PyBullet does not search its data path for meshes referenced by a URDF elsewhere, so
     the shipped file is written once, with absolute mesh paths, into the temp directory.
+    With ``rotor_inertia`` (shape (7,), kg m^2) the variant holding the joints' rotor
+    inertia is written, and ``(path, principal_moments)`` returned (see
+    :func:`_with_rotor_inertia`).
     """
     mesh_dir = Path(pybullet_data.getDataPath()) / "franka_panda" / "meshes"
     text = URDF.read_text().replace('filename="meshes/', f'filename="{mesh_dir.as_posix()}/')
+    moments = None
+    if rotor_inertia is not None:
+        text, moments = _with_rotor_inertia(text, np.asarray(rotor_inertia, dtype=np.float64))
     key = hashlib.sha1(text.encode()).hexdigest()[:12]
     target = Path(tempfile.gettempdir()) / f"lopal_fr3_probe_{key}.urdf"
     if not target.exists() or target.read_text() != text:
@@ -109,7 +203,7 @@ def resolved_urdf() -> str:
         with os.fdopen(fd, "w") as fh:
             fh.write(text)
         os.replace(tmp, target)  # atomic: parallel envs never read a torn file
-    return str(target)
+    return str(target) if moments is None else (str(target), moments)
 
 
 # --------------------------------------------------------------------- pure control laws
@@ -278,6 +372,49 @@ def limit_torques(q: np.ndarray, qd: np.ndarray, lower=JOINT_LOWER, upper=JOINT_
     return tau - damping * np.where(towards, qd, 0.0) - velocity_damping * excess * np.sign(qd)
 
 
+def joint_friction(qd, breakaway=FRICTION_BREAKAWAY, coulomb=FRICTION_COULOMB,
+                   stribeck_velocity=STRIBECK_VELOCITY, viscous=FRICTION_VISCOUS) -> np.ndarray:
+    """Friction torque of sliding joints (Stribeck + Coulomb + viscous).
+
+    ``tau_f = -sign(qd) [F_c + (F_s - F_c) exp(-(qd / v_s)^2)] - F_v qd``: ``F_s`` at the
+    onset of motion (the breakaway), falling to the Coulomb level ``F_c`` within a few
+    ``v_s``, rising with the viscous slope ``F_v`` at speed. A joint at rest sticks while
+    the rest of its torques stay within ``F_s`` (in the simulation: PyBullet's velocity
+    motor with target 0 and force ``F_s``, :class:`FR3Probe`).
+
+    Parameters
+    ----------
+    qd : array_like, shape (7,) or (n, 7)
+        Joint velocities (rad/s).
+    breakaway, coulomb, stribeck_velocity, viscous : array_like, shape (7,)
+        ``F_s`` (Nm), ``F_c`` (Nm), ``v_s`` (rad/s), ``F_v`` (Nms/rad).
+
+    Returns
+    -------
+    ndarray, same shape as ``qd``
+        Friction torque (Nm) acting on the joints.
+    """
+    qd = np.asarray(qd, dtype=np.float64)
+    level = coulomb + (breakaway - coulomb) * np.exp(-np.square(qd / stribeck_velocity))
+    return -np.sign(qd) * level - viscous * qd
+
+
+def wrench_filter(cutoff: float = WRENCH_CUTOFF, dt: float = 1e-3,
+                  order: int = WRENCH_FILTER_ORDER) -> tuple[np.ndarray, np.ndarray]:
+    """Coefficients ``(b, a)`` of the force-torque sensor's Butterworth low-pass.
+
+    Table I's ``f_c`` read as the cut-off of the low-pass on the measured wrench (the
+    signal eq. 7 reads), sampled at the control rate ``1 / dt``.
+
+    Returns
+    -------
+    b, a : ndarray, shape (order + 1,)
+    """
+    if not 0.0 < cutoff < 0.5 / dt:
+        raise ValueError(f"wrench cut-off must lie in (0, {0.5 / dt:g}) Hz, got {cutoff!r}")
+    return scipy.signal.butter(order, cutoff, fs=1.0 / dt)
+
+
 # --------------------------------------------------------------------- the robot part
 class FR3Probe:
     """The FR3 arm with its probe in one PyBullet client; runs the 1 kHz control loop.
@@ -287,6 +424,12 @@ class FR3Probe:
     client : pybullet_utils.bullet_client.BulletClient
     physics_dt : float
         Physics and control period (s).
+    joint_friction : bool
+        Stribeck + viscous joint friction with static breakaway (:func:`joint_friction`,
+        the FR3 values of ``FRICTION_*``). False: frictionless joints.
+    wrench_cutoff : float or None
+        Cut-off (Hz) of the force-torque sensor's low-pass (:func:`wrench_filter`); None:
+        the unfiltered reading.
 
     Attributes
     ----------
@@ -298,24 +441,43 @@ class FR3Probe:
         Energy the controller has put into the robot this episode (J).
     beta_min : float
         Smallest tank gain ``beta`` of the episode (1.0: the tank never had to intervene).
+    friction_energy : float
+        Energy the joint friction has dissipated this episode (J).
     """
 
-    def __init__(self, client, physics_dt: float = 1e-3):
+    def __init__(self, client, physics_dt: float = 1e-3, joint_friction: bool = True,
+                 wrench_cutoff: float | None = WRENCH_CUTOFF):
         self.client = client
         self.physics_dt = float(physics_dt)
+        self.joint_friction = bool(joint_friction)
         self.uid = -1
-        self._urdf = resolved_urdf()
+        self._urdf, self._rotor_moments = resolved_urdf(ROTOR_INERTIA)
+        if wrench_cutoff is None:
+            self._ft_filter = None
+        else:
+            self._ft_filter = wrench_filter(float(wrench_cutoff), self.physics_dt)
+            self._ft_zi_unit = scipy.signal.lfilter_zi(*self._ft_filter)[:, None]
+        self.wrench_cutoff = None if wrench_cutoff is None else float(wrench_cutoff)
         self._zeros7 = [0.0] * 7
         self._n = np.eye(7)
         self._impedance_key = self._impedance = None
+        # the controller's model of the arm (gravity, Coriolis, Jacobians, IK): the links
+        # without the rotor inertia, in a client of its own. PyBullet's inverse dynamics
+        # rejects the arm's inertias with the rotors added (not a rigid body's), and a
+        # real FR3's model (libfranka) has no rotors either. Nothing steps this client.
+        self.model = BulletClient(connection_mode=pybullet.DIRECT)
+        self.model.setGravity(0.0, 0.0, -GRAVITY)  # inverse dynamics takes the world's
+        self.model_uid = self.model.loadURDF(resolved_urdf(), useFixedBase=True,
+                                             flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
         # BulletClient dispatches every call through __getattr__ (~3 us); the 1 kHz loop
         # binds the module functions to this client once instead
-        cid = client._client
+        cid, mid = client._client, self.model._client
         bind = {name: functools.partial(getattr(pybullet, name), physicsClientId=cid)
-                for name in ("getJointStates", "calculateJacobian", "calculateInverseDynamics",
-                             "getLinkState", "setJointMotorControlArray", "applyExternalForce",
-                             "applyExternalTorque", "stepSimulation", "getJointState",
-                             "getContactPoints")}
+                for name in ("getJointStates", "getLinkState", "setJointMotorControlArray",
+                             "applyExternalForce", "applyExternalTorque", "stepSimulation",
+                             "getJointState", "getContactPoints")}
+        bind.update({name: functools.partial(getattr(pybullet, name), physicsClientId=mid)
+                     for name in ("calculateJacobian", "calculateInverseDynamics")})
         self._fast = bind
 
     def load(self, table_uid: int, q0: np.ndarray = HOME) -> None:
@@ -323,11 +485,20 @@ class FR3Probe:
         c = self.client
         self.uid = c.loadURDF(self._urdf, useFixedBase=True,
                               flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
+        for link, moments in zip(ARM_JOINTS, self._rotor_moments, strict=True):
+            c.changeDynamics(self.uid, link, localInertiaDiagonal=moments)
+        for link in range(-1, c.getNumJoints(self.uid)):
+            # PyBullet's default link damping (0.04) would be a drag nobody modelled:
+            # the joint friction is the robot's whole dissipation
+            c.changeDynamics(self.uid, link, linearDamping=0.0, angularDamping=0.0)
         for j, qj in zip(ARM_JOINTS, q0, strict=True):
             c.resetJointState(self.uid, j, float(qj))
-        # motors off: torque control only
-        c.setJointMotorControlArray(self.uid, ARM_JOINTS, pybullet.VELOCITY_CONTROL,
-                                    forces=self._zeros7)
+        # torque control; the velocity motors (target 0) are the joints' static friction:
+        # they hold a joint until its other torques exceed the breakaway F_s, then resist
+        # it with F_s (the Stribeck fall to F_c and the viscous part are added in control)
+        c.setJointMotorControlArray(
+            self.uid, ARM_JOINTS, pybullet.VELOCITY_CONTROL, targetVelocities=self._zeros7,
+            forces=FRICTION_BREAKAWAY.tolist() if self.joint_friction else self._zeros7)
         c.enableJointForceTorqueSensor(self.uid, FT_JOINT, True)
         # PyBullet's joint stops are soft (they yield ~1 mrad under a strong push): put the
         # simulated end stops STOP_INSET inside the FR3 limits so the limits hold exactly
@@ -341,6 +512,41 @@ class FR3Probe:
         self.tank = TANK_INITIAL
         self.tank_released = 0.0
         self.beta_min = 1.0
+        self.friction_energy = 0.0
+        self._ft_raw = np.array(self._fast["getJointState"](self.uid, FT_JOINT)[2])
+        self._ft_samples = []
+        if self._ft_filter is not None:  # the filter starts settled on the first reading
+            self._ft_zi = self._ft_zi_unit * self._ft_raw
+            self._ft_value = self._ft_raw
+
+    def inverse_kinematics(self, position, quat, rest=HOME, iterations: int = 30
+                           ) -> np.ndarray:
+        """Joint positions (7,) that put the tip at ``position`` with orientation ``quat``.
+
+        PyBullet's damped-least-squares IK, iterated on the controller's model for
+        sub-millimetre accuracy, within the FR3 joint limits, starting from ``rest``.
+        """
+        m, uid = self.model, self.model_uid
+        for j in ARM_JOINTS:
+            m.resetJointState(uid, j, float(rest[j]))
+        for _ in range(iterations):
+            q = m.calculateInverseKinematics(
+                uid, TIP_LINK, list(position), quat, lowerLimits=JOINT_LOWER.tolist(),
+                upperLimits=JOINT_UPPER.tolist(),
+                jointRanges=(JOINT_UPPER - JOINT_LOWER).tolist(), restPoses=list(rest),
+                maxNumIterations=200, residualThreshold=1e-6)
+            for j in ARM_JOINTS:
+                m.resetJointState(uid, j, q[j])
+        return np.array(q[:7])
+
+    def close(self) -> None:
+        """Disconnect the controller's model client (the robot's own client is the sim's)."""
+        if self.model is not None:
+            try:
+                self.model.disconnect()
+            except pybullet.error:
+                pass
+            self.model = None
 
     # ----------------------------------------------------------------- state
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -362,15 +568,17 @@ class FR3Probe:
     def sensed_wrench(self) -> np.ndarray:
         """User wrench measured by the wrist force-torque sensor, world frame, shape (6,).
 
-        The sensor joint reports the reaction on the handle in the handle frame; it is
-        rotated to the world frame and the handle's own weight is removed (a static
-        calibration, as on a real F/T sensor), leaving the wrench the user applies at
-        the handle (plus the handle's small inertial force).
+        The sensor joint reports the reaction on the handle in the handle frame at every
+        1 kHz step; with a cut-off the readings pass the sensor's Butterworth low-pass
+        (in the sensor frame, as a sensor's own filter does), updated by :meth:`control`.
+        The (filtered) reading is rotated to the world frame and the handle's own weight
+        removed (a static calibration, as on a real F/T sensor), leaving the wrench the
+        user applies at the handle (plus the handle's small inertial force).
         """
-        reaction = self._fast["getJointState"](self.uid, FT_JOINT)[2]
+        reaction = self._ft_raw if self._ft_filter is None else self._ft_value
         minus_rot = -quat_to_matrix(self._fast["getLinkState"](self.uid, HANDLE_LINK)[5])
         force = minus_rot @ reaction[:3]
-        force[2] += 9.81 * HANDLE_MASS
+        force[2] += GRAVITY * HANDLE_MASS
         return np.concatenate([force, minus_rot @ reaction[3:]])
 
     def touches(self, body: int) -> bool:
@@ -406,8 +614,14 @@ class FR3Probe:
             The desired pose at the end of the step.
         user_energy : float
             ``sum max(0, w . v_handle) dt`` over the substeps (J).
+
+        Joint friction (with ``joint_friction``) acts on every substep: the velocity
+        motors set in :meth:`load` supply the static part (up to ``F_s``), the rest of
+        :func:`joint_friction` is added to the applied torque (outside the tank: it is
+        the robot's mechanics, not the controller). The force-torque sensor is sampled
+        after every physics step and, with a cut-off, filtered at that rate.
         """
-        uid, dt, fast = self.uid, self.physics_dt, self._fast
+        uid, model, dt, fast = self.uid, self.model_uid, self.physics_dt, self._fast
         get_joint_states, jacobian = fast["getJointStates"], fast["calculateJacobian"]
         inverse_dynamics, link_state = fast["calculateInverseDynamics"], fast["getLinkState"]
         set_torques, physics_step = fast["setJointMotorControlArray"], fast["stepSimulation"]
@@ -417,6 +631,16 @@ class FR3Probe:
             self._impedance_key, self._impedance = key, stiffness_damping(compliance)
         k, d = self._impedance
         kn = POSTURE_STIFFNESS * compliance
+        friction = self.joint_friction
+        # GC on a robot with friction: only the mechanics resist (the paper's "robot
+        # remains passive"); without friction the damping stands in for it, as before
+        dn = POSTURE_DAMPING * compliance if friction else POSTURE_DAMPING
+        if friction:
+            drop_neg, inv_vs2_neg, viscous = _DROP_NEG, _INV_VS2_NEG, FRICTION_VISCOUS
+            dissipated = 0.0
+        sensing = self._ft_filter is not None
+        samples = self._ft_samples
+        queried = ARM_JOINTS + [FT_JOINT] if sensing else ARM_JOINTS
         zeros7, joints, tip, origin = self._zeros7, ARM_JOINTS, TIP_LINK, [0.0, 0.0, 0.0]
         vx, vy, vz = [float(v) * dt for v in twist_d[:3]]
         half = 0.5 * dt * np.asarray(twist_d[3:], dtype=np.float64)
@@ -448,12 +672,17 @@ class FR3Probe:
             apply_force, apply_torque = fast["applyExternalForce"], fast["applyExternalTorque"]
             world = pybullet.WORLD_FRAME
         for i in range(n_substeps):
-            ql, qdl, _, _ = zip(*get_joint_states(uid, joints), strict=True)
+            states = get_joint_states(uid, queried)
+            if sensing:
+                if i > 0:  # the reading of the last physics step (the first: see below)
+                    samples.append(states[7][2])
+                states = states[:7]
+            ql, qdl, _, motor = zip(*states, strict=True)
             x = np.array(ql + qdl)
             qd = x[7:]
-            lin, ang = jacobian(uid, tip, origin, ql, qdl, zeros7)
+            lin, ang = jacobian(model, tip, origin, ql, qdl, zeros7)
             jac = np.fromiter(chain.from_iterable(lin + ang), np.float64, 42).reshape(6, 7)
-            base = np.array(inverse_dynamics(uid, ql, qdl, zeros7))
+            base = np.array(inverse_dynamics(model, ql, qdl, zeros7))
             ls = link_state(uid, tip, computeForwardKinematics=1)
             (ox, oy, oz), (x1, y1, z1, w1) = ls[4], ls[5]
             if i == 0:
@@ -461,7 +690,7 @@ class FR3Probe:
                 # posture torque N (kn (q0 - q) - dn qd) = null_0 + null_x @ [q, qd]
                 # (damped pseudo-inverse: well defined near singularities)
                 n_proj = EYE7 - jac.T @ np.linalg.solve(jac @ jac.T + DLS_DAMPING, jac)
-                null_x = np.concatenate([-kn * n_proj, -POSTURE_DAMPING * n_proj], axis=1)
+                null_x = np.concatenate([-kn * n_proj, -dn * n_proj], axis=1)
                 null_0 = kn * (n_proj @ q_posture)
                 if user_wrench is not None:
                     # handle position relative to the tip, and the handle wrench moved to
@@ -513,10 +742,10 @@ class FR3Probe:
                 tau_null = kn * (n_proj @ (q_posture - x[:7]))
                 nqd = n_proj @ qd
                 p_active = float(w_active @ v + tau_null @ qd)
-                p_diss = float(d @ (v * v) + POSTURE_DAMPING * (qd @ nqd))
+                p_diss = float(d @ (v * v) + dn * (qd @ nqd))
                 beta = tank_gain(tank, p_active, p_diss, dt)
                 self.beta_min = min(self.beta_min, beta)
-                ctrl = jac.T @ (beta * w_active - d * v) + beta * tau_null - POSTURE_DAMPING * nqd
+                ctrl = jac.T @ (beta * w_active - d * v) + beta * tau_null - dn * nqd
                 tau = np.minimum(np.maximum(base + ctrl, torque_min), torque_max)
                 power = float((tau - base) @ qd)
             tank, scale = tank_update(tank, power, dt)
@@ -525,6 +754,17 @@ class FR3Probe:
                 power *= scale
             if power > 0.0:
                 released += power * dt
+            if friction:
+                # the motors resist with F_s while sliding: give back F_s - F_c faded in
+                # over the Stribeck velocity (zero at rest), take the viscous part
+                tau_f = np.copysign(drop_neg * np.expm1(qd * qd * inv_vs2_neg), qd)
+                tau_f -= viscous * qd
+                tau += tau_f
+                # the command stays within the FR3's limits (the friction rarely meets them)
+                np.maximum(tau, torque_min, out=tau)
+                np.minimum(tau, torque_max, out=tau)
+                # this step: tau_f; the last step: the motors' torque at their end speed
+                dissipated -= float((tau_f + motor) @ qd)
             set_torques(uid, joints, torque_mode, forces=tau.tolist())
             if user_wrench is not None:
                 apply_force(uid, HANDLE_LINK, force, [ox + rx, oy + ry, oz + rz], world)
@@ -534,6 +774,16 @@ class FR3Probe:
                     user_energy += p_user * dt
             physics_step()
         self.tank, self.tank_released = tank, released
+        if friction:
+            self.friction_energy += dissipated * dt
+        reaction = fast["getJointState"](uid, FT_JOINT)[2]
+        if sensing:
+            samples.append(reaction)
+            out, self._ft_zi = scipy.signal.lfilter(*self._ft_filter, samples, axis=0,
+                                                    zi=self._ft_zi)
+            self._ft_value = out[-1]
+            samples.clear()
+        self._ft_raw = np.array(reaction)
         self._n = n_proj
         self._q_last, self._qd_last = x[:7], qd
         return np.array([px, py, pz]), (tx, ty, tz, tw), user_energy

@@ -7,9 +7,13 @@ the perceived probe -- and how stiff to make the hand; the hand's *intrinsic* im
 (muscle stiffness and viscosity) then pulls the handle towards the target, acting on the
 handle's current state without delay, because the hand holds it. A spring perpendicular
 to the pipe (the user drives progress with velocity, not position), a damper towards the
-intended speed along the pipe, a rotational spring/damper towards an upright probe,
-tremor, force saturation (strength, serving the damper first) and fatigue that lowers
-gains and strength and makes lapses more frequent over time. During a *lapse* the target
+intended speed along the pipe, a *voluntary push* along the pipe that the user raises
+while the probe (as perceived) moves slower than intended and lowers while it is faster,
+a *voluntary steering* force towards the pipe's top line that grows while the probe (as
+perceived) is off it (integral actions: what carries a robot with joint friction along
+the pipe), a rotational spring/damper towards an upright probe, tremor, force
+saturation (strength, serving the damper first) and fatigue that lowers gains and
+strength and makes lapses more frequent over time. During a *lapse* the target
 drifts off the pipe by a few millimetres, so contact is lost there; lapses come as a
 Poisson process drawn from the env's ``np_random``, so different seeds and participants
 lose contact in different places.
@@ -17,7 +21,9 @@ lose contact in different places.
 Modes
 -----
 ``"kinesthetic"``
-    Performs the whole task (the paper's gravity-compensation teaching, compliance 0).
+    Performs the whole task (the paper's gravity-compensation teaching, compliance 0),
+    stiffening the hand (co-contraction, as below) while the probe is off the pipe and
+    relaxing it (``relax_time``) while it is on.
 ``"corrective"``
     Shared autonomy: hands off until it judges the robot is going wrong (perceived gap
     to the pipe above ``correction_gap``) or is told to (speed scale below
@@ -77,6 +83,22 @@ class UserParams:
     tilt : float
         Preferred tilt (rad) of the probe about the pipe tangent (towards a support
         post it can cause a support collision).
+    push_gain : float
+        Voluntary push along the pipe, N per (m/s) of perceived speed shortfall per s:
+        ``push <- clip(push + dt push_gain (speed - v_seen), 0, strength max_force)``.
+        The push acts while the user drives the robot (kinesthetic, or correcting a
+        robot that has yielded: compliance below ``drive_compliance``) and is dropped
+        when the user lets go.
+    steer_gain, steer_leak : float
+        Voluntary steering across the pipe (N per m of perceived error per s; leak time
+        constant, s): ``steer <- steer + dt (steer_gain e_seen - steer / steer_leak)``,
+        ``|steer| <= strength max_force``, with ``e_seen`` the perceived probe's offset
+        from the pipe's top line, perpendicular to the pipe (towards the pipe only: it
+        never lifts the probe). Acts and drops like the push.
+    drive_compliance : float
+        Corrective mode: the user pushes along the pipe only while the commanded
+        compliance is below this (the robot follows the hand); a stiff robot is left to
+        drive itself.
     correction_gap, release_time, led_threshold : float
         Corrective mode: see the module docstring.
     escalation, escalation_time : float
@@ -85,6 +107,9 @@ class UserParams:
         ``escalation`` times its value after ``escalation_time`` (s) off the pipe, and its
         damping with the square root (constant damping ratio); it holds while the probe
         is back in contact and resets when the user lets go.
+    relax_time : float
+        Kinesthetic mode: time constant (s) of the co-contraction's decay while the
+        probe is on the pipe (it rises as in corrective mode while it is off).
     mode : {"auto", "kinesthetic", "corrective"}
     """
 
@@ -106,11 +131,16 @@ class UserParams:
     lapse_lift: float = 0.015
     lookahead: float = 0.03
     tilt: float = 0.0
+    push_gain: float = 100.0
+    steer_gain: float = 300.0
+    steer_leak: float = 1.0
+    drive_compliance: float = 0.5
     correction_gap: float = 0.004
     release_time: float = 0.4
     led_threshold: float = 0.7
     escalation: float = 8.0
     escalation_time: float = 1.0
+    relax_time: float = 1.0
     mode: str = "auto"
 
     def __post_init__(self):
@@ -125,6 +155,8 @@ class UserParams:
             raise ValueError(f"UserParams.mode must be one of {MODES}, got {self.mode!r}")
         if self.speed <= 0 or self.max_force <= 0:
             raise ValueError("UserParams.speed and max_force must be positive")
+        if self.steer_leak <= 0:
+            raise ValueError("UserParams.steer_leak must be positive")
         if self.escalation < 1:
             raise ValueError("UserParams.escalation must be >= 1")
 
@@ -167,6 +199,9 @@ class SimulatedUser:
     ----------
     correcting : bool
         Whether the user applied a guiding wrench at the last call.
+    cocontraction : float
+        Factor (>= 1) by which co-contraction raised the hand's stiffness at the last
+        call (1.0: relaxed, or not guiding).
     """
 
     def __init__(self, params: UserParams | str | None = None, **overrides):
@@ -203,6 +238,7 @@ class SimulatedUser:
         self.arc = 0.0
         self.kinesthetic = p.mode != "corrective"
         self.correcting = False
+        self.cocontraction = 1.0
         self.in_contact_for = 0.0
         self.correcting_for = 0.0
         self.lapse_left = 0.0
@@ -211,6 +247,8 @@ class SimulatedUser:
         self.tremor_keep = math.exp(-2.0 * math.pi * p.tremor_hz * self.dt)
         self._tremor_gain = math.sqrt(1.0 - self.tremor_keep * self.tremor_keep)
         self._tremor_scale = np.array([p.tremor] * 3 + [0.05 * p.tremor] * 3)
+        self.push = 0.0
+        self.steer = np.zeros(3)
         self.history = deque(maxlen=int(round(p.reaction_delay / self.dt)) + 1)
 
     # ------------------------------------------------------------------ helpers
@@ -263,8 +301,8 @@ class SimulatedUser:
         self.time += dt
         if p.mode == "auto" and compliance > 0.0:
             self.kinesthetic = False
-        self.history.append(position)  # the env hands over fresh arrays
-        seen_pos = self.history[0]  # what the user perceives: reaction delay
+        self.history.append((position, twist))  # the env hands over fresh arrays
+        seen_pos, seen_twist = self.history[0]  # what the user perceives: reaction delay
 
         gap_dist, arc = self.pipe.project_point(seen_pos)
         gap = gap_dist - (PIPE_RADIUS + TIP_RADIUS)
@@ -277,6 +315,17 @@ class SimulatedUser:
         cocontraction = 1.0  # stiffness factor from escalation
         if self.kinesthetic:
             self.correcting = True
+            # stiffen while the probe is off the pipe, relax while it is on
+            in_contact = gap <= self.pipe.contact_tolerance
+            if in_contact:
+                self.correcting_for *= math.exp(-dt / p.relax_time) if p.relax_time > 0 else 0.0
+            else:
+                self.correcting_for = min(self.correcting_for + dt, p.escalation_time)
+            if p.escalation_time > 0:
+                ramp = min(self.correcting_for / p.escalation_time, 1.0)
+            else:
+                ramp = 0.0 if in_contact else 1.0
+            cocontraction = 1.0 + (p.escalation - 1.0) * ramp
         else:
             in_contact = gap <= self.pipe.contact_tolerance
             self.in_contact_for = self.in_contact_for + dt if in_contact else 0.0
@@ -296,7 +345,9 @@ class SimulatedUser:
             else:
                 ramp = 1.0
             cocontraction = 1.0 + (p.escalation - 1.0) * ramp
+        self.cocontraction = cocontraction if self.correcting else 1.0
         if not self.correcting:
+            self.push, self.steer = 0.0, np.zeros(3)
             return np.zeros(6)
 
         # the voluntary part (from the delayed percept): where the hand should go -- a
@@ -309,6 +360,24 @@ class SimulatedUser:
                   + pipe.top_normal(target_arc) * (PIPE_RADIUS + TIP_RADIUS - p.press_depth)
                   + self.lapse_offset)
         speed = p.speed if self.arc < self.pipe.length - 1e-3 else 0.0
+        # the voluntary push along the pipe and steering across it, adapted to what the
+        # user perceives: the speed shortfall, the offset from the pipe's top line
+        if self.kinesthetic or compliance < p.drive_compliance:
+            shortfall = speed - float(seen_twist[:3] @ tangent)
+            limit = strength * p.max_force
+            self.push = min(max(self.push + dt * p.push_gain * shortfall, 0.0), limit)
+            normal = pipe.top_normal(target_arc)
+            offset = target - seen_pos + p.press_depth * normal  # to the surface, not into it
+            offset -= (offset @ tangent) * tangent
+            down = float(offset @ normal)
+            if down > 0.0:  # the probe is on (or in) the surface: never lift it
+                offset -= down * normal
+            self.steer += dt * (p.steer_gain * offset - self.steer / p.steer_leak)
+            size = math.sqrt(float(self.steer @ self.steer))
+            if size > limit:
+                self.steer *= limit / size
+        else:
+            self.push, self.steer = 0.0, np.zeros(3)
         # the intrinsic part: the hand holds the handle, so its muscle stiffness and
         # viscosity act on the handle's *current* state without neural delay (a delayed
         # spring on a compliant arm oscillates); co-contraction raises the damping with
@@ -317,7 +386,7 @@ class SimulatedUser:
         error -= (error @ tangent) * tangent  # progress is driven by velocity, not position
         gain = strength * p.stiffness * cocontraction
         damping = p.damping * math.sqrt(cocontraction)
-        spring = gain * error + self.tremor_state[:3]
+        spring = gain * error + self.push * tangent + self.steer + self.tremor_state[:3]
         damper = damping * (speed * tangent - twist[:3])
         rot_err = self._rotation_error(self._intended_orientation(self.arc), rotation)
         rot_spring = strength * p.rot_stiffness * rot_err + self.tremor_state[3:]
