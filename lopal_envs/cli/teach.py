@@ -179,8 +179,10 @@ def main(argv=None) -> int:
                                 "user_correction_time")]
     print(statistics.format_table(table, ["mode", "trial", "metric", "n", "mean", "std"]))
     if reports["claims"]:
-        print("\nThe paper's claims (Sec. V-C), measured:")
-        print(statistics.format_table(reports["claims"], CLAIM_COLUMNS))
+        print(f"\nThe paper's claims (Sec. V-C), measured (with the paper's figures in "
+              f"{args.out / 'claims.csv'}):")
+        print(statistics.format_table(reports["claims"],
+                                      [c for c in CLAIM_COLUMNS if c != "paper"]))
     print(f"\n{len(rows)} rows in {args.out / 'leaderboard.csv'} ({elapsed:.0f} s)")
     return report_failures(failures, args.out)
 

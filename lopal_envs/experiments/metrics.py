@@ -163,6 +163,20 @@ declare("user_energy", "J", "positive mechanical work of the user's wrench on th
         "during the trial (the paper's Fig. 10)", TEACHING)
 declare("user_peak_force", "N", "largest user force of the trial", TEACHING)
 declare("user_correction_time", "s", "time the user spent correcting", TEACHING)
+declare("user_impulse", "N s", "integral of the applied force magnitude over the trial "
+        "(physical-demand proxy: holding and pressing count, unlike mechanical work)",
+        TEACHING)
+declare("user_force_sq_integral", "N^2 s", "time integral of the squared force: a "
+        "muscle-effort proxy (effort grows faster than linearly with force)", TEACHING)
+declare("user_cocontraction_time", "s", "time the user co-contracted (stiffened the arm "
+        "against a robot that did not yield)", TEACHING)
+declare("user_corrections", "", "corrections started (mental-demand proxy: decisions to "
+        "intervene)", TEACHING)
+declare("led_red_unattended_time", "s", "time the red LED asked for a correction while "
+        "the user was not correcting (mental-demand proxy; 0 by construction in modes "
+        "without the LED)", TEACHING)
+declare("friction_energy", "J", "energy the FR3's joint friction dissipated during the "
+        "trial (what guiding the arm costs on top of the task)", TEACHING)
 declare("trial_steps", "", "steps of the teaching trial", TEACHING)
 declare("trial_duration", "s", "duration of the teaching trial", TEACHING)
 declare("trial_performance", "%", "pipe traced without penalty during the trial itself",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,8 @@ from lopal_envs.experiments.teaching.config import ENV_ID
 
 __all__ = [
     "CLAIMS",
+    "Claim",
+    "MEAN_OF_TRIALS",
     "CLAIM_COLUMNS",
     "STAT_COLUMNS",
     "check_claims",
@@ -22,8 +25,13 @@ __all__ = [
 ]
 
 STAT_COLUMNS = ["comparison", "trial"] + statistics.STATISTICS_COLUMNS
-CLAIM_COLUMNS = ["claim", "median_low", "median_high", "r", "ci_low", "ci_high", "p_value",
-                 "n_pairs", "direction", "holds"]
+CLAIM_COLUMNS = ["group", "claim", "trial", "median_low", "median_high", "r", "ci_low",
+                 "ci_high", "p_value", "n_pairs", "direction", "holds", "paper"]
+
+#: Effort and attention metrics compared as each participant's mean over trials 1..T.
+MEAN_OF_TRIALS = ("user_energy", "user_correction_time", "user_impulse",
+                  "user_force_sq_integral", "user_cocontraction_time", "user_corrections",
+                  "led_red_unattended_time", "friction_energy")
 
 
 def per_participant(rows, metric: str, trials=None) -> list[dict]:
@@ -43,9 +51,9 @@ def per_participant(rows, metric: str, trials=None) -> list[dict]:
 def teaching_statistics(rows, modes, *, n_resamples: int = 9999) -> list[dict]:
     """The paper's comparisons between teaching modes (Wilcoxon, rank-biserial r, CI).
 
-    - ``user_energy``: mean over the teaching trials, per participant (Fig. 10);
+    - every metric of :data:`MEAN_OF_TRIALS`: each participant's mean over the teaching
+      trials (``user_energy``: the paper's Fig. 10);
     - ``user_peak_force`` of trial 1 (the trial that needed the most correction);
-    - ``user_correction_time``: mean over the teaching trials;
     - ``performance`` after every trial (trial 0: the initial model).
 
     Pairs are participants; ``r > 0`` means ``method_a`` (the mode listed first) has
@@ -55,7 +63,7 @@ def teaching_statistics(rows, modes, *, n_resamples: int = 9999) -> list[dict]:
     kwargs = dict(method_column="mode", pair_columns=("participant",), methods=list(modes),
                   n_resamples=n_resamples)
     out = []
-    for metric in ("user_energy", "user_correction_time"):
+    for metric in MEAN_OF_TRIALS:
         for r in statistics.compare_methods(per_participant(rows, metric), metric,
                                             group_columns=("env",), **kwargs):
             out.append({**r, "comparison": f"{metric} (mean of trials)", "trial": "1-T"})
@@ -69,37 +77,69 @@ def teaching_statistics(rows, modes, *, n_resamples: int = 9999) -> list[dict]:
     return out
 
 
-#: The paper's claims on teaching (Sec. V-C), as (comparison, lower mode, higher mode).
+@dataclass(frozen=True)
+class Claim:
+    """One claim of Sec. V-C: ``low`` has the lower values of ``comparison``.
+
+    ``trial`` None: the comparison's only trial group; ``"each"``: one claim per
+    teaching trial present in the statistics.
+    """
+
+    group: str
+    comparison: str
+    low: str
+    high: str
+    paper: str
+    trial: str | None = None
+
+
+_ENERGY = "p < 0.023, smallest |r| = 0.89, CI [0.50, 1.00] (Fig. 10)"
+_PHYSICAL = ("NASA-TLX physical demand lower: p < 0.028, smallest |r| = 0.83, "
+             "CI [0.21, 0.97]")
+_MENTAL = "NASA-TLX mental demand lower: p < 0.027, smallest |r| = 0.90, CI [0.35, 0.99]"
+
+#: Every claim of Sec. V-C on teaching, with its proxies where the paper asked people.
 CLAIMS = (
-    ("user_energy (mean of trials)", "sa-p-gmr", "gc"),
-    ("user_energy (mean of trials)", "sa-p-gmr", "sa-gmr"),
-    ("user_energy (mean of trials)", "lopal", "gc"),
-    ("user_energy (mean of trials)", "lopal", "sa-gmr"),
-    ("user_peak_force (trial 1)", "lopal", "sa-p-gmr"),
+    *(Claim("energy", "user_energy (mean of trials)", low, high, _ENERGY)
+      for low in ("sa-p-gmr", "lopal") for high in ("gc", "sa-gmr")),
+    Claim("peak force", "user_peak_force (trial 1)", "lopal", "sa-p-gmr",
+          "p = 0.039, |r| = 0.83, CI [0.17, 1.00]"),
+    *(Claim("physical demand", f"{metric} (mean of trials)", low, high, _PHYSICAL)
+      for metric in ("user_impulse", "user_force_sq_integral")
+      for low in ("sa-p-gmr", "lopal") for high in ("gc", "sa-gmr")),
+    *(Claim("mental demand", f"{metric} (mean of trials)", "lopal", high, _MENTAL)
+      for metric in ("user_corrections", "led_red_unattended_time")
+      for high in ("sa-gmr", "sa-p-gmr")),
+    Claim("LfD performance", "performance (autonomous)", "sa-gmr", "lopal",
+          "LOPAL learns from its trials, SA + GMR learns inefficiently (Sec. V-C)",
+          trial="each"),
 )
 
 
 def check_claims(stats_rows) -> list[dict]:
     """For each of :data:`CLAIMS`: the measured medians, r, CI, p and whether it holds
-    (the claimed lower mode has the lower median and p < 0.05)."""
+    (the claimed lower mode has the lower median and p < 0.05). Claims whose modes or
+    metrics were not run are left out."""
     out = []
-    for comparison, low, high in CLAIMS:
-        match = [r for r in stats_rows if r["comparison"] == comparison
-                 and {r["method_a"], r["method_b"]} == {low, high}]
-        if not match:
-            continue
-        r = match[0]
-        flip = r["method_a"] != low
-        median_low = r["median_b"] if flip else r["median_a"]
-        median_high = r["median_a"] if flip else r["median_b"]
-        effect = -r["r"] if flip else r["r"]
-        ci = (-r["ci_high"], -r["ci_low"]) if flip else (r["ci_low"], r["ci_high"])
-        direction = median_low < median_high
-        out.append({"claim": f"{comparison}: {low} < {high}", "median_low": median_low,
-                    "median_high": median_high, "r": effect, "ci_low": ci[0],
-                    "ci_high": ci[1], "p_value": r["p_value"], "n_pairs": r["n_pairs"],
-                    "direction": direction,
-                    "holds": bool(direction and r["p_value"] < 0.05)})
+    for claim in CLAIMS:
+        match = [r for r in stats_rows if r["comparison"] == claim.comparison
+                 and {r["method_a"], r["method_b"]} == {claim.low, claim.high}]
+        if claim.trial == "each":
+            match = [r for r in match if str(r["trial"]) != "0"]
+        for r in match:
+            flip = r["method_a"] != claim.low
+            median_low = r["median_b"] if flip else r["median_a"]
+            median_high = r["median_a"] if flip else r["median_b"]
+            effect = -r["r"] if flip else r["r"]
+            ci = (-r["ci_high"], -r["ci_low"]) if flip else (r["ci_low"], r["ci_high"])
+            direction = median_low < median_high
+            out.append({"group": claim.group,
+                        "claim": f"{claim.comparison}: {claim.low} < {claim.high}",
+                        "trial": r["trial"], "paper": claim.paper,
+                        "median_low": median_low, "median_high": median_high, "r": effect,
+                        "ci_low": ci[0], "ci_high": ci[1], "p_value": r["p_value"],
+                        "n_pairs": r["n_pairs"], "direction": direction,
+                        "holds": bool(direction and r["p_value"] < 0.05)})
     return out
 
 

@@ -152,12 +152,16 @@ def _episode(env, controller, seed, max_steps, meta=None):
     return demo, recorder
 
 
+#: per-episode totals the pipe env accumulates in ``info`` (at 1 kHz), copied per trial
+EFFORT_KEYS = ("user_energy", "user_peak_force", "user_correction_time", "user_impulse",
+               "user_force_sq_integral", "user_cocontraction_time", "user_corrections",
+               "led_red_unattended_time", "friction_energy")
+
+
 def _trial_metrics(demo: Demonstration, recorder: _Recorder, led_threshold: float) -> dict:
     info, dt = recorder.last, demo.dt
     return {
-        "user_energy": float(info["user_energy"]),
-        "user_peak_force": float(info["user_peak_force"]),
-        "user_correction_time": float(info["user_correction_time"]),
+        **{key: float(info[key]) for key in EFFORT_KEYS},
         "trial_steps": len(demo),
         "trial_duration": len(demo) * dt,
         "trial_performance": traced_without_penalty(recorder.progress, demo.penalties),
