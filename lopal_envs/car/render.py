@@ -2,6 +2,11 @@
 
 pygame is imported here only, when a render mode is used, so the env itself runs
 without it. Headless machines render ``rgb_array`` with ``SDL_VIDEODRIVER=dummy``.
+
+Besides the env's own frames (:meth:`TrackRenderer.draw`), the pieces are public for
+the keyboard collector's window and for videos: :meth:`~TrackRenderer.car_canvas`
+(one frame as a surface), :meth:`~TrackRenderer.draw_path` (a polyline, red where
+penalised), :meth:`~TrackRenderer.draw_text` and :func:`surface_to_array`.
 """
 
 from __future__ import annotations
@@ -11,13 +16,17 @@ import math
 import numpy as np
 from gymnasium.error import DependencyNotInstalled
 
-__all__ = ["TrackRenderer"]
+__all__ = ["CAR", "PATH", "PENALTY", "REFERENCE", "TrackRenderer", "surface_to_array"]
 
 GRASS = (96, 160, 80)
 ROAD = (110, 110, 110)
 EDGE = (235, 235, 235)
 CAR = (30, 60, 200)
 PENALTY = (220, 30, 30)
+PATH = (40, 200, 255)  # a driven path, where it was not penalised
+REFERENCE = (250, 215, 40)  # a method's reference motion
+TEXT = (255, 255, 255)
+PANEL = (25, 25, 30)
 
 
 def _import_pygame():
@@ -30,6 +39,18 @@ def _import_pygame():
     return pygame
 
 
+def surface_to_array(surface) -> np.ndarray:
+    """An (H, W, 3) uint8 copy of a pygame surface.
+
+    ``pygame.image.tobytes`` writes rows in order, ~5x faster than ``surfarray.array3d``
+    followed by the transpose to (H, W).
+    """
+    pygame = _import_pygame()
+    width, height = surface.get_size()
+    data = pygame.image.tobytes(surface, "RGB")
+    return np.frombuffer(data, dtype=np.uint8).reshape(height, width, 3).copy()
+
+
 class TrackRenderer:
     """Draws frames of one track.
 
@@ -38,6 +59,7 @@ class TrackRenderer:
     track : Track
     car_params : CarParams
     mode : {"human", "rgb_array"}
+        ``"human"`` opens the env's window; ``"rgb_array"`` draws off screen.
     fps : int
         Frame rate of the ``human`` window.
     size : int
@@ -65,6 +87,11 @@ class TrackRenderer:
             self.window = None
             self.clock = None
         self.background = self._draw_background(track)
+        self._fonts = {}
+        # penalty marks are drawn once each onto a kept surface (a lap has hundreds)
+        self._marks = None
+        self._marks_of = None
+        self._marked = 0
 
     def to_screen(self, points) -> np.ndarray:
         """World metres (..., 2) to integer pixels (y up in the world, down on screen)."""
@@ -93,33 +120,121 @@ class TrackRenderer:
         pygame.draw.line(surface, EDGE, tuple(left[0]), tuple(right[0]), 3)  # start line
         return surface
 
-    def draw(self, car_pose, steer_angle: float, penalty_points):
-        """Draw one frame; returns an (H, W, 3) uint8 array in ``rgb_array`` mode."""
+    # ------------------------------------------------------------------ pieces
+    def font(self, size: int):
+        """pygame's bundled default font at ``size`` pixels (cached)."""
+        if size not in self._fonts:
+            self.pygame.font.init()
+            self._fonts[size] = self.pygame.font.Font(None, size)
+        return self._fonts[size]
+
+    def draw_text(self, surface, lines, topleft=(8, 8), size: int = 22, color=TEXT,
+                  background=PANEL) -> None:
+        """Draw lines of text (a str, or ``(str, colour)``) on a dark box at ``topleft``."""
+        font = self.font(size)
+        rendered = [font.render(*((line, True, color) if isinstance(line, str)
+                                  else (line[0], True, line[1]))) for line in lines]
+        if not rendered:
+            return
+        width = max(r.get_width() for r in rendered) + 10
+        height = sum(r.get_height() for r in rendered) + 8
+        if background is not None:
+            box = self.pygame.Surface((width, height))
+            box.set_alpha(190)
+            box.fill(background)
+            surface.blit(box, topleft)
+        x, y = topleft[0] + 5, topleft[1] + 4
+        for r in rendered:
+            surface.blit(r, (x, y))
+            y += r.get_height()
+
+    def draw_path(self, surface, points, penalties=None, color=PATH, width: int = 2) -> None:
+        """Draw a polyline of world points (M, 2); segments ending penalised in red.
+
+        Parameters
+        ----------
+        surface : pygame.Surface
+        points : array_like, shape (M, 2)
+        penalties : array_like, shape (M,), optional
+            A segment ``i -> i + 1`` is red where ``penalties[i + 1] > 0``.
+        """
         pygame = self.pygame
-        canvas = self.background.copy()
-        if penalty_points:
-            radius = max(1, int(round(0.4 * self.scale)))
-            for p in self.to_screen(np.asarray(penalty_points)):
-                pygame.draw.circle(canvas, PENALTY, tuple(p), radius)
+        points = np.asarray(points, dtype=np.float64)
+        if len(points) < 2:
+            return
+        pixels = [tuple(p) for p in self.to_screen(points)]
+        if penalties is None:
+            pygame.draw.lines(surface, color, False, pixels, width)
+            return
+        red = np.asarray(penalties, dtype=np.float64)[1:] > 0  # colour of segment k
+        # one draw call per run of segments of one colour
+        changes = np.flatnonzero(np.diff(red.astype(np.int8))) + 1
+        for a, b in zip(np.r_[0, changes], np.r_[changes, len(red)], strict=True):
+            pygame.draw.lines(surface, PENALTY if red[a] else color, False,
+                              pixels[a:b + 1], width + 1 if red[a] else width)
+
+    def draw_car(self, surface, car_pose, steer_angle: float, offset=(0, 0)) -> None:
+        """The car body at ``(x, y, heading)`` and a line along its front wheels.
+
+        ``offset``: pixel position of ``surface``'s top-left corner in the full frame
+        (for a crop of it).
+        """
+        pygame = self.pygame
+        shift = np.asarray(offset)
         x, y, angle = car_pose
         half_l, half_w = 0.5 * self.car_params.length, 0.5 * self.car_params.width
         c, s = math.cos(angle), math.sin(angle)
         corners = [(x + c * dx - s * dy, y + s * dx + c * dy)
                    for dx, dy in ((half_l, half_w), (half_l, -half_w),
                                   (-half_l, -half_w), (-half_l, half_w))]
-        pygame.draw.polygon(canvas, CAR, [tuple(p) for p in self.to_screen(corners)])
+        pygame.draw.polygon(surface, CAR, [tuple(p) for p in self.to_screen(corners) - shift])
         front = self.car_params.front_axle
         wheel = angle + steer_angle
         tip = (x + c * front + math.cos(wheel) * 1.2, y + s * front + math.sin(wheel) * 1.2)
         base = (x + c * front, y + s * front)
-        pygame.draw.line(canvas, EDGE, *[tuple(p) for p in self.to_screen([base, tip])], 2)
+        pygame.draw.line(surface, EDGE,
+                         *[tuple(p) for p in self.to_screen([base, tip]) - shift], 2)
+
+    def _penalty_marks(self, penalty_points):
+        """The background with every penalised position marked, kept between frames."""
+        if (self._marks is None or penalty_points is not self._marks_of
+                or len(penalty_points) < self._marked):
+            self._marks = self.background.copy()  # a new episode: start over
+            self._marks_of = penalty_points
+            self._marked = 0
+        if len(penalty_points) > self._marked:
+            radius = max(1, int(round(0.4 * self.scale)))
+            for p in self.to_screen(np.asarray(penalty_points[self._marked:])):
+                self.pygame.draw.circle(self._marks, PENALTY, tuple(p), radius)
+            self._marked = len(penalty_points)
+        return self._marks
+
+    def car_canvas(self, car_pose, steer_angle: float, penalty_points):
+        """One frame as a new pygame surface: road, penalty marks and the car."""
+        canvas = self._penalty_marks(penalty_points).copy()
+        self.draw_car(canvas, car_pose, steer_angle)
+        return canvas
+
+    def close_up(self, car_pose, steer_angle: float, penalty_points, side: int):
+        """A ``side`` x ``side`` crop of the frame centred on the car (a new surface)."""
+        crop = self.pygame.Rect(0, 0, side, side)
+        crop.center = tuple(self.to_screen(car_pose[:2]))
+        crop.clamp_ip(self.background.get_rect())
+        canvas = self._penalty_marks(penalty_points).subsurface(crop).copy()
+        self.draw_car(canvas, car_pose, steer_angle, offset=crop.topleft)
+        return canvas
+
+    def draw(self, car_pose, steer_angle: float, penalty_points):
+        """Draw one frame; returns an (H, W, 3) uint8 array in ``rgb_array`` mode."""
+        pygame = self.pygame
+        canvas = self.car_canvas(car_pose, steer_angle, penalty_points)
         if self.mode == "human":
             pygame.event.pump()
             self.window.blit(canvas, (0, 0))
             pygame.display.flip()
             self.clock.tick(self.fps)
             return None
-        return np.transpose(pygame.surfarray.array3d(canvas), (1, 0, 2)).copy()
+        return surface_to_array(canvas)
 
     def close(self) -> None:
         if self.window is not None:
