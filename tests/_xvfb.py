@@ -115,10 +115,10 @@ def assert_not_blank(image: np.ndarray, box=None, min_colours: int = 20) -> None
     assert float(region.std()) > 10.0, "an almost uniform screenshot"
 
 
-def stop(proc, timeout: float = 30.0) -> tuple[str, str]:
+def stop(proc, timeout: float = 30.0, stdin: str | None = None) -> tuple[str, str]:
     """Wait for a child to exit (killing it after ``timeout``); its stdout and stderr."""
     try:
-        return proc.communicate(timeout=timeout)
+        return proc.communicate(stdin, timeout=timeout)
     except subprocess.TimeoutExpired:
         proc.kill()
         out, err = proc.communicate()

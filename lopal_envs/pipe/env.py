@@ -307,6 +307,7 @@ class PipeTraceEnv(gym.Env):
                             quat_to_matrix(self._reference_quat))
         self._update_led(self._state[8] <= self.pipe.contact_tolerance)
         if self.render_mode == "human":
+            self.sim.show(self._state[5])
             self._last_frame = time.perf_counter()
         return obs, self._info(0.0)
 
@@ -359,6 +360,7 @@ class PipeTraceEnv(gym.Env):
         info["led"] = self.sim.led
         reward = 100.0 * (self._progress - progress_before) - 0.1 * info["penalty"] - support
         if self.render_mode == "human":
+            self.sim.show(self._state[5])
             self._sync_real_time()
         return obs, float(reward), bool(self._at_end), False, info
 

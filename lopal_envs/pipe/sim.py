@@ -1,8 +1,10 @@
 """The PyBullet simulation wrapper of the pipe env: one client, scene building, rendering.
 
-One :class:`PipeSim` owns one ``BulletClient`` (DIRECT, or GUI for ``render_mode="human"``).
-Every episode rebuilds the whole scene after ``resetSimulation`` so that resets are
-bit-exact (``resetJointState`` on a used world is not).
+One :class:`PipeSim` owns one ``BulletClient`` in DIRECT mode, whatever the render mode;
+``render_mode="human"`` adds a window that mirrors it (:class:`~lopal_envs.pipe.viewer.PipeViewer`,
+a PyBullet GUI in its own process: see there why). Every episode rebuilds the whole scene
+after ``resetSimulation`` so that resets are bit-exact (``resetJointState`` on a used
+world is not).
 """
 
 from __future__ import annotations
@@ -49,30 +51,33 @@ class PipeSim:
     render_mode : {None, "rgb_array", "human"}
     physics_dt : float
         Physics period (s).
+    client : BulletClient, optional
+        Build the scene into this client instead of a new DIRECT one (the viewer's GUI).
 
     Attributes
     ----------
     client : BulletClient
+    viewer : PipeViewer or None
+        The window of ``render_mode="human"`` (made at the first :meth:`build`).
     pipe_uids : list of int
         Body ids of the pipe (chunks of capsules) after :meth:`build`.
     supports_uid, led_uid : int
         Body ids after :meth:`build` (``supports_uid`` is -1 without supports).
     """
 
-    def __init__(self, render_mode: str | None = None, physics_dt: float = 1e-3):
+    def __init__(self, render_mode: str | None = None, physics_dt: float = 1e-3,
+                 client=None):
         if (render_mode == "human" and sys.platform.startswith("linux")
                 and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))):
             # PyBullet's GUI would terminate the whole process without a display
             raise RuntimeError('render_mode="human" needs a display (PyBullet GUI); '
                                'use render_mode="rgb_array" on a headless machine')
-        mode = pybullet.GUI if render_mode == "human" else pybullet.DIRECT
-        self.client = BulletClient(connection_mode=mode)
+        self.client = client or BulletClient(connection_mode=pybullet.DIRECT)
         self.render_mode = render_mode
         self.physics_dt = float(physics_dt)
         self.led = "off"
         self._camera = None
-        if render_mode == "human":
-            self.client.configureDebugVisualizer(pybullet.COV_ENABLE_GUI, 0)
+        self.viewer = None
 
     def build(self, pipe: PipeGeometry) -> None:
         """Reset the world and build table, pipe, supports and status LED."""
@@ -146,6 +151,15 @@ class PipeSim:
         self.led_uid = c.createMultiBody(0.0, -1, led_vis, self.led_position.tolist())
         self.led = "off"
         self._camera = self._camera_matrices(pipe)
+        if self.render_mode == "human" and self.viewer is None:
+            from lopal_envs.pipe.viewer import PipeViewer
+
+            self.viewer = PipeViewer(pipe, np.zeros(7))
+
+    def show(self, q) -> None:
+        """Draw joint positions ``q`` (7,) and the LED in the window (``"human"`` only)."""
+        if self.viewer is not None:
+            self.viewer.show_robot(q, self.led)
 
     def step(self) -> None:
         self.client.stepSimulation()
@@ -175,6 +189,9 @@ class PipeSim:
         return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
 
     def close(self) -> None:
+        if self.viewer is not None:
+            self.viewer.close()
+            self.viewer = None
         if self.client is not None:
             try:
                 self.client.disconnect()
