@@ -16,7 +16,7 @@ import math
 import numpy as np
 from gymnasium.error import DependencyNotInstalled
 
-__all__ = ["CAR", "PATH", "PENALTY", "REFERENCE", "TrackRenderer", "surface_to_array"]
+__all__ = ["CAR", "PATH", "PENALTY", "REFERENCE", "CarPainter", "TrackRenderer", "surface_to_array"]
 
 GRASS = (96, 160, 80)
 ROAD = (110, 110, 110)
@@ -129,13 +129,16 @@ class TrackRenderer:
         return self._fonts[size]
 
     def draw_text(self, surface, lines, topleft=(8, 8), size: int = 22, color=TEXT,
-                  background=PANEL) -> None:
-        """Draw lines of text (a str, or ``(str, colour)``) on a dark box at ``topleft``."""
+                  background=PANEL):
+        """Draw lines of text (a str, or ``(str, colour)``) on a dark box at ``topleft``.
+
+        Returns the rectangle drawn into (None without lines).
+        """
         font = self.font(size)
         rendered = [font.render(*((line, True, color) if isinstance(line, str)
                                   else (line[0], True, line[1]))) for line in lines]
         if not rendered:
-            return
+            return None
         width = max(r.get_width() for r in rendered) + 10
         height = sum(r.get_height() for r in rendered) + 8
         if background is not None:
@@ -147,6 +150,7 @@ class TrackRenderer:
         for r in rendered:
             surface.blit(r, (x, y))
             y += r.get_height()
+        return self.pygame.Rect(topleft[0], topleft[1], width, height)
 
     def draw_path(self, surface, points, penalties=None, color=PATH, width: int = 2) -> None:
         """Draw a polyline of world points (M, 2); segments ending penalised in red.
@@ -173,11 +177,11 @@ class TrackRenderer:
             pygame.draw.lines(surface, PENALTY if red[a] else color, False,
                               pixels[a:b + 1], width + 1 if red[a] else width)
 
-    def draw_car(self, surface, car_pose, steer_angle: float, offset=(0, 0)) -> None:
+    def draw_car(self, surface, car_pose, steer_angle: float, offset=(0, 0)):
         """The car body at ``(x, y, heading)`` and a line along its front wheels.
 
         ``offset``: pixel position of ``surface``'s top-left corner in the full frame
-        (for a crop of it).
+        (for a crop of it). Returns the rectangle drawn into.
         """
         pygame = self.pygame
         shift = np.asarray(offset)
@@ -187,13 +191,15 @@ class TrackRenderer:
         corners = [(x + c * dx - s * dy, y + s * dx + c * dy)
                    for dx, dy in ((half_l, half_w), (half_l, -half_w),
                                   (-half_l, -half_w), (-half_l, half_w))]
-        pygame.draw.polygon(surface, CAR, [tuple(p) for p in self.to_screen(corners) - shift])
+        body = pygame.draw.polygon(surface, CAR,
+                                   [tuple(p) for p in self.to_screen(corners) - shift])
         front = self.car_params.front_axle
         wheel = angle + steer_angle
         tip = (x + c * front + math.cos(wheel) * 1.2, y + s * front + math.sin(wheel) * 1.2)
         base = (x + c * front, y + s * front)
-        pygame.draw.line(surface, EDGE,
-                         *[tuple(p) for p in self.to_screen([base, tip]) - shift], 2)
+        wheels = pygame.draw.line(surface, EDGE,
+                                  *[tuple(p) for p in self.to_screen([base, tip]) - shift], 2)
+        return body.union(wheels).inflate(4, 4)
 
     def _penalty_marks(self, penalty_points):
         """The background with every penalised position marked, kept between frames."""
@@ -240,3 +246,76 @@ class TrackRenderer:
         if self.window is not None:
             self.pygame.display.quit()
             self.window = None
+
+
+class CarPainter:
+    """Frames of one car episode for videos: the track, a reference drawn over it, the
+    driven path (red where penalised) and the car, with a caption.
+
+    Parameters
+    ----------
+    env : CarTrackEnv
+        The (unwrapped) env whose track and car are drawn.
+    reference : array_like, shape (M, 2), optional
+        A method's reference positions, drawn in :data:`REFERENCE` colour, its
+        penalised stretches (``env.pose_penalties``) in red.
+    size : int
+        Frame side, pixels (a multiple of 16 suits video codecs).
+    """
+
+    def __init__(self, env, reference=None, size: int = 480):
+        self.env = env
+        self.view = TrackRenderer(env.track, env.car.params, "rgb_array",
+                                  env.metadata["render_fps"], size=size)
+        self.pygame = self.view.pygame
+        self.base = self.view.background.copy()
+        if reference is not None:
+            reference = np.asarray(reference, dtype=np.float64)[:, :2]
+            self.view.draw_path(self.base, reference, env.pose_penalties(reference),
+                                color=REFERENCE, width=2)
+        self._legend(reference is not None)
+        self.reset()
+
+    def _legend(self, reference: bool) -> None:
+        """Colour key at the bottom left of every frame."""
+        font = self.view.font(18)
+        items = ([("reference", REFERENCE)] if reference else []) + [
+            ("driven", PATH), ("penalised", PENALTY)]
+        x, y = 8, self.view.size - 20
+        for name, colour in items:
+            self.pygame.draw.line(self.base, colour, (x, y + 6), (x + 18, y + 6), 3)
+            label = font.render(name, True, TEXT)
+            self.base.blit(label, (x + 22, y))
+            x += 32 + label.get_width()
+
+    def reset(self) -> None:
+        """A new episode: the driven path starts again."""
+        self.trail = self.base.copy()  # the paths, without the car and the caption
+        self.canvas = self.base.copy()  # the last frame
+        self._dirty = []  # where the last frame differs from ``trail``
+        self._last = None
+
+    def add(self, position, penalty: float) -> None:
+        """Extend the driven path to ``position`` (x, y) reached with ``penalty``."""
+        position = np.asarray(position, dtype=np.float64)[:2]
+        if self._last is not None:
+            for surface in (self.trail, self.canvas):
+                self.view.draw_path(surface, [self._last, position], [0.0, penalty])
+        self._last = position
+
+    def frame(self, car_pose, steer_angle: float = 0.0, caption=()) -> np.ndarray:
+        """One (H, W, 3) uint8 frame with the car at ``(x, y, heading)``."""
+        # repaint only what the last car and caption covered (a full copy of the
+        # trail per frame costs more than drawing the frame)
+        for rect in self._dirty:
+            self.canvas.blit(self.trail, rect, rect)
+        self._dirty = [self.view.draw_car(self.canvas, car_pose, steer_angle),
+                       self.view.draw_text(self.canvas, list(caption), size=18)]
+        self._dirty = [r for r in self._dirty if r is not None]
+        return surface_to_array(self.canvas)
+
+    def env_pose(self) -> tuple[tuple, float]:
+        """The env's car pose ``(x, y, heading)`` and wheel angle now."""
+        body = self.env.car.body
+        x, y = body.position
+        return (x, y, body.angle), self.env.car.steer_angle

@@ -1,2 +1,2 @@
 """Command-line entry points (console scripts in setup.cfg): ``lopal-collect``,
-``lopal-evaluate``, ``lopal-teach``."""
+``lopal-evaluate``, ``lopal-replay``, ``lopal-teach``."""

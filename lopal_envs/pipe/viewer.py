@@ -29,7 +29,9 @@ from multiprocessing.connection import Connection
 
 import numpy as np
 
-__all__ = ["PipeViewer", "pixel_ray", "world_to_pixel"]
+from lopal_envs.pipe.render import pixel_ray, world_to_pixel
+
+__all__ = ["PipeViewer", "default_camera"]
 
 WINDOW = (960, 720)
 ROBOT_RATE = 60.0  # Hz: joint positions sent to the viewer at most this often
@@ -42,39 +44,6 @@ HUD_LEFT, HUD_TOP, HUD_LINE = 14, 24, 22  # pixels: where the text lines start, 
 HUD_DEPTH = 0.3  # m from the camera: in front of the scene
 HUD_SIZE = 1.0
 HUD_RATE, DRAG_RATE, KEY_RATE = 2.0, 10.0, 10.0  # Hz, at most
-
-
-def _matrices(camera: dict) -> np.ndarray:
-    """``projection @ view`` (4, 4) of a camera dict (OpenGL column-major lists)."""
-    view = np.asarray(camera["view"], dtype=np.float64).reshape(4, 4, order="F")
-    proj = np.asarray(camera["projection"], dtype=np.float64).reshape(4, 4, order="F")
-    return proj @ view
-
-
-def world_to_pixel(point, camera: dict) -> tuple[float, float]:
-    """Window pixel ``(x, y)`` (origin top left) of a world point seen by ``camera``.
-
-    ``camera``: ``{"width", "height", "view", "projection"}`` as
-    ``getDebugVisualizerCamera`` reports them.
-    """
-    clip = _matrices(camera) @ np.r_[np.asarray(point, dtype=np.float64), 1.0]
-    ndc = clip[:3] / clip[3]
-    return (0.5 * (ndc[0] + 1.0) * camera["width"], 0.5 * (1.0 - ndc[1]) * camera["height"])
-
-
-def pixel_ray(x: float, y: float, camera: dict) -> tuple[np.ndarray, np.ndarray]:
-    """The world ray under window pixel ``(x, y)``: origin on the near plane, unit direction.
-
-    The inverse of :func:`world_to_pixel`: the pixel is unprojected at the near and far
-    clip planes through ``inv(projection @ view)``.
-    """
-    ndc_x = 2.0 * x / camera["width"] - 1.0
-    ndc_y = 1.0 - 2.0 * y / camera["height"]
-    inverse = np.linalg.inv(_matrices(camera))
-    near, far = (inverse @ [ndc_x, ndc_y, z, 1.0] for z in (-1.0, 1.0))
-    near, far = near[:3] / near[3], far[:3] / far[3]
-    direction = far - near
-    return near, direction / np.linalg.norm(direction)
 
 
 def default_camera(pipe) -> dict:
