@@ -67,16 +67,21 @@ def test_dragging_the_handle_moves_the_robot_in_gravity_compensation(xserver, tm
     out = tmp_path / "trial.npz"
     proc = subprocess.Popen(
         [sys.executable, "-m", "lopal_envs.pipe.human", "--out", str(out),
-         "--max-steps", "350", "--countdown", "0.5"],
+         "--countdown", "0.5"],
         env=xserver.env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     line = _read_line(proc, "window open")
     x, y = (int(v) for v in line.split("(")[1].rstrip(")\n").split(","))
     time.sleep(0.8)  # the countdown
+    _drag(xserver, (x, y), (-120, 0))  # a first attempt, to the left ...
+    xserver.xdotool("mouseup", 1)
+    xserver.xdotool("key", "r")  # ... discarded: the trial starts again
+    time.sleep(1.2)  # the robot is back at the start, the countdown again
     _drag(xserver, (x, y), (120, 0))  # to the right on the screen
-    time.sleep(0.8)  # holding: the window catches up
+    time.sleep(1.2)  # holding: the window catches up
     shot = xserver.screenshot(tmp_path / "pipe_window.png")
     wx, wy, ww, wh = xserver.geometry(xserver.wait_for_window(TITLE))
     xserver.xdotool("mouseup", 1)
+    xserver.xdotool("key", "Return")  # end the trial now and keep it
     stdout, stderr = stop(proc, timeout=90)
     assert proc.returncode == 0, stderr
     assert_not_blank(shot, (wx, wy, ww, wh))
@@ -87,18 +92,20 @@ def test_dragging_the_handle_moves_the_robot_in_gravity_compensation(xserver, tm
     assert copper > 300 and robot > 2000 and hud > 300, (copper, robot, hud)
 
     demo = Demonstration.load(out)
-    assert len(demo) == 350 and demo.truncated and demo.meta["mode"] == "gc"
-    assert demo.meta["demonstrator"] == "human (mouse)"
+    assert demo.truncated and not demo.terminated and 50 < len(demo) < 2000
+    assert demo.meta["mode"] == "gc" and demo.meta["demonstrator"] == "human (mouse)"
     assert np.all(demo.actions[:, 6] == -1.0)  # compliance 0 all along: GC
     force = np.linalg.norm(demo.observations[:, 26:29], axis=1)  # sensed at the wrist
     assert force[1:5].max() < 1.0  # nobody touched it before the press
     assert (force > 5.0).sum() >= 30 and demo.meta["user_peak_force"] > 10.0
     # the handle followed the drag: to the screen's right, little up or down (after the
-    # release a gravity-compensated arm coasts on, so the farthest point is checked)
+    # release a gravity-compensated arm coasts on, so the farthest point is checked);
+    # the discarded first attempt (to the left) is not in the file
     right, up = _screen_axes(demo.meta["camera"])
     moved = demo.observations[:, :3] - demo.observations[0, :3]
     far = moved[np.argmax(moved @ right)]
     assert far @ right > 0.05 and abs(far @ up) < 0.5 * (far @ right), far
+    assert (moved @ right).min() > -0.01
 
 
 def test_shared_autonomy_yields_to_the_drag_and_the_led_asks_for_help(xserver, tmp_path):

@@ -253,6 +253,7 @@ def _viewer_main(conn) -> None:
     hud_camera = camera
     drag_id = -1
     down = False
+    held: set[int] = set()  # keys seen going down, not yet up
     hud = drag = None  # the newest not yet drawn
     last = {"hud": -np.inf, "drag": -np.inf, "keys": -np.inf}
     try:
@@ -275,7 +276,7 @@ def _viewer_main(conn) -> None:
             # keyboard are served at a few Hz, the mouse on every pass
             now = time.monotonic()
             if hud is not None and now - last["hud"] >= 1.0 / HUD_RATE:
-                if camera is not hud_camera:  # the view turned: every line moves
+                if camera["view"] != hud_camera["view"]:  # the view turned: lines move
                     for _, uid in hud_drawn:
                         c.removeUserDebugItem(uid)
                     hud_drawn, hud_camera = [], camera
@@ -287,8 +288,13 @@ def _viewer_main(conn) -> None:
                 keys, last["keys"] = c.getKeyboardEvents(), now  # PyBullet keeps them
             events = c.getMouseEvents()
             for code, state in keys.items():
-                if state & KEY_TRIGGERED:
+                # a key pressed and released between two polls shows only "released"
+                if state & KEY_TRIGGERED or (state & KEY_RELEASED and code not in held):
                     conn.send(("key", code))
+                if state & KEY_RELEASED:
+                    held.discard(code)
+                elif state & KEY_TRIGGERED:
+                    held.add(code)
             for event_type, x, y, button, state in events:
                 if event_type == MOUSE_BUTTON and button == 0 and state & KEY_TRIGGERED:
                     camera = _camera_of(c)  # the person may have turned the view
