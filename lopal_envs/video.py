@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import math
 import os
+import queue
 import tempfile
+import threading
 from pathlib import Path
 from typing import Callable
 
@@ -30,12 +32,14 @@ ENVS = ("lopal/CarTrack-v0", "lopal/PipeTrace-v0")
 
 
 class VideoWriter:
-    """An mp4 file written frame by frame, atomically.
+    """An mp4 file written frame by frame, atomically, encoded beside the caller.
 
     Frames go to a temporary file beside ``path``, renamed over it by :meth:`close`; on
     an error (:meth:`abort`, or an exception in a ``with`` block) the temporary file is
     removed and ``path`` is left as it was. (``lopal.atomic.atomic_write`` hands out a
-    file object; ffmpeg needs a path, hence this.)
+    file object; ffmpeg needs a path, hence this.) A thread hands the frames to
+    ffmpeg, so the caller goes on simulating while ffmpeg encodes (a write to ffmpeg
+    waits until it has taken the whole frame).
 
     Parameters
     ----------
@@ -71,16 +75,38 @@ class VideoWriter:
             macro_block_size=16, pixelformat="yuv420p",
             ffmpeg_params=["-preset", "ultrafast"], ffmpeg_log_level="error")
         self.frames = 0
+        self._queue = queue.Queue(maxsize=16)
+        self._error = None
+        self._thread = threading.Thread(target=self._feed, name="lopal-video", daemon=True)
+        self._thread.start()
+
+    def _feed(self) -> None:
+        while (frame := self._queue.get()) is not None:
+            if self._error is None:
+                try:
+                    self._writer.append_data(frame)
+                except BaseException as exc:  # reported by append / close
+                    self._error = exc
 
     def append(self, frame: np.ndarray) -> None:
-        """Add one (H, W, 3) uint8 frame."""
-        self._writer.append_data(frame)
+        """Add one (H, W, 3) uint8 frame (the array must not change afterwards)."""
+        if self._error is not None:
+            raise RuntimeError(f"{self.path}: writing the video failed") from self._error
+        self._queue.put(frame)
         self.frames += 1
+
+    def _finish(self) -> None:
+        if self._thread.is_alive():
+            self._queue.put(None)
+            self._thread.join()
+        self._writer.close()
 
     def close(self) -> Path:
         """Finish the file and move it to ``path``."""
         try:
-            self._writer.close()
+            self._finish()
+            if self._error is not None:
+                raise RuntimeError(f"{self.path}: writing the video failed") from self._error
         except BaseException:
             self.abort()
             raise
@@ -92,8 +118,9 @@ class VideoWriter:
 
     def abort(self) -> None:
         """Drop the file being written (``path`` keeps what it had)."""
+        self._error = self._error or RuntimeError("aborted")  # the thread drops frames
         try:
-            self._writer.close()
+            self._finish()
         except Exception:  # noqa: BLE001  (ffmpeg may already be gone)
             pass
         self._tmp.unlink(missing_ok=True)
@@ -164,7 +191,7 @@ def _paint(painter, caption) -> np.ndarray:
 def record_policy_video(env, policy, path, *, reference=None, seed=None,
                         max_steps: int | None = None, options: dict | None = None,
                         meta: dict | None = None, on_step: Callable | None = None,
-                        fps: float = 25.0, speed: float = 1.0, title: str | None = None):
+                        fps: float = 20.0, speed: float = 4.0, title: str | None = None):
     """Run one closed-loop episode of ``policy`` and write it to ``path`` (mp4).
 
     The episode is :func:`lopal_envs.rollout.rollout` with
@@ -186,7 +213,8 @@ def record_policy_video(env, policy, path, *, reference=None, seed=None,
     seed, max_steps, options, meta, on_step
         As for :func:`~lopal_envs.rollout.rollout`.
     fps, speed : float
-        Frame rate, and playback speed relative to real time.
+        Frame rate, and playback speed relative to real time. The defaults (20 fps, 4x:
+        a 60 s car lap in 15 s) keep the cost down (``benchmarks/bench_render.py``).
     title : str, optional
         First caption line (e.g. the method and the unit).
 

@@ -33,8 +33,11 @@ tip, quat = env.unwrapped.robot.tip_pose()
 handle = viewer.pixel(tip + quat_to_matrix(quat) @ HANDLE_OFFSET)
 led = viewer.pixel(env.unwrapped.sim.led_position)
 print(f"handle {handle[0]} {handle[1]} led {led[0]} {led[1]}", flush=True)
+leds = []  # what the participant saw, step by step (the callbacks of the teaching study)
 trial = run_human_trial(env, policy, seed=0, max_steps=max_steps, countdown=countdown,
-                        mode="lopal")
+                        mode="lopal", on_reset=lambda obs, info: leds.clear(),
+                        on_step=lambda *step: leds.append(step[-1]["led"]))
+trial.meta["red_led_steps"] = leds.count("red")
 trial.save(out)
 env.unwrapped.sim.show(env.unwrapped.robot.joint_state()[0])
 print("saved", flush=True)

@@ -74,6 +74,7 @@ def test_dragging_the_handle_moves_the_robot_in_gravity_compensation(xserver, tm
     time.sleep(0.8)  # the countdown
     _drag(xserver, (x, y), (-120, 0))  # a first attempt, to the left ...
     xserver.xdotool("mouseup", 1)
+    time.sleep(1.0)  # the window lags the input on a busy machine
     xserver.xdotool("key", "r")  # ... discarded: the trial starts again
     time.sleep(1.2)  # the robot is back at the start, the countdown again
     _drag(xserver, (x, y), (120, 0))  # to the right on the screen
@@ -111,12 +112,12 @@ def test_dragging_the_handle_moves_the_robot_in_gravity_compensation(xserver, tm
 def test_shared_autonomy_yields_to_the_drag_and_the_led_asks_for_help(xserver, tmp_path):
     out = tmp_path / "trial.npz"
     proc = subprocess.Popen(
-        [sys.executable, str(HERE / "_pipe_trial.py"), str(out), "200", "0.5"],
+        [sys.executable, str(HERE / "_pipe_trial.py"), str(out), "300", "0.5"],
         env=xserver.env(), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True)
     words = _read_line(proc, "handle").split()
     handle, led = (int(words[1]), int(words[2])), (int(words[4]), int(words[5]))
-    time.sleep(1.0)  # the countdown, then the DS drives for a moment
+    time.sleep(0.7)  # the countdown
     _drag(xserver, handle, (0, -120), steps=10)  # lift the probe off the pipe
     time.sleep(0.3)
     xserver.xdotool("mouseup", 1)
@@ -130,7 +131,8 @@ def test_shared_autonomy_yields_to_the_drag_and_the_led_asks_for_help(xserver, t
     assert ((patch[..., 0] > 180) & (patch[..., 1] < 80)).sum() >= 10
 
     demo = Demonstration.load(out)
-    assert demo.meta["mode"] == "lopal" and len(demo) == 200
+    assert demo.meta["mode"] == "lopal" and len(demo) == 300
+    assert demo.meta["red_led_steps"] == 300  # eq. 6: s = s_min < led_threshold
     compliance = 0.5 * (demo.actions[:, 6] + 1.0)  # 1 - alpha_h of every step
     assert compliance[0] > 0.99  # the robot starts with full autonomy ...
     assert compliance.min() < 0.5  # ... and yields to the person's pull (eq. 7-9)

@@ -69,7 +69,7 @@ def test_recording_leaves_the_episode_unchanged_and_draws_reference_and_path(env
     plain = rollout(env, twist_controller(env, policy), seed=5, max_steps=steps)
     seen = []
     filmed = record_policy_video(env, policy, tmp_path / "ep.mp4", reference=reference,
-                                 seed=5, max_steps=steps, title="a DS",
+                                 seed=5, max_steps=steps, title="a DS", fps=25, speed=1,
                                  on_step=lambda *a: seen.append(a[-1]["penalty"]))
     for name in ("poses", "penalties", "actions", "observations", "rewards"):
         assert np.array_equal(getattr(plain, name), getattr(filmed, name)), name

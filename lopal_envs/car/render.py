@@ -293,18 +293,22 @@ class CarPainter:
         self.trail = self.base.copy()  # the paths, without the car and the caption
         self.canvas = self.base.copy()  # the last frame
         self._dirty = []  # where the last frame differs from ``trail``
-        self._last = None
+        self._points, self._penalties = [], []  # not drawn yet (the last one is)
 
     def add(self, position, penalty: float) -> None:
-        """Extend the driven path to ``position`` (x, y) reached with ``penalty``."""
-        position = np.asarray(position, dtype=np.float64)[:2]
-        if self._last is not None:
-            for surface in (self.trail, self.canvas):
-                self.view.draw_path(surface, [self._last, position], [0.0, penalty])
-        self._last = position
+        """Extend the driven path to ``position`` (x, y) reached with ``penalty``.
+
+        Only remembered here: the new stretch is drawn with the next frame, in one call.
+        """
+        self._points.append((float(position[0]), float(position[1])))
+        self._penalties.append(float(penalty))
 
     def frame(self, car_pose, steer_angle: float = 0.0, caption=()) -> np.ndarray:
         """One (H, W, 3) uint8 frame with the car at ``(x, y, heading)``."""
+        if len(self._points) >= 2:
+            for surface in (self.trail, self.canvas):
+                self.view.draw_path(surface, self._points, self._penalties)
+            self._points, self._penalties = self._points[-1:], self._penalties[-1:]
         # repaint only what the last car and caption covered (a full copy of the
         # trail per frame costs more than drawing the frame)
         for rect in self._dirty:

@@ -27,6 +27,7 @@ import math
 import sys
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -166,7 +167,7 @@ class MouseUser:
         return np.concatenate([force, torque])
 
 
-def human_env(render: bool = True, **env_kwargs):
+def human_env(**env_kwargs):
     """``lopal/PipeTrace-v0`` in its window with a :class:`MouseUser` attached.
 
     Parameters
@@ -241,7 +242,8 @@ def _hud(mode: str, state: str, info: dict, steps: int, dt: float, user) -> list
 
 def run_human_trial(env, policy=None, *, seed: int | None = None,
                     max_steps: int | None = None, countdown: float = 3.0,
-                    mode: str | None = None, meta: dict | None = None):
+                    mode: str | None = None, meta: dict | None = None,
+                    on_reset: Callable | None = None, on_step: Callable | None = None):
     """One teaching trial by a person in the pipe env's window.
 
     Parameters
@@ -263,6 +265,12 @@ def run_human_trial(env, policy=None, *, seed: int | None = None,
         Name of the teaching mode, shown and recorded (default ``"gc"`` or ``"shared"``).
     meta : dict, optional
         Added to the demonstration's ``meta``.
+    on_reset : callable, optional
+        ``on_reset(observation, info)`` at the start of every attempt (a restart
+        begins a new one: per-step records kept by the caller start over).
+    on_step : callable, optional
+        ``on_step(observation, reward, terminated, truncated, info)`` after every step,
+        as for :func:`lopal_envs.rollout.rollout`.
 
     Returns
     -------
@@ -292,6 +300,8 @@ def run_human_trial(env, policy=None, *, seed: int | None = None,
 
     while True:  # one attempt per pass; a restart begins a new one
         obs, info = env.reset(seed=seed)
+        if on_reset is not None:
+            on_reset(obs, info)
         controller = shared_autonomy_controller(env, policy)
         observations = [np.asarray(obs, dtype=np.float64)]
         poses, penalties, actions, rewards = [], [], [], []
@@ -326,6 +336,8 @@ def run_human_trial(env, policy=None, *, seed: int | None = None,
             penalties.append(float(info["penalty"]))
             if max_steps is not None and len(actions) >= max_steps:
                 truncated = True
+            if on_step is not None:
+                on_step(obs, reward, terminated, truncated, info)
             if len(actions) % 25 == 0:  # the viewer draws it at HUD_RATE at most
                 viewer.set_hud(_hud(mode, "recording", info, len(actions), dt, user))
         if not restart:

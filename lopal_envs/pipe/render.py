@@ -123,11 +123,16 @@ class PipePainter:
 
     def reset(self) -> None:
         """A new episode: the driven path starts again."""
-        self._pixels, self._red = [], []
+        self._pixels = np.zeros((0, 2))
+        self._red = []
+        self._new = []  # positions not projected yet
 
     def add(self, position, penalty: float) -> None:
-        """Extend the driven path to the tip position (a pose's first 3 values)."""
-        self._pixels.append(project(np.asarray(position)[:3], self.camera)[0])
+        """Extend the driven path to the tip position (a pose's first 3 values).
+
+        Only remembered here: the new positions are projected with the next frame.
+        """
+        self._new.append(np.asarray(position, dtype=np.float64)[:3])
         self._red.append(penalty > 0)
 
     def set_joints(self, q) -> None:
@@ -153,8 +158,11 @@ class PipePainter:
         image = Image.fromarray(np.asarray(rgba, dtype=np.uint8).reshape(
             height, width, 4)[:, :, :3])
         draw = ImageDraw.Draw(image)
+        if self._new:
+            self._pixels = np.concatenate([self._pixels, project(self._new, self.camera)])
+            self._new = []
         if len(self._pixels) >= 2:
-            _polyline(draw, np.asarray(self._pixels), np.asarray(self._red[1:]), PATH, 3)
+            _polyline(draw, self._pixels, np.asarray(self._red[1:]), PATH, 3)
         if self.reference is not None:  # thin, over the driven path: both stay visible
             _polyline(draw, self.reference[0], self.reference[1], REFERENCE, 1)
         _legend(draw, self.font, height, self.reference is not None)

@@ -91,15 +91,15 @@ class PipeViewer:
         os.close(up_w)
         self._conn = _Duplex(Connection(up_r, writable=False),
                              Connection(down_w, readable=False))
-        self._conn.send((pipe, np.asarray(q0, dtype=np.float64), tuple(size),
-                         self.camera_pose))
         self.camera = None
         self.closed = False
         self.error = None
+        self._send((pipe, np.asarray(q0, dtype=np.float64), tuple(size), self.camera_pose))
         self.mouse = collections.deque()
         self.keys = collections.deque()
         self._last_robot = -np.inf
         self._hud = None
+        self._hud_pending = False
         self._drag_shown = None
 
     # ------------------------------------------------------------------ input
@@ -164,18 +164,28 @@ class PipeViewer:
             self.closed = True
 
     def show_robot(self, q, led: str, force: bool = False) -> None:
-        """Joint positions (7,) and LED state to draw (at most :data:`ROBOT_RATE` Hz)."""
+        """Joint positions (7,) and LED state to draw (at most :data:`ROBOT_RATE` Hz).
+
+        Dropped until the window is ready: queued states would fill the pipe while the
+        viewer starts and stall the env.
+        """
         now = time.monotonic()
-        if force or now - self._last_robot >= 1.0 / ROBOT_RATE:
+        if (force or now - self._last_robot >= 1.0 / ROBOT_RATE) and self.ready:
             self._last_robot = now
             self._send(("robot", np.asarray(q, dtype=np.float64), led))
+            if self._hud_pending:
+                self._send(("hud", self._hud))
+                self._hud_pending = False
 
     def set_hud(self, lines) -> None:
         """Text lines (``str`` or ``(str, (r, g, b))``) at the top of the view, if changed."""
         lines = tuple(lines)
         if lines != self._hud:
             self._hud = lines
-            self._send(("hud", lines))
+            if self.ready:
+                self._send(("hud", lines))
+            else:
+                self._hud_pending = True
 
     def set_drag(self, start, end) -> None:
         """A rubber band from ``start`` to ``end`` (world points), or none (None)."""
@@ -244,6 +254,15 @@ def _viewer_main(conn) -> None:
         robot.load(scene.table_uid, q0)
         c.resetDebugVisualizerCamera(**camera_pose)
         c.configureDebugVisualizer(pybullet.COV_ENABLE_RENDERING, 1)
+        # the GUI takes the new camera at a later frame: wait until it reports it, so
+        # that the camera sent (pixels of points, rays of clicks) is the one shown
+        wanted = [camera_pose[k] for k in ("cameraYaw", "cameraPitch", "cameraDistance")]
+        for _ in range(200):
+            cam = c.getDebugVisualizerCamera()
+            if np.allclose(cam[8:11], wanted, atol=1e-3) and np.allclose(
+                    cam[11], camera_pose["cameraTargetPosition"], atol=1e-4):
+                break
+            time.sleep(0.01)
         camera = _camera_of(c)
         conn.send(("ready", camera))
     except Exception as exc:  # no display, no OpenGL: the env reports it

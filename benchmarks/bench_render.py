@@ -1,0 +1,144 @@
+"""What rendering and video writing cost, for both envs, each against a baseline
+measured in the same run.
+
+    python benchmarks/bench_render.py [--env car|pipe|both] [--steps N] [--demos N]
+
+1. ``rgb_array`` frames per second (``env.render()`` after every step) against the
+   env's step rate without rendering, and the step rate of an env made with
+   ``render_mode="rgb_array"`` that is never asked for a frame (what video writing
+   "off" costs: it must be the same as no render mode).
+2. Video writing against one ``lopal-evaluate`` unit (the protocol's
+   :func:`~lopal_envs.evaluation.protocol.evaluate_unit`: fit, reference and closed
+   loop of the 4 default methods on ``--demos`` shipped demonstrations): for each
+   method, the closed-loop episode is run plain (:func:`lopal_envs.rollout.rollout`)
+   and through :func:`lopal_envs.video.record_policy_video` at a few frame rates and
+   playback speeds; the extra wall time of the 4 videos is given as a share of the
+   unit's wall time.
+
+Wall-clock times, best of ``--repeats`` (a busy machine slows every variant alike only
+roughly: run it on a quiet machine for numbers to publish).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+import lopal
+import lopal_envs
+from lopal_envs.evaluation.protocol import DEFAULT_METHODS, EvaluationConfig, evaluate_unit
+from lopal_envs.rollout import rollout, twist_controller
+from lopal_envs.video import record_policy_video
+
+ENVS = {"car": "lopal/CarTrack-v0", "pipe": "lopal/PipeTrace-v0"}
+# (fps, playback speed): real time, the default of record_policy_video, a cheaper one
+SETTINGS = {"car": [(25, 1.0), (20, 4.0), (10, 4.0)],
+            "pipe": [(25, 1.0), (20, 4.0), (10, 4.0)]}
+
+
+def _best(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def _steps(env_id: str, steps: int, render_mode, render: bool):
+    kwargs = {"action_mode": "velocity"} if env_id == ENVS["car"] else {}
+    env = gym.make(env_id, render_mode=render_mode, **kwargs)
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-0.3, 0.3, (steps, env.action_space.shape[0])).astype(np.float32)
+
+    def run():
+        env.reset(seed=0)
+        for a in actions:
+            _, _, terminated, truncated, _ = env.step(a)
+            if render:
+                env.render()
+            if terminated or truncated:
+                env.reset(seed=0)
+    return env, run
+
+
+def frame_rates(name: str, steps: int, repeats: int) -> None:
+    env_id = ENVS[name]
+    plain_env, plain = _steps(env_id, steps, None, False)
+    idle_env, idle = _steps(env_id, steps, "rgb_array", False)
+    frames_env, frames = _steps(env_id, steps // 10 or 1, "rgb_array", True)
+    t_plain, t_idle = _best(plain, repeats), _best(idle, repeats)
+    t_frames = _best(frames, repeats)
+    step_rate, idle_rate = steps / t_plain, steps / t_idle
+    fps = (steps // 10 or 1) / t_frames
+    print(f"{env_id}: steps/s without rendering {step_rate:,.0f}; rgb_array env never "
+          f"rendered {idle_rate:,.0f} (ratio {idle_rate / step_rate:.3f}); step + "
+          f"render() {fps:,.1f} frames/s (ratio {fps / step_rate:.4f} of the step rate)")
+    for env in (plain_env, idle_env, frames_env):
+        env.close()
+
+
+def video_cost(name: str, n_demos: int, repeats: int) -> None:
+    env_id = ENVS[name]
+    demos = lopal_envs.default_demos(env_id)
+    config = EvaluationConfig(env_id=env_id, sessions=1)
+    with threadpool_limits(1):  # as the protocol's workers run
+        start = time.perf_counter()
+        rows, failures = evaluate_unit(config, demos, 0, n_demos)
+        unit = time.perf_counter() - start
+        if failures:
+            raise RuntimeError(str(failures[0]))
+        subset = [demos[int(i)] for i in rows[0]["demo_order"].split()]
+        seed = int(rows[0]["rollout_seed"])
+        kwargs = {"action_mode": "velocity"} if name == "car" else {}
+        env = gym.make(env_id, **kwargs)
+        defaults = dict(getattr(env.unwrapped, "ds_policy_defaults", {}))
+        models = {m: lopal.fit(subset, m) for m in DEFAULT_METHODS}
+        references = {m: models[m].reference(config.ref_points) for m in DEFAULT_METHODS}
+        plain = sum(_best(lambda m=m: rollout(
+            env, twist_controller(env, models[m].policy(**defaults)), seed=seed), repeats)
+            for m in DEFAULT_METHODS)
+        steps = sum(r["rollout_steps"] for r in rows)
+        print(f"{env_id}: one unit (n_demos {n_demos}, {len(rows)} methods) {unit:.2f} s, "
+              f"of which the 4 closed-loop episodes {plain:.2f} s ({steps} steps)")
+        with tempfile.TemporaryDirectory() as tmp:
+            for fps, speed in SETTINGS[name]:
+                filmed = 0.0
+                sizes = 0
+                for m in DEFAULT_METHODS:
+                    path = Path(tmp) / f"{m}.mp4"
+                    filmed += _best(lambda m=m, path=path, fps=fps, speed=speed:
+                                    record_policy_video(
+                                        env, models[m].policy(**defaults), path,
+                                        reference=references[m], seed=seed, fps=fps,
+                                        speed=speed, title=m), repeats)
+                    sizes += path.stat().st_size
+                extra = filmed - plain
+                print(f"  videos at {fps} fps, {speed:g}x real time: 4 episodes {filmed:.2f} "
+                      f"s, +{extra:.2f} s = {100 * extra / unit:.0f} % of the unit "
+                      f"({sizes / 4 / 1e6:.2f} MB per video)")
+        env.close()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--env", choices=["car", "pipe", "both"], default="both")
+    parser.add_argument("--steps", type=int, default=2000, help="steps of the step rates")
+    parser.add_argument("--demos", type=int, default=5, help="n_demos of the unit")
+    parser.add_argument("--repeats", type=int, default=2)
+    args = parser.parse_args()
+    names = ["car", "pipe"] if args.env == "both" else [args.env]
+    for name in names:
+        frame_rates(name, args.steps if name == "car" else args.steps // 4, args.repeats)
+    for name in names:
+        video_cost(name, args.demos if name == "car" else min(args.demos, 2), args.repeats)
+
+
+if __name__ == "__main__":
+    main()
