@@ -257,13 +257,19 @@ def _viewer_main(conn) -> None:
         # the GUI takes the new camera at a later frame: wait until it reports it, so
         # that the camera sent (pixels of points, rays of clicks) is the one shown
         wanted = [camera_pose[k] for k in ("cameraYaw", "cameraPitch", "cameraDistance")]
-        for _ in range(200):
+        for _ in range(500):
             cam = c.getDebugVisualizerCamera()
-            if np.allclose(cam[8:11], wanted, atol=1e-3) and np.allclose(
-                    cam[11], camera_pose["cameraTargetPosition"], atol=1e-4):
+            if (tuple(cam[:2]) == tuple(size) and np.allclose(cam[8:11], wanted, atol=1e-3)
+                    and np.allclose(cam[11], camera_pose["cameraTargetPosition"],
+                                    atol=1e-4)):
                 break
             time.sleep(0.01)
         camera = _camera_of(c)
+        # the view asked for (on a busy machine the GUI may still report the old one);
+        # PyBullet's GUI builds it the same way (equal to 1e-7)
+        camera["view"] = list(c.computeViewMatrixFromYawPitchRoll(
+            camera_pose["cameraTargetPosition"], camera_pose["cameraDistance"],
+            camera_pose["cameraYaw"], camera_pose["cameraPitch"], 0.0, 2))
         conn.send(("ready", camera))
     except Exception as exc:  # no display, no OpenGL: the env reports it
         conn.send(("error", f"{type(exc).__name__}: {exc}"))
