@@ -8,12 +8,10 @@ measured in the same run.
    ``render_mode="rgb_array"`` that is never asked for a frame (what video writing
    "off" costs: it must be the same as no render mode).
 2. Video writing against one ``lopal-evaluate`` unit (the protocol's
-   :func:`~lopal_envs.evaluation.protocol.evaluate_unit`: fit, reference and closed
-   loop of the 4 default methods on ``--demos`` shipped demonstrations): for each
-   method, the closed-loop episode is run plain (:func:`lopal_envs.rollout.rollout`)
-   and through :func:`lopal_envs.video.record_policy_video` at a few frame rates and
-   playback speeds; the extra wall time of the 4 videos is given as a share of the
-   unit's wall time.
+   :func:`~lopal_envs.experiments.lfd.evaluate_unit`: fit, reference and closed loop
+   of the 4 default methods on ``--demos`` shipped demonstrations), the same unit with
+   and without its videos (``lopal-evaluate --videos``), at a few frame rates and
+   playback speeds.
 
 Wall-clock times, best of ``--repeats`` (a busy machine slows every variant alike only
 roughly: run it on a quiet machine for numbers to publish).
@@ -30,16 +28,13 @@ import gymnasium as gym
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-import lopal
 import lopal_envs
-from lopal_envs.evaluation.protocol import DEFAULT_METHODS, EvaluationConfig, evaluate_unit
-from lopal_envs.rollout import rollout, twist_controller
-from lopal_envs.video import record_policy_video
+from lopal_envs.experiments.lfd import EnvCache, EvaluationConfig, LfDStudy, evaluate_unit
 
 ENVS = {"car": "lopal/CarTrack-v0", "pipe": "lopal/PipeTrace-v0"}
-# (fps, playback speed): real time, the default of record_policy_video, a cheaper one
-SETTINGS = {"car": [(25, 1.0), (20, 4.0), (10, 4.0)],
-            "pipe": [(25, 1.0), (20, 4.0), (10, 4.0)]}
+# (fps, playback speed): real time, record_policy_video's default, lopal-evaluate's default
+SETTINGS = {"car": [(25, 1.0), (20, 4.0), (10, 8.0)],
+            "pipe": [(25, 1.0), (20, 4.0), (10, 8.0)]}
 
 
 def _best(fn, repeats: int) -> float:
@@ -86,44 +81,21 @@ def frame_rates(name: str, steps: int, repeats: int) -> None:
 
 def video_cost(name: str, n_demos: int, repeats: int) -> None:
     env_id = ENVS[name]
-    demos = lopal_envs.default_demos(env_id)
-    config = EvaluationConfig(env_id=env_id, sessions=1)
-    with threadpool_limits(1):  # as the protocol's workers run
-        start = time.perf_counter()
-        rows, failures = evaluate_unit(config, demos, 0, n_demos)
-        unit = time.perf_counter() - start
-        if failures:
-            raise RuntimeError(str(failures[0]))
-        subset = [demos[int(i)] for i in rows[0]["demo_order"].split()]
-        seed = int(rows[0]["rollout_seed"])
-        kwargs = {"action_mode": "velocity"} if name == "car" else {}
-        env = gym.make(env_id, **kwargs)
-        defaults = dict(getattr(env.unwrapped, "ds_policy_defaults", {}))
-        models = {m: lopal.fit(subset, m) for m in DEFAULT_METHODS}
-        references = {m: models[m].reference(config.ref_points) for m in DEFAULT_METHODS}
-        plain = sum(_best(lambda m=m: rollout(
-            env, twist_controller(env, models[m].policy(**defaults)), seed=seed), repeats)
-            for m in DEFAULT_METHODS)
-        steps = sum(r["rollout_steps"] for r in rows)
-        print(f"{env_id}: one unit (n_demos {n_demos}, {len(rows)} methods) {unit:.2f} s, "
-              f"of which the 4 closed-loop episodes {plain:.2f} s ({steps} steps)")
-        with tempfile.TemporaryDirectory() as tmp:
-            for fps, speed in SETTINGS[name]:
-                filmed = 0.0
-                sizes = 0
-                for m in DEFAULT_METHODS:
-                    path = Path(tmp) / f"{m}.mp4"
-                    filmed += _best(lambda m=m, path=path, fps=fps, speed=speed:
-                                    record_policy_video(
-                                        env, models[m].policy(**defaults), path,
-                                        reference=references[m], seed=seed, fps=fps,
-                                        speed=speed, title=m), repeats)
-                    sizes += path.stat().st_size
-                extra = filmed - plain
-                print(f"  videos at {fps} fps, {speed:g}x real time: 4 episodes {filmed:.2f} "
-                      f"s, +{extra:.2f} s = {100 * extra / unit:.0f} % of the unit "
-                      f"({sizes / 4 / 1e6:.2f} MB per video)")
-        env.close()
+    demos = tuple(lopal_envs.default_demos(env_id))
+    envs = EnvCache(env_id, {})
+    with threadpool_limits(1), tempfile.TemporaryDirectory() as tmp:  # as the workers run
+        for fps, speed in SETTINGS[name]:
+            study = LfDStudy(EvaluationConfig(env_id=env_id, sessions=1, video_fps=fps,
+                                              video_speed=speed), demos)
+            off = _best(lambda s=study: evaluate_unit(s, 0, n_demos, envs=envs), repeats)
+            on = _best(lambda s=study: evaluate_unit(s, 0, n_demos, envs=envs,
+                                                     video_dir=Path(tmp)), repeats)
+            sizes = [p.stat().st_size for p in Path(tmp).glob("*.mp4")]
+            print(f"{env_id}: unit (n_demos {n_demos}, 4 methods) {off:.2f} s without videos, "
+                  f"{on:.2f} s filming them at {fps:g} fps, {speed:g}x real time: "
+                  f"+{100 * (on / off - 1):.0f} % of the unit ({np.mean(sizes) / 1e6:.2f} MB "
+                  "per video; goal <= 20 %)")
+    envs.close()
 
 
 def main() -> None:

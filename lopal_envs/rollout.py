@@ -8,7 +8,7 @@ import numpy as np
 
 from lopal import Demonstration
 
-__all__ = ["rollout", "twist_controller"]
+__all__ = ["rollout", "shared_autonomy_controller", "twist_controller"]
 
 
 def rollout(env, controller: Callable[[np.ndarray, dict], np.ndarray], *, seed=None,
@@ -86,3 +86,28 @@ def twist_controller(env, policy) -> Callable[[np.ndarray, dict], np.ndarray]:
     else:
         raise ValueError(f"unknown policy action_mode '{mode}'")
     return controller
+
+
+def shared_autonomy_controller(env, policy=None):
+    """Controller (``controller(obs, info) -> action``) of one teaching trial.
+
+    ``policy=None``: gravity compensation (compliance 0: the robot does not move by
+    itself, the person traces the pipe). A
+    :class:`~lopal.shared_autonomy.SharedAutonomyPolicy`: its DS drives the robot, the
+    sensed wrench (``info["wrench"]``) sets the compliance ``1 - alpha_h`` (eq. 7-9),
+    and its speed scale (eq. 6) reaches the LED when the policy has ``speed_feedback``.
+    """
+    unwrapped = env.unwrapped
+    if policy is None:
+        still = np.zeros(6)
+
+        def gravity_compensation(obs, info):
+            return unwrapped.twist_to_action(still, compliance=0.0)
+        return gravity_compensation
+    policy.reset()
+
+    def shared(obs, info):
+        twist = policy.act(info["pose"], info["wrench"])
+        return unwrapped.twist_to_action(twist, speed_scale=policy.speed_scale,
+                                         compliance=policy.compliance)
+    return shared

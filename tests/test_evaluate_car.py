@@ -43,3 +43,35 @@ def test_reproduce_script_on_two_sessions(tmp_path, capsys):
     stats_rows = leaderboard.read_rows(out / "statistics.csv")
     assert len(stats_rows) == 2 * 6  # n_demos 1, 2 x the 6 method pairs
     assert (out / "track_session0_n2.png").exists()
+
+
+def test_videos_are_one_flag_away_and_change_no_row(tmp_path):
+    import imageio.v3 as iio
+
+    from lopal_envs.cli.evaluate import main
+
+    argv = ["--methods", "gmr", "lp-gmr+i", "--sessions", "1", "--max-demos", "2",
+            "--rollout-max-steps", "150", "--no-plots", "--no-progress",
+            "--bootstrap-resamples", "20"]
+    plain, filmed = tmp_path / "plain", tmp_path / "filmed"
+    assert main(argv + ["--out", str(plain)]) == 0
+    assert main(argv + ["--out", str(filmed), "--videos", "1"]) == 0
+    wall = {"fit_time_s", "reference_time_s", "rollout_time_s", "timestamp"}
+
+    def rows(folder):
+        return [{k: v for k, v in r.items() if k not in wall}
+                for r in leaderboard.read_rows(folder / "leaderboard.csv")]
+
+    assert rows(plain) == rows(filmed)  # filming changes no episode
+    videos = sorted(p.name for p in (filmed / "videos").glob("*.mp4"))
+    assert videos == ["gmr_session0_n1.mp4", "lp-gmr+i_session0_n1.mp4"]
+    frames = iio.imread(filmed / "videos" / "gmr_session0_n1.mp4")
+    assert frames.shape[0] >= 2 and frames.std() > 10  # a moving, non-blank picture
+    # on a finished run: one more unit's videos, no row recomputed into the file
+    before = (filmed / "leaderboard.csv").read_bytes()
+    (filmed / "videos" / "gmr_session0_n1.mp4").unlink()
+    assert main(argv + ["--out", str(filmed), "--videos", "2"]) == 0
+    assert (filmed / "leaderboard.csv").read_bytes() == before
+    assert sorted(p.name for p in (filmed / "videos").glob("*.mp4")) == [
+        "gmr_session0_n1.mp4", "gmr_session0_n2.mp4", "lp-gmr+i_session0_n1.mp4",
+        "lp-gmr+i_session0_n2.mp4"]

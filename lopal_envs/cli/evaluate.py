@@ -121,6 +121,13 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--out", type=Path, default=Path("results"), metavar="DIR",
                    help="output folder")
     g.add_argument("--no-plots", action="store_true", help="write no figures")
+    g.add_argument("--videos", type=nonnegative_int, default=0, metavar="N",
+                   help="film every method's closed-loop episode of the first N units to "
+                        "OUT/videos/<method>_session<s>_n<n>.mp4 (needs the [video] extra)")
+    g.add_argument("--video-fps", type=float, default=10.0, metavar="FPS",
+                   help="frame rate of the videos")
+    g.add_argument("--video-speed", type=float, default=8.0, metavar="X",
+                   help="playback speed of the videos (x real time)")
     g.add_argument("--plot-metric", default=PRIMARY_METRIC,
                    help="leaderboard column of the first penalties-vs-demos figure and the "
                         f"printed tables (the others plotted: {', '.join(_metrics('plot'))})")
@@ -286,10 +293,16 @@ def _validate(args, parser) -> tuple[LfDStudy, list[str]]:
             policy_params=_per_method(args.policy_param, methods, parser, "--policy-param"),
             ref_points=args.ref_points, rollout=not args.no_rollout,
             rollout_max_steps=args.rollout_max_steps, demos_label=label,
-            dataset_size=args.dataset_size, plugins=tuple(args.plugin))
+            dataset_size=args.dataset_size, videos=args.videos, video_fps=args.video_fps,
+            video_speed=args.video_speed, plugins=tuple(args.plugin))
         study = LfDStudy(config, tuple(demos))
     except ValueError as exc:
         parser.error(one_line(exc))
+    if args.videos:
+        import importlib.util
+
+        if importlib.util.find_spec("imageio_ffmpeg") is None:
+            parser.error('--videos needs imageio-ffmpeg: pip install -e ".[video]"')
     sessions = config.n_sessions(len(demos))
     if args.figure_session >= sessions:
         parser.error(f"--figure-session {args.figure_session}: the run has sessions "

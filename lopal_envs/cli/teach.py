@@ -39,7 +39,7 @@ OUTPUT_FILES = ("leaderboard.csv", "summary.csv", "statistics.csv", "claims.csv"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from lopal_envs.experiments.teaching.config import TEACHING_MODES
+    from lopal_envs.experiments.teaching.config import HUMAN, TEACHING_MODES
     from lopal_envs.pipe.user import PARTICIPANTS
 
     parser = OneLineParser(
@@ -62,8 +62,11 @@ def build_parser() -> argparse.ArgumentParser:
                    choices=list(TEACHING_MODES), metavar="MODE",
                    help=f"teaching modes ({', '.join(TEACHING_MODES)})")
     g.add_argument("--participants", nargs="+", default=list(PARTICIPANTS),
-                   choices=list(PARTICIPANTS), metavar="NAME",
-                   help=f"simulated participants ({', '.join(PARTICIPANTS)})")
+                   choices=[*PARTICIPANTS, HUMAN], metavar="NAME",
+                   help=f"simulated participants ({', '.join(PARTICIPANTS)}), or '{HUMAN}': "
+                        "you, guiding the robot with the mouse in the pipe env's window "
+                        "(drag the handle; space pause, r restart, Enter keep the trial, "
+                        "q quit; the red LED asks for a correction)")
     g.add_argument("--trials", type=positive_int, default=3,
                    help="teaching trials per participant and mode (the paper: 3)")
     g.add_argument("--seed", type=nonnegative_int, default=0, help="base seed of every episode")
@@ -126,6 +129,16 @@ def _validate(args, parser):
         method_params.setdefault(method, {})[param] = value
     arbitration = {key: getattr(args, name) for key, name in ARBITRATION_OPTIONS
                    if getattr(args, name) is not None}
+    from lopal_envs.experiments.teaching.config import HUMAN
+
+    if HUMAN in args.participants:
+        import os
+
+        if not os.environ.get("DISPLAY"):
+            parser.error(f"--participants {HUMAN}: needs a display (DISPLAY is not set)")
+        if args.jobs != 1 or args.backend != "local":
+            parser.error(f"--participants {HUMAN}: runs in this process (--jobs 1, "
+                         "--backend local)")
     if args.stall_time < 0:
         parser.error(f"--stall-time must be >= 0 (0: never), got {args.stall_time}")
     env_kwargs = {"pipe": args.pipe, **dict(args.env_kwarg)}

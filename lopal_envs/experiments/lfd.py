@@ -111,6 +111,11 @@ class EvaluationConfig:
     dataset_size : int or None
         None: every session orders all demos. k: disjoint datasets of k demos (the
         pipe study's six datasets of four).
+    videos : int
+        Film every method's closed-loop episode of the first ``videos`` units (in plan
+        order) to ``videos/<method>_session<s>_n<n>.mp4``; results do not change.
+    video_fps, video_speed : float
+        Frame rate and playback speed (x real time) of the videos.
     plugins : tuple of str
         Modules imported before fitting, in this process and in every worker: they
         register extra methods or envs (``lopal.register_method``, ``gym.register``).
@@ -129,6 +134,9 @@ class EvaluationConfig:
     rollout_max_steps: int | None = None
     demos_label: str = "default"
     dataset_size: int | None = None
+    videos: int = 0
+    video_fps: float = 10.0
+    video_speed: float = 8.0
     plugins: tuple = ()
 
     def __post_init__(self):
@@ -140,6 +148,14 @@ class EvaluationConfig:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed}")
         if int(self.ref_points) != self.ref_points or self.ref_points < 2:
             raise ValueError(f"ref_points must be an integer >= 2, got {self.ref_points}")
+        if int(self.videos) != self.videos or self.videos < 0:
+            raise ValueError(f"videos must be an integer >= 0, got {self.videos}")
+        if self.videos and not self.rollout:
+            raise ValueError("videos film the closed-loop episodes: they need rollout=True")
+        for name in ("video_fps", "video_speed"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ValueError(f"{name} must be a positive number, got "
+                                 f"{getattr(self, name)}")
         if not self.methods:
             raise ValueError("no method to evaluate")
         if len(set(self.methods)) != len(self.methods):
@@ -230,8 +246,14 @@ class EnvCache:
         self._envs.clear()
 
 
+def video_path(method: str, session: int, n_demos: int) -> str:
+    """Where a unit's video of ``method`` goes, relative to the run folder."""
+    return f"videos/{method}_session{session}_n{n_demos}.mp4"
+
+
 def _closed_loop(model, policy_params: dict, envs: EnvCache, seed: int,
-                 max_steps: int | None) -> dict:
+                 max_steps: int | None, video: dict | None = None) -> dict:
+    """Run (and, with ``video``: ``{"path", "title", "fps", "speed"}``, film) the episode."""
     from lopal_envs.rollout import rollout, twist_controller
 
     # Trajectory models drive the env's twist interface with the DS gains it advertises
@@ -254,8 +276,17 @@ def _closed_loop(model, policy_params: dict, envs: EnvCache, seed: int,
             return controller(obs, info)
         return control
 
-    episode = rollout(env, start_then_control(twist_controller(env, policy)), seed=seed,
-                      max_steps=max_steps, on_step=remember)
+    if video is None:
+        episode = rollout(env, start_then_control(twist_controller(env, policy)),
+                          seed=seed, max_steps=max_steps, on_step=remember)
+    else:
+        from lopal_envs.video import record_policy_video
+
+        progress.append(float(env.reset(seed=seed)[1]["progress"]))  # the same reset again
+        episode = record_policy_video(
+            env, policy, video["path"], seed=seed, max_steps=max_steps, on_step=remember,
+            reference=model.reference() if hasattr(model, "reference") else None,
+            fps=video["fps"], speed=video["speed"], title=video["title"])
     info = last.get("info", {})
     if "is_success" in info:
         completed = bool(info["is_success"])
@@ -265,7 +296,7 @@ def _closed_loop(model, policy_params: dict, envs: EnvCache, seed: int,
 
 
 def _evaluate_method(config: EvaluationConfig, subset, method: str, envs: EnvCache,
-                     seed: int) -> dict:
+                     seed: int, video: dict | None = None) -> dict:
     from lopal_envs.experiments.metrics import study_metrics
 
     out = {m.name: math.nan for m in study_metrics("lfd")}
@@ -286,7 +317,7 @@ def _evaluate_method(config: EvaluationConfig, subset, method: str, envs: EnvCac
     if config.rollout and hasattr(model, "policy"):
         start = time.perf_counter()
         r = _closed_loop(model, config.policy_params.get(method, {}), envs, seed,
-                         config.rollout_max_steps)
+                         config.rollout_max_steps, video)
         out["rollout_time_s"] = time.perf_counter() - start
         out["rollout_seed"] = seed
         out.update({f"rollout_{k}": v for k, v in r.items()})
@@ -318,29 +349,50 @@ class LfDStudy:
 
     def plan(self) -> list[Unit]:
         n = len(self.demos)
+        units = [(s, k) for s in range(self.config.n_sessions(n))
+                 for k in self.config.n_demos_range(n)]
         return [Unit(f"session {s}, n_demos {k}",
-                     tuple(self.row_key(m, k, s) for m in self.config.methods), (s, k))
-                for s in range(self.config.n_sessions(n))
-                for k in self.config.n_demos_range(n)]
+                     tuple(self.row_key(m, k, s) for m in self.config.methods), (s, k),
+                     tuple(video_path(m, s, k) for m in self.config.methods)
+                     if index < self.config.videos else ())
+                for index, (s, k) in enumerate(units)]
 
     def open(self) -> EnvCache:
         import_plugins(self.config.plugins)
         return EnvCache(self.config.env_id, self.config.env_kwargs)
 
     def run(self, spec, todo: frozenset, context: EnvCache) -> UnitResult:
+        import tempfile
+        from pathlib import Path
+
+        from lopal_envs.experiments.runner import FileBytes
+
         session, n_demos = spec
         methods = [m for m in self.config.methods
                    if self.row_key(m, n_demos, session) in todo]
-        rows, failures = evaluate_unit(self, session, n_demos, methods, context)
-        return UnitResult(rows=rows, failures=failures)
+        index = next(i for i, u in enumerate(self.plan()) if u.spec == spec)
+        if index >= self.config.videos:
+            rows, failures = evaluate_unit(self, session, n_demos, methods, context)
+            return UnitResult(rows=rows, failures=failures)
+        # films are made here and sent back as bytes: the driver writes every file
+        with tempfile.TemporaryDirectory() as tmp:
+            rows, failures = evaluate_unit(self, session, n_demos, methods, context,
+                                           video_dir=Path(tmp))
+            artifacts = {}
+            for method in methods:
+                made = Path(tmp) / Path(video_path(method, session, n_demos)).name
+                if made.exists():
+                    artifacts[video_path(method, session, n_demos)] = FileBytes(
+                        made.read_bytes())
+        return UnitResult(rows=rows, failures=failures, artifacts=artifacts)
 
     def close(self, context: EnvCache) -> None:
         context.close()
 
 
 def evaluate_unit(study: LfDStudy, session: int, n_demos: int,
-                  methods: Sequence[str] | None = None, envs: EnvCache | None = None
-                  ) -> tuple[list[dict], list[UnitFailure]]:
+                  methods: Sequence[str] | None = None, envs: EnvCache | None = None,
+                  video_dir=None) -> tuple[list[dict], list[UnitFailure]]:
     """Fit and evaluate ``methods`` on the first ``n_demos`` demos of ``session``'s order.
 
     Parameters
@@ -351,6 +403,9 @@ def evaluate_unit(study: LfDStudy, session: int, n_demos: int,
         Default: every method of the study's config.
     envs : EnvCache, optional
         Reused across calls when given (closed by the caller); else made and closed here.
+    video_dir : path-like, optional
+        Film each method's closed-loop episode into this folder
+        (``<method>_session<s>_n<n>.mp4``).
 
     Returns
     -------
@@ -371,8 +426,12 @@ def evaluate_unit(study: LfDStudy, session: int, n_demos: int,
     rows, failures = [], []
     try:
         for method in (config.methods if methods is None else methods):
+            video = None if video_dir is None else {
+                "path": f"{video_dir}/{method}_session{session}_n{n_demos}.mp4",
+                "title": f"{method}, session {session}, {n_demos} demo(s)",
+                "fps": config.video_fps, "speed": config.video_speed}
             try:
-                metrics = _evaluate_method(config, subset, method, envs, seed)
+                metrics = _evaluate_method(config, subset, method, envs, seed, video)
             except Exception as exc:  # one failing method must not stop the others
                 failures.append(UnitFailure(unit, f"method '{method}'",
                                             f"{type(exc).__name__}: {exc}",

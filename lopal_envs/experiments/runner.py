@@ -48,6 +48,7 @@ from lopal_envs.experiments.leaderboard import Leaderboard, Schema
 
 __all__ = [
     "Backend",
+    "FileBytes",
     "InProcessBackend",
     "ProcessPoolBackend",
     "Study",
@@ -73,11 +74,16 @@ class Unit:
         Leaderboard keys of every row the unit produces (canonical text).
     spec : object
         What the study's ``run`` needs to compute the unit (picklable).
+    artifacts : tuple of str
+        Files (relative to the run folder) the unit writes besides its rows, e.g. a
+        video: a unit whose rows are all there but an artifact is missing is run again
+        (its rows are then dropped as already written).
     """
 
     name: str
     keys: tuple
     spec: object
+    artifacts: tuple = ()
 
 
 @dataclass
@@ -104,6 +110,20 @@ class UnitResult:
     rows: list = field(default_factory=list)
     failures: list = field(default_factory=list)
     artifacts: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class FileBytes:
+    """An artifact that is a whole file's content (a video made in a worker)."""
+
+    data: bytes
+
+    def save(self, path) -> Path:
+        from lopal.atomic import atomic_write
+
+        with atomic_write(path) as fh:
+            fh.write(self.data)
+        return Path(path)
 
 
 class Study(Protocol):
@@ -357,8 +377,14 @@ def run_study(study: Study, leaderboard_path, *, backend=None, jobs: int = 1,
                disable=not progress, dynamic_ncols=True, file=sys.stderr)
     board = Leaderboard.of(path, study.schema, lock_timeout=lock_timeout,
                            on_wait=lambda m: bar.write(f"warning: {m}"))
+    def todo_of(unit: Unit, done: set) -> frozenset:
+        missing = frozenset(k for k in unit.keys if k not in done)
+        if not missing and any(not (out_dir / a).exists() for a in unit.artifacts):
+            return frozenset(unit.keys)  # rows there, a file not: run it for the file
+        return missing
+
     done = board.keys()
-    pending = deque(u for u in plan if not all(k in done for k in u.keys))
+    pending = deque(u for u in plan if todo_of(u, done))
     bar.update(len(plan) - len(pending))
     failures: list[UnitFailure] = []
     if not pending:
@@ -395,8 +421,7 @@ def run_study(study: Study, leaderboard_path, *, backend=None, jobs: int = 1,
                         deferred.append(unit)  # another run is computing it
                         continue
                     # under the claim: what other runs wrote meanwhile (incremental read)
-                    done = board.keys()
-                    todo = frozenset(k for k in unit.keys if k not in done)
+                    todo = todo_of(unit, board.keys())
                     if not todo:
                         claims.release(unit)
                         bar.update(1)

@@ -35,7 +35,7 @@ from lopal_envs.pipe.robot import HANDLE_OFFSET, quat_to_matrix
 from lopal_envs.pipe.user import SimulatedUser
 
 __all__ = ["KEYS", "MouseUser", "ParticipantQuit", "human_env", "main",
-           "run_human_trial", "shared_autonomy_controller"]
+           "run_human_trial"]
 
 ENV_ID = "lopal/PipeTrace-v0"
 B3G_RETURN, B3G_BACKSPACE, ESCAPE = 65309, 65305, 27
@@ -193,31 +193,6 @@ def human_env(**env_kwargs):
     return env, user
 
 
-def shared_autonomy_controller(env, policy=None):
-    """Controller (``controller(obs, info) -> action``) of one teaching trial.
-
-    ``policy=None``: gravity compensation (compliance 0: the robot does not move by
-    itself, the person traces the pipe). A
-    :class:`~lopal.shared_autonomy.SharedAutonomyPolicy`: its DS drives the robot, the
-    sensed wrench (``info["wrench"]``) sets the compliance ``1 - alpha_h`` (eq. 7-9),
-    and its speed scale (eq. 6) reaches the LED when the policy has ``speed_feedback``.
-    """
-    unwrapped = env.unwrapped
-    if policy is None:
-        still = np.zeros(6)
-
-        def gravity_compensation(obs, info):
-            return unwrapped.twist_to_action(still, compliance=0.0)
-        return gravity_compensation
-    policy.reset()
-
-    def shared(obs, info):
-        twist = policy.act(info["pose"], info["wrench"])
-        return unwrapped.twist_to_action(twist, speed_scale=policy.speed_scale,
-                                         compliance=policy.compliance)
-    return shared
-
-
 def _hud(mode: str, state: str, info: dict, steps: int, dt: float, user) -> list:
     """The heads-up lines: two that change, rounded, then the fixed help lines.
 
@@ -252,7 +227,8 @@ def run_human_trial(env, policy=None, *, seed: int | None = None,
         From :func:`human_env` (``render_mode="human"``, a :class:`MouseUser`).
     policy : SharedAutonomyPolicy or None
         None: gravity compensation (the person traces alone). Otherwise shared autonomy
-        executing the policy's DS (see :func:`shared_autonomy_controller`); build it as
+        executing the policy's DS (see
+        :func:`lopal_envs.rollout.shared_autonomy_controller`); build it as
         for simulated participants, e.g. ``SharedAutonomyPolicy(model.policy(),
         speed_feedback=True, substeps=10, **arbitration)``.
     seed : int, optional
@@ -287,6 +263,7 @@ def run_human_trial(env, policy=None, *, seed: int | None = None,
         The person pressed q / Esc or closed the window.
     """
     from lopal import Demonstration
+    from lopal_envs.rollout import shared_autonomy_controller
 
     unwrapped = env.unwrapped
     viewer = unwrapped.sim.viewer

@@ -26,6 +26,7 @@ from lopal_envs.experiments import leaderboard
 __all__ = [
     "ARBITRATION_KEYS",
     "ENV_ID",
+    "HUMAN",
     "KEY_COLUMNS",
     "SCHEMA",
     "TEACHING_MODES",
@@ -35,6 +36,8 @@ __all__ = [
 ]
 
 ENV_ID = "lopal/PipeTrace-v0"
+#: The participant who is a person at the pipe env's window (mouse-guided teaching).
+HUMAN = "human"
 PHYSICS_DT = 1e-3  # Table I's autonomy gains are per step of the 1 kHz loop
 
 KEY_COLUMNS = ("env", "env_kwargs", "demos", "demo_set", "mode", "method", "params",
@@ -84,7 +87,9 @@ class TeachingConfig:
     modes : tuple of str
         Keys of :data:`TEACHING_MODES`.
     participants : tuple of str
-        Presets of :data:`lopal_envs.pipe.user.PARTICIPANTS`.
+        Presets of :data:`lopal_envs.pipe.user.PARTICIPANTS`, or :data:`HUMAN`: a
+        person guiding the robot with the mouse in the pipe env's window (in this
+        process, one trial after another).
     trials : int
         Teaching trials per unit (the paper: 3).
     seed : int
@@ -123,10 +128,10 @@ class TeachingConfig:
         if unknown or not self.modes:
             raise ValueError(f"unknown teaching mode(s) {unknown}; known: "
                              f"{', '.join(TEACHING_MODES)}")
-        unknown = [p for p in self.participants if p not in PARTICIPANTS]
+        unknown = [p for p in self.participants if p not in PARTICIPANTS and p != HUMAN]
         if unknown or not self.participants:
             raise ValueError(f"unknown participant(s) {unknown}; known: "
-                             f"{', '.join(PARTICIPANTS)}")
+                             f"{', '.join(PARTICIPANTS)}, {HUMAN}")
         if int(self.trials) != self.trials or self.trials < 1:
             raise ValueError(f"trials must be a positive integer, got {self.trials}")
         if int(self.seed) != self.seed or self.seed < 0:

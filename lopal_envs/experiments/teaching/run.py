@@ -38,13 +38,14 @@ from lopal_envs.experiments.provenance import demo_hash
 from lopal_envs.experiments.runner import Unit, UnitResult, run_study, study_rows
 from lopal_envs.experiments.teaching.config import (
     ENV_ID,
+    HUMAN,
     PHYSICS_DT,
     SCHEMA,
     TEACHING_MODES,
     TeachingConfig,
     trial_seed,
 )
-from lopal_envs.rollout import rollout, twist_controller
+from lopal_envs.rollout import rollout, shared_autonomy_controller, twist_controller
 
 __all__ = ["StallTruncation", "TeachingStudy", "initial_demonstration", "run_teaching"]
 
@@ -96,38 +97,24 @@ def initial_demonstration(config: TeachingConfig) -> Demonstration:
     instructor = SimulatedUser("P4", lapse_rate=0.8, mode="kinesthetic")
     env = make_env(config, instructor)
     try:
-        return rollout(env, _gc_controller(env), seed=trial_seed(config.seed, "P0", 0),
+        return rollout(env, shared_autonomy_controller(env),
+                       seed=trial_seed(config.seed, "P0", 0),
                        max_steps=config.max_steps,
                        meta={"demonstrator": "instructor P4, lapse_rate=0.8, gc"})
     finally:
         env.close()
 
 
-def _gc_controller(env):
-    unwrapped = env.unwrapped
-    still = np.zeros(6)
-
-    def controller(obs, info):
-        return unwrapped.twist_to_action(still, compliance=0.0)
-    return controller
-
-
-def _shared_controller(env, policy: SharedAutonomyPolicy):
-    unwrapped = env.unwrapped
-    policy.reset()
-
-    def controller(obs, info):
-        twist = policy.act(info["pose"], info["wrench"])
-        return unwrapped.twist_to_action(twist, speed_scale=policy.speed_scale,
-                                         compliance=policy.compliance)
-    return controller
-
-
 class _Recorder:
     """Collects per-step info values for the metrics of one episode."""
 
     def __init__(self):
-        self.progress, self.compliance, self.speed_scale, self.gap = [], [], [], []
+        self.reset(None, None)
+
+    def reset(self, obs, info):
+        """Start over (a person's restarted attempt, or the recorder's first step)."""
+        self.progress = [] if info is None else [float(info["progress"])]
+        self.compliance, self.speed_scale, self.gap = [], [], []
         self.last = {}
 
     def controller(self, controller):
@@ -271,7 +258,14 @@ class TeachingStudy:
         teaching_mode = TEACHING_MODES[mode]
         method = config.learner(mode)
         arbitration = config.arbitration_params()
-        auto_env, user_env = make_env(config), make_env(config, participant)
+        human = participant == HUMAN
+        auto_env = make_env(config)
+        if human:  # a person in the pipe env's window (no stall cut: a person may pause)
+            from lopal_envs.pipe.human import human_env, run_human_trial
+
+            user_env, _ = human_env(**config.env_kwargs)
+        else:
+            user_env = make_env(config, participant)
         # eq. 8-9's gains are per 1 kHz step: one update per env step stands for this many
         substeps = max(1, int(round(user_env.unwrapped.dt / PHYSICS_DT)))
         led_threshold = user_env.unwrapped.led_threshold
@@ -283,17 +277,18 @@ class TeachingStudy:
 
         def run_trial(model):
             trial = len(artifacts) + 1
-            if teaching_mode.method is None:
-                controller = _gc_controller(user_env)
-            else:
-                policy = SharedAutonomyPolicy(
-                    model.policy(), speed_feedback=teaching_mode.speed_feedback,
-                    substeps=substeps, **arbitration)
-                controller = _shared_controller(user_env, policy)
+            policy = None if teaching_mode.method is None else SharedAutonomyPolicy(
+                model.policy(), speed_feedback=teaching_mode.speed_feedback,
+                substeps=substeps, **arbitration)
+            seed = trial_seed(config.seed, participant, trial)
             start = time.perf_counter()
-            demo, recorder = _episode(user_env, controller,
-                                      trial_seed(config.seed, participant, trial),
-                                      config.max_steps)
+            if human:
+                recorder = _Recorder()
+                demo = run_human_trial(user_env, policy, seed=seed, max_steps=config.max_steps,
+                                       mode=mode, on_reset=recorder.reset, on_step=recorder)
+            else:
+                demo, recorder = _episode(user_env, shared_autonomy_controller(user_env, policy),
+                                          seed, config.max_steps)
             metrics = _trial_metrics(demo, recorder, led_threshold)
             metrics["trial_time_s"] = time.perf_counter() - start
             demo.meta.update(mode=mode, participant=participant, trial=trial, method=method,
