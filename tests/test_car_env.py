@@ -6,6 +6,7 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env
 
 import lopal_envs  # noqa: F401
@@ -112,12 +113,19 @@ def test_velocity_controller_laps_without_penalty_and_progress_is_monotone():
     assert progress[-1] == pytest.approx(1.0)
     assert np.all(np.diff(progress) >= 0)
     assert demo.penalties.sum() == 0
-    # reward: the lap is worth 100, minus the time cost of every step (no penalties);
-    # the last step may overshoot the line by one step of travel
-    n = len(demo)
-    assert 100 - 0.02 * n <= demo.rewards.sum() <= 100 - 0.02 * n + 100 * 0.6 / env.unwrapped.track.length + 1e-9
+    # reward: a lap of progress along the road is worth exactly 100, nothing else
+    # (no time cost, no penalty); the overshoot of the last step is not paid
+    assert demo.rewards.sum() == pytest.approx(100.0, abs=1e-9)
+    assert np.all(demo.rewards >= 0)
     # the recorded penalties agree with scoring the poses afterwards
     assert np.array_equal(env.unwrapped.pose_penalties(demo.poses), demo.penalties)
+    # the legacy reward: 100 per lap minus 0.02 a step, the last step's overshoot paid
+    legacy = rollout(gym.make("lopal/CarTrack-v0", action_mode="velocity", reward="legacy"),
+                     follow_centerline(env), seed=0)
+    n = len(legacy)
+    assert np.array_equal(legacy.poses, demo.poses)
+    overshoot = 100 * 0.6 / env.unwrapped.track.length
+    assert 100 - 0.02 * n <= legacy.rewards.sum() <= 100 - 0.02 * n + overshoot + 1e-9
 
 
 def test_penalty_is_one_exactly_while_off_the_road_on_an_oval():
@@ -156,14 +164,20 @@ def test_penalty_at_hand_placed_poses_and_reward_on_a_straight():
     assert info["penalty"] == 1.0 and info["progress"] == pytest.approx(100.0 / 520.0)
     _, reward, _, _, info = env.step(np.zeros(3, dtype=np.float32))
     assert info["penalty"] == 1.0
-    assert reward == pytest.approx(-1.0 - 0.02)  # at rest: no progress
+    assert reward == pytest.approx(-0.1)  # at rest: no progress, the off-road cost
     env.reset(seed=0, options={"pose": (100.0, -4.0, 0.0), "speed": 10.0})
     _, reward, _, _, info = env.step(np.zeros(3, dtype=np.float32))
     assert info["penalty"] == 0.0
     travelled = info["pose"][0] - 100.0
     assert 0.19 < travelled < 0.2  # 10 m/s for 0.02 s, slightly slowed
-    assert reward == pytest.approx(100 * travelled / 520.0 - 0.02, abs=1e-9)
+    assert reward == pytest.approx(100 * travelled / 520.0, abs=1e-9)
     assert info["lateral_offset"] == pytest.approx(info["pose"][1])
+    # the legacy reward: 1.0 off the road and 0.02 a step
+    legacy = quiet_env(track=RECTANGLE, reward="legacy")
+    legacy.reset(seed=0, options={"pose": (100.0, -6.0, 0.0)})
+    assert legacy.step(np.zeros(3, dtype=np.float32))[1] == pytest.approx(-1.0 - 0.02)
+    legacy.reset(seed=0, options={"pose": (100.0, -4.0, 0.0), "speed": 10.0})
+    assert legacy.step(np.zeros(3, dtype=np.float32))[1] == pytest.approx(reward - 0.02)
 
 
 def test_reversing_and_shortcuts_do_not_advance_progress():
@@ -175,8 +189,9 @@ def test_reversing_and_shortcuts_do_not_advance_progress():
         _, r, _, _, info = env.step(env.twist_to_action((-8.0, 0.0)))
         rewards.append(r)
         assert info["progress"] <= 1.0 / 520.0
-    assert info["progress"] == 0.0 and info["pose"][0] < -5.0  # clipped, not wrapped to ~1
-    assert sum(rewards) < -0.5
+    # the frontier stays at the start (x = 1 m), not wrapped to ~1; nothing is paid
+    assert info["progress"] == pytest.approx(1.0 / 520.0) and info["pose"][0] < -5.0
+    assert max(rewards) <= 0.0
     # cut straight across the infield from the bottom to the top straight
     env.reset(seed=0, options={"pose": (100.0, 0.0, math.pi / 2), "speed": 10.0})
     for _ in range(400):
@@ -213,7 +228,7 @@ def test_terminate_on_penalty_ends_the_episode_at_the_first_off_road_step():
     assert not runs[False][1] and len(free_run) == 200  # default: drives on off the road
     # the flag ends it exactly at that step, with the same penalised reward
     assert runs[True][1] and ended == free_run[: first_off + 1]
-    assert runs[True][2] < -1.0
+    assert runs[True][2] == pytest.approx(-0.1)  # the off-road cost, no progress paid
 
 
 @pytest.mark.parametrize("bad, message", [
@@ -239,21 +254,78 @@ def test_out_of_range_actions_are_clipped():
     assert np.array_equal(obs_a, obs_b)
 
 
-def test_bad_reset_options():
+@pytest.mark.parametrize("options, message", [
+    ({"pose": (1.0, 2.0)}, "'pose' must be finite"),
+    ({"pose": (np.nan, 0.0, 0.0)}, "'pose' must be finite"),
+    ({"pose": "start"}, "'pose' must be finite"),
+    ({"pose": (1e200, 0.0, 0.0)}, "'pose' must lie inside the playfield"),
+    ({"pose": (0.0, -500.0, 0.0)}, "'pose' must lie inside the playfield"),
+    ({"speed": 1e6}, "'speed'"),
+    ({"speed": np.inf}, "'speed'"),
+    ({"speed": "fast"}, "'speed'"),
+    ({"speeed": 1.0}, r"unknown reset options \['speeed'\]"),
+    ("pose", "must be a dict"),
+])
+def test_bad_reset_options(options, message):
     env = CarTrackEnv()
-    with pytest.raises(ValueError, match="pose"):
-        env.reset(options={"pose": (1.0, 2.0)})
-    with pytest.raises(ValueError, match="unknown reset options"):
-        env.reset(options={"speeed": 1.0})
+    with pytest.raises(ValueError, match=message):
+        env.reset(options=options)
 
 
-def test_bad_constructor_arguments():
-    with pytest.raises(ValueError, match="action_mode"):
-        CarTrackEnv(action_mode="joystick")
-    with pytest.raises(ValueError, match="render_mode"):
-        CarTrackEnv(render_mode="ascii")
-    with pytest.raises(ValueError, match="track_width"):
-        CarTrackEnv(track_width=-1.0)
+def test_reset_options_inside_the_limits_keep_observations_in_the_space():
+    env = CarTrackEnv()
+    (x_lo, y_lo, x_hi, y_hi) = env._play_box
+    for pose, speed in [((x_lo, y_lo, 0.3), 60.0), ((x_hi, y_hi, -2.0), -60.0)]:
+        obs, _ = env.reset(seed=0, options={"pose": pose, "speed": speed})
+        assert obs in env.observation_space
+        obs, *_ = env.step(np.array([1.0, 1.0, 0.0], dtype=np.float32))
+        assert obs in env.observation_space
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    ({"action_mode": "joystick"}, "action_mode"),
+    ({"render_mode": "ascii"}, "render_mode"),
+    ({"track_width": -1.0}, "track_width"),
+    ({"track_width": np.nan}, "track_width"),
+    ({"max_speed": 0.0}, "max_speed"),
+    ({"substeps": 2.5}, "substeps"),
+    ({"substeps": 0}, "substeps"),
+    ({"substeps": True}, "substeps"),
+    ({"start_offset_noise": -1.0}, "start_offset_noise"),
+    ({"start_offset_noise": 6.0}, "start_offset_noise"),  # beyond the road's half width
+    ({"start_heading_noise": np.nan}, "start_heading_noise"),
+    ({"start_heading_noise": 4.0}, "start_heading_noise"),
+    ({"penalty_weight": np.nan}, "penalty_weight"),
+    ({"penalty_weight": -1.0}, "penalty_weight"),
+    ({"time_cost": np.inf}, "time_cost"),
+    ({"exit_penalty": np.nan}, "exit_penalty"),
+    ({"exit_penalty": "big"}, "exit_penalty"),
+    ({"playfield_margin": -100.0}, "playfield_margin"),
+    ({"playfield_margin": 2.0}, "playfield_margin"),  # the road must lie inside
+    ({"terminate_on_penalty": "yes"}, "terminate_on_penalty"),
+    ({"terminate_on_penalty": 1}, "terminate_on_penalty"),
+    ({"reward": "sparse"}, "reward"),
+    ({"progress_margin": -1.0}, "progress_margin"),
+    ({"progress_margin": np.inf}, "progress_margin"),
+    ({"track": "seven"}, "track"),
+])
+def test_bad_constructor_arguments_name_the_kwarg(kwargs, name):
+    with pytest.raises(ValueError, match=name) as caught:
+        CarTrackEnv(**kwargs)
+    assert "\n" not in str(caught.value)  # one line
+
+
+def test_step_before_reset_and_after_termination_raise():
+    env = CarTrackEnv()
+    with pytest.raises(ResetNeeded, match="reset"):
+        env.step(np.zeros(3, dtype=np.float32))
+    env = quiet_env(track=RECTANGLE, playfield_margin=10.0)
+    env.reset(seed=0, options={"pose": (100.0, -9.9, -math.pi / 2), "speed": 20.0})
+    assert env.step(np.zeros(3, dtype=np.float32))[2]  # terminated: left the playfield
+    with pytest.raises(ResetNeeded, match="terminated"):
+        env.step(np.zeros(3, dtype=np.float32))
+    env.reset(seed=0)
+    env.step(np.zeros(3, dtype=np.float32))  # a reset makes it steppable again
 
 
 def test_twist_to_action_scales_clips_and_validates():

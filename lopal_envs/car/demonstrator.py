@@ -27,9 +27,8 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-__all__ = ["DEFAULT_DEMOS", "DRIVERS", "DriverProfile", "HumanLikeDriver", "make_default_demo", "planned_speeds",
-           "record_demo",
-           "with_changes"]
+__all__ = ["DEFAULT_DEMOS", "DRIVERS", "DriverProfile", "HumanLikeDriver", "make_default_demo",
+           "planned_speeds", "record_demo", "with_changes"]
 
 STEER_KEYS = (-1.0, 0.0, 1.0)
 BRAKE_KEY = 0.8
@@ -153,15 +152,29 @@ class HumanLikeDriver:
         self._tap_key = 0.0
         self._keys = (0.0, 0.0, 0.0)
         self._cornering_hard = False
+        self._segment = None
+
+    def _lap_fraction(self, x: float, y: float, info) -> float:
+        """Where the driver sees itself along the lap: its own continuous projection on
+        the centerline (not the env's progress, which stops during excursions), as a
+        fraction of the lap clipped to [0, 1]."""
+        track = self.track
+        if self._segment is None:  # first call: the segment on the lap the env starts on
+            i = track.nearest_segment(x, y)
+            start = float(info["progress"]) * track.length
+            self._segment = i + track.n * round((start - track.s_vertex[i]) / track.length)
+        self._segment, s, _ = track.project(self._segment, x, y)
+        fraction = s / track.length
+        return 0.0 if fraction < 0.0 else 1.0 if fraction > 1.0 else fraction
 
     def __call__(self, observation, info) -> np.ndarray:
         p = self.profile
         dt = self.dt
-        progress = float(info["progress"])
+        pose = np.asarray(info["pose"], dtype=np.float64).copy()
+        progress = self._lap_fraction(float(pose[0]), float(pose[1]), info)
         tiredness = 1.0 + p.fatigue * progress
         # what the driver perceives now is what happened reaction_delay ago
-        self._memory.append((np.asarray(info["pose"], dtype=np.float64).copy(),
-                             math.atan2(float(observation[3]), float(observation[2])),
+        self._memory.append((pose, math.atan2(float(observation[3]), float(observation[2])),
                              float(observation[4]), progress * self.track.length,
                              float(observation[8])))
         delay_steps = int(round(p.reaction_delay * tiredness / dt))
@@ -273,18 +286,21 @@ def record_demo(env, driver: DriverProfile | str = "average", seed: int = 0, *,
     """Drive one lap of ``env`` with a :class:`HumanLikeDriver` and record it.
 
     The env is reset with the same ``seed`` (its start-pose noise); ``meta`` records
-    the driver profile, the seed and the track.
+    the driver profile, the seed, the track and ``env_kwargs`` (the ``gym.make`` kwargs
+    of the env, None where they are not JSON, e.g. a custom centerline array).
 
     Returns
     -------
     lopal.Demonstration
     """
+    from lopal_envs.datasets import json_env_kwargs
     from lopal_envs.rollout import rollout
 
     controller = HumanLikeDriver(env, driver, seed)
     track_kw = getattr(env.unwrapped, "track_spec", None)
     meta = {"demonstrator": controller.profile.name, "seed": int(seed),
-            "track": track_kw, "driver": _profile_dict(controller.profile)}
+            "track": track_kw, "driver": _profile_dict(controller.profile),
+            "env_kwargs": json_env_kwargs(env)}
     return rollout(env, controller, seed=int(seed), meta=meta, on_step=on_step)
 
 

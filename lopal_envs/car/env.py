@@ -7,15 +7,39 @@ import math
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 
+from lopal_envs._checks import check_bool, check_choice, check_int, check_number, reject_unknown
 from lopal_envs.car.car import Car, CarParams, track_velocity
 from lopal_envs.car.sim import Simulation
-from lopal_envs.car.track import LOOKAHEAD, make_track
+from lopal_envs.car.track import LOOKAHEAD, TrackError, make_track
 
-__all__ = ["DEFAULT_TRACK", "CarTrackEnv"]
+__all__ = ["DEFAULT_TRACK", "LAP_REWARD", "PROGRESS_WINDOW", "RANDOM_TRACK", "REWARDS",
+           "CarTrackEnv"]
 
 # Seed of the default track (the one the shipped demonstrations drive).
 DEFAULT_TRACK = 7
+# ``track=RANDOM_TRACK``: a new generated track at every reset, its seed drawn from the
+# env's generator in [RANDOM_SEED_MIN, 2**31): seeds below (the default track's among
+# them) are never drawn, so they stay held-out tracks for whatever was trained this way.
+RANDOM_TRACK = "random"
+RANDOM_SEED_MIN = 1000
+# Random tracks are redrawn until the whole road lies in this square (half side, m), so
+# that one observation space holds all of them (generated tracks span about +-92 m).
+RANDOM_HALF_SPAN = 100.0
+# Reward of one whole lap of progress (both reward schemes).
+LAP_REWARD = 100.0
+# The progress frontier follows the car's projection only while it moves forward by at
+# most this much (m) in one step: a car re-entering the margin further along (after a
+# corner cut beyond it) is credited with at most this much skipped centerline, so a lap
+# completes only when the whole centerline has been driven in order. One step covers
+# <= 0.7 m (top speed ~31 m/s); the shipped demos skip <= 13.5 m with the 3 m margin.
+PROGRESS_WINDOW = 15.0
+# reward scheme -> default (penalty_weight, time_cost, exit_penalty)
+REWARDS = {
+    "road": (0.1, 0.0, LAP_REWARD),
+    "legacy": (1.0, 0.02, 100.0),
+}
 
 _OBS_NAMES = (
     "x", "y", "cos_heading", "sin_heading", "forward_speed", "lateral_speed", "yaw_rate",
@@ -46,30 +70,41 @@ class CarTrackEnv(gym.Env):
                    wheel angle / max angle, signed lateral offset from the centerline
                    (m, left > 0), heading error to the road direction (rad), road
                    curvature (1/m, left > 0) at 0, 10, 20, 35, 50 m ahead, progress.
-    Reward         ``100 * ds / L - penalty_weight * penalty - time_cost`` per step,
-                   ``ds``: arc length gained along the centerline (negative when
-                   driving backwards), ``L``: lap length; ``- exit_penalty`` once when
-                   leaving the playfield. A lap is worth 100, so the best return is a
-                   fast lap without penalties.
+    Progress       ``f / L``: ``f`` is the progress frontier (m of centerline driven in
+                   order, ``L`` the lap length). It follows the car's projection on the
+                   centerline only forward, only while the car is within
+                   ``progress_margin`` of the road, and by at most
+                   :data:`PROGRESS_WINDOW` m a step: reversing, shortcuts and far
+                   excursions do not advance it.
+    Reward         ``reward="road"`` (default): ``LAP_REWARD * df / L`` for the
+                   frontier's advance ``df`` on steps on the road (off it: 0)
+                   ``- penalty_weight * penalty - time_cost``; a lap of progress is
+                   worth 100 whatever the path. ``reward="legacy"``: the reward before
+                   progress was restricted to the road, ``100 * ds / L - penalty_weight
+                   * penalty - time_cost`` with ``ds`` the raw projection's advance
+                   (negative backwards, paying shortcuts). Both: ``- exit_penalty``
+                   once when leaving the playfield.
     Penalty        ``info["penalty"]`` = 1.0 while the car's centre is more than
                    ``track_width / 2`` from the centerline, else 0.0.
-    Termination    the lap is complete (``progress`` reaches 1), or the car is more
-                   than ``playfield_margin`` m outside the track's bounding box, or
-                   (only with ``terminate_on_penalty=True``, for RL training) the first
-                   penalised step.
+    Termination    the lap is complete (the frontier reaches ``L``;
+                   ``info["is_success"]``), or the car is more than
+                   ``playfield_margin`` m outside the track's bounding box, or (only
+                   with ``terminate_on_penalty=True``) the first penalised step.
+                   Stepping on after termination raises ``ResetNeeded``.
     Truncation     ``max_episode_steps`` of the registration (TimeLimit).
     info           same keys at reset and every step: ``penalty``, ``pose``
-                   (ndarray [x, y] float64), ``progress`` (fraction of the lap by arc
-                   length, tracked continuously: shortcuts and reversing do not
-                   advance it), ``lap_time`` (s), ``speed`` (m/s),
+                   (ndarray [x, y] float64), ``progress``, ``is_success`` (bool: the
+                   lap is complete), ``lap_time`` (s), ``speed`` (m/s),
                    ``lateral_offset`` (m).
     ============== ===============================================================
 
     Parameters
     ----------
-    track : int or array_like of shape (K, 2)
-        Seed of a generated track (default :data:`DEFAULT_TRACK`), or a closed
-        centerline (validated: >= 4 distinct finite points, not self-intersecting).
+    track : int, array_like of shape (K, 2), or "random"
+        Seed of a generated track (default :data:`DEFAULT_TRACK`), a closed
+        centerline (validated: >= 4 distinct finite points, not self-intersecting), or
+        ``"random"``: a new generated track at every reset (seeds >=
+        ``RANDOM_SEED_MIN`` from the env's generator; ``self.track_seed`` says which).
     track_width : float
         Road width, metres (default 10).
     action_mode : {"raw", "velocity"}
@@ -81,14 +116,21 @@ class CarTrackEnv(gym.Env):
     start_offset_noise, start_heading_noise : float
         Half-widths (m, rad) of the uniform noise on the start pose, drawn from
         ``self.np_random`` at reset.
-    penalty_weight, time_cost, exit_penalty : float
-        Reward terms (see the table).
+    penalty_weight, time_cost, exit_penalty : float or None
+        Reward terms (see the table); None: the reward scheme's default,
+        :data:`REWARDS` (road: 0.1, 0, 100; legacy: 1, 0.02, 100).
     playfield_margin : float
         Metres around the track's bounding box before the episode terminates.
     terminate_on_penalty : bool
         End the episode at the first step off the road (default False). For RL: an
         attempt that has failed stops there instead of wandering on the grass until the
         time limit, so episodes are attempts at a penalty-free lap.
+    reward : {"road", "legacy"}
+        Reward scheme (see the table).
+    progress_margin : float
+        Metres beyond the road's edge within which the car still drives "along" the
+        road for the progress frontier (default 3: half the smallest gap between two
+        parts of a generated track's road, so the part is unambiguous).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
@@ -96,54 +138,73 @@ class CarTrackEnv(gym.Env):
     # stiff robot arm; the car accelerates at ~2 m/s^2, so that gain makes the commanded
     # speed chatter and laps take ~2x longer. 10/s tracks the reference smoothly.
     ds_policy_defaults = {"k_ds_translation": 10.0}
+    observation_names = _OBS_NAMES
 
     def __init__(self, track=DEFAULT_TRACK, track_width: float = 10.0,
                  action_mode: str = "raw", render_mode: str | None = None,
                  max_speed: float = 20.0, substeps: int = 3,
                  start_offset_noise: float = 0.5, start_heading_noise: float = 0.05,
-                 penalty_weight: float = 1.0, time_cost: float = 0.02,
-                 exit_penalty: float = 100.0, playfield_margin: float = 30.0,
-                 terminate_on_penalty: bool = False):
-        if action_mode not in ("raw", "velocity"):
-            raise ValueError(f"action_mode must be 'raw' or 'velocity', got {action_mode!r}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be one of {self.metadata['render_modes']} or None, "
-                f"got {render_mode!r}"
-            )
-        if not (math.isfinite(max_speed) and max_speed > 0):
-            raise ValueError(f"max_speed must be a positive number, got {max_speed}")
-        self.track = make_track(track, track_width)
-        # what `track` was, JSON-friendly (recorded in demonstrations' meta)
-        is_seed = isinstance(track, (int, np.integer)) and not isinstance(track, bool)
-        self.track_spec = int(track) if is_seed else "custom"
+                 penalty_weight: float | None = None, time_cost: float | None = None,
+                 exit_penalty: float | None = None, playfield_margin: float = 30.0,
+                 terminate_on_penalty: bool = False, reward: str = "road",
+                 progress_margin: float = 3.0):
+        check_choice("action_mode", action_mode, ("raw", "velocity"))
+        check_choice("render_mode", render_mode, (*self.metadata["render_modes"], None))
+        self.reward_scheme = check_choice("reward", reward, tuple(REWARDS))
+        self.max_speed = check_number("max_speed", max_speed, low=0.0, low_open=True)
+        substeps = check_int("substeps", substeps, low=1, high=1000)
+        track_width = check_number("track_width", track_width, low=0.0, low_open=True)
+        half_width = 0.5 * track_width
+        self.start_offset_noise = check_number("start_offset_noise", start_offset_noise,
+                                               low=0.0, high=half_width)
+        self.start_heading_noise = check_number("start_heading_noise", start_heading_noise,
+                                                low=0.0, high=math.pi)
+        defaults = REWARDS[reward]
+        self.penalty_weight, self.time_cost, self.exit_penalty = (
+            default if value is None else check_number(name, value, low=0.0)
+            for name, value, default in zip(("penalty_weight", "time_cost", "exit_penalty"),
+                                            (penalty_weight, time_cost, exit_penalty),
+                                            defaults, strict=True))
+        self.playfield_margin = check_number("playfield_margin", playfield_margin,
+                                             low=half_width, high=1000.0)
+        self.progress_margin = check_number("progress_margin", progress_margin,
+                                            low=0.0, high=20.0)
+        self.terminate_on_penalty = check_bool("terminate_on_penalty", terminate_on_penalty)
+        self._legacy = reward == "legacy"
+
+        self.track_width = track_width
+        self._random_track = isinstance(track, str) and track == RANDOM_TRACK
+        if self._random_track:
+            # the first reset draws the first track; until then (spaces, rendering) the
+            # env holds the lowest seed that gives a valid track
+            self.track_seed, first = self._first_valid_track(RANDOM_SEED_MIN)
+            self.track_spec = RANDOM_TRACK
+            frame = (np.full(2, -RANDOM_HALF_SPAN), np.full(2, RANDOM_HALF_SPAN))
+        else:
+            first = make_track(track, track_width)
+            # what `track` was, JSON-friendly (recorded in demonstrations' meta)
+            is_seed = isinstance(track, (int, np.integer)) and not isinstance(track, bool)
+            self.track_spec = int(track) if is_seed else "custom"
+            self.track_seed = self.track_spec if is_seed else None
+            frame = first.bounds
         self.action_mode = action_mode
         self.last_speed_scale = 1.0
         self._raw = action_mode == "raw"
         self.render_mode = render_mode
-        self.max_speed = float(max_speed)
-        self.start_offset_noise = float(start_offset_noise)
-        self.start_heading_noise = float(start_heading_noise)
-        self.penalty_weight = float(penalty_weight)
-        self.time_cost = float(time_cost)
-        self.exit_penalty = float(exit_penalty)
-        self.terminate_on_penalty = bool(terminate_on_penalty)
+        self._renderer = None
 
-        self._lap_length = self.track.length
-        self._progress_reward = 100.0 / self.track.length  # per metre of arc length
         self.sim = Simulation(dt=0.02, substeps=substeps)
         self.dt = self.sim.dt
         self.car = Car(self.sim, CarParams())
         self._inv_max_steer = 1.0 / self.car.params.max_steer
-        self._half_width = self.track.half_width
+        self._set_track(first)
 
-        lo, hi = self.track.bounds
-        self._play_box = (*(lo - playfield_margin).tolist(), *(hi + playfield_margin).tolist())
+        lo, hi = frame
         # observation bounds: a car may overshoot the playfield by one step of travel;
         # the lateral offset is a distance to a centerline point, so within the diagonal
-        pad = playfield_margin + 10.0
+        pad = self.playfield_margin + 10.0
         diag = float(np.hypot(*(hi - lo + 2 * pad)))
-        k_max = max(1.0, float(np.max(np.abs(self.track.curvature))))
+        k_max = 1.0 if self._random_track else max(1.0, float(np.max(np.abs(first.curvature))))
         n_look = len(LOOKAHEAD)
         low = np.array([lo[0] - pad, lo[1] - pad, -1, -1, -60, -60, -20, -1, -diag, -np.pi]
                        + [-k_max] * n_look + [0.0], dtype=np.float32)
@@ -162,52 +223,85 @@ class CarTrackEnv(gym.Env):
         self._action_low = self.action_space.low.tolist()
         self._action_high = self.action_space.high.tolist()
 
-        self._renderer = None
         self._segment = 0
         self._s = 0.0
+        self._frontier = 0.0
+        self._was_near = True
         self._offset = 0.0
         self._off_road = False
         self._steps = 0
+        self._needs_reset = True
         self.penalty_points: list[tuple[float, float]] = []
 
-    observation_names = _OBS_NAMES
+    def _set_track(self, track) -> None:
+        self.track = track
+        self._lap_length = track.length
+        self._progress_reward = LAP_REWARD / track.length  # per metre of arc length
+        self._half_width = track.half_width
+        self._progress_limit = track.half_width + self.progress_margin
+        lo, hi = track.bounds
+        margin = self.playfield_margin
+        self._play_box = (*(lo - margin).tolist(), *(hi + margin).tolist())
+        if self._renderer is not None:
+            self._renderer.set_track(track)
+
+    def _first_valid_track(self, seed: int):
+        """The first seed from ``seed`` on whose track lies in the random-track square."""
+        while True:
+            try:
+                track = make_track(seed, self.track_width)
+            except TrackError:
+                seed += 1
+                continue
+            lo, hi = track.bounds
+            if max(-lo.min(), hi.max()) + track.half_width <= RANDOM_HALF_SPAN:
+                return seed, track
+            seed += 1
+
+    def __getstate__(self):
+        # copies (copy.deepcopy, pickle) get the whole simulation (pymunk spaces pickle)
+        # but no window or pygame surface: the copy opens its own when it renders
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
 
     # ------------------------------------------------------------------ API
     def reset(self, *, seed=None, options=None):
         """Start a lap at the start line (with the start-pose noise).
 
-        ``options`` may hold ``"pose": (x, y, heading)`` to start elsewhere (no noise;
-        progress then starts at that point's arc length) and ``"speed"`` (m/s, along
-        the heading; default 0).
+        ``options`` may hold ``"pose": (x, y, heading)`` to start elsewhere inside the
+        playfield (no noise; progress then starts at that point's arc length) and
+        ``"speed"`` (m/s along the heading, in [-60, 60]; default 0). Other keys raise
+        ``ValueError``. With ``track="random"`` every reset first draws a new track.
         """
         super().reset(seed=seed)
+        options = reject_unknown(options, ("pose", "speed"))
+        if self._random_track:
+            self.track_seed, track = self._first_valid_track(
+                int(self.np_random.integers(RANDOM_SEED_MIN, 2**31 - 1)))
+            self._set_track(track)
         track = self.track
         offset = self.np_random.uniform(-1.0, 1.0) * self.start_offset_noise
         heading_noise = self.np_random.uniform(-1.0, 1.0) * self.start_heading_noise
-        options = options or {}
-        unknown = set(options) - {"pose", "speed"}
-        if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; known: pose, speed")
-        speed = float(options.get("speed", 0.0))
-        if "pose" in options:
-            pose = np.asarray(options["pose"], dtype=np.float64)
-            if pose.shape != (3,) or not np.all(np.isfinite(pose)):
-                raise ValueError("reset option 'pose' must be finite (x, y, heading), "
-                                 f"got {options['pose']!r}")
-            x, y, heading = pose.tolist()
+        speed = options.get("speed")
+        speed = 0.0 if speed is None else check_number("reset option 'speed'", speed,
+                                                       low=-60.0, high=60.0)
+        if options.get("pose") is not None:
+            x, y, heading = self._check_pose(options["pose"])
             start_segment = track.nearest_segment(x, y)
         else:
             heading = float(track.heading[0]) + heading_noise
-            x0, y0 = track.centerline[0]
+            x0, y0 = track.centerline[0].tolist()
             x = x0 - math.sin(heading - heading_noise) * offset
             y = y0 + math.cos(heading - heading_noise) * offset
             start_segment = 0
-        if not math.isfinite(speed):
-            raise ValueError(f"reset option 'speed' must be finite, got {speed}")
         self.car.reset(x, y, heading, speed)
         self._segment, self._s, self._offset = track.project(start_segment, x, y)
+        self._frontier = min(max(self._s, 0.0), self._lap_length)
+        self._was_near = abs(self._offset) <= self._progress_limit
         self._off_road = self._check_off_road(x, y)
         self._steps = 0
+        self._needs_reset = False
         self.penalty_points = []
         if self._off_road:
             self.penalty_points.append((x, y))
@@ -216,7 +310,25 @@ class CarTrackEnv(gym.Env):
             self.render()
         return obs, info
 
+    def _check_pose(self, pose):
+        try:
+            values = np.asarray(pose, dtype=np.float64)
+        except (TypeError, ValueError):
+            values = None
+        if values is None or values.shape != (3,) or not np.all(np.isfinite(values)):
+            raise ValueError(f"reset option 'pose' must be finite (x, y, heading), got {pose!r}")
+        x, y, heading = values.tolist()
+        x_lo, y_lo, x_hi, y_hi = self._play_box
+        if not (x_lo <= x <= x_hi and y_lo <= y <= y_hi):
+            raise ValueError(
+                f"reset option 'pose' must lie inside the playfield x in [{x_lo:.1f}, "
+                f"{x_hi:.1f}], y in [{y_lo:.1f}, {y_hi:.1f}] m, got ({x:g}, {y:g})")
+        return x, y, heading
+
     def step(self, action):
+        if self._needs_reset:
+            raise ResetNeeded("CarTrackEnv: call reset() before step() (and again after "
+                              "an episode has terminated)")
         values = self._parse_action(action)
         car = self.car
         body = car.body
@@ -235,22 +347,55 @@ class CarTrackEnv(gym.Env):
         self._steps += 1
 
         x, y = body.position
+        track = self.track
         s_prev = self._s
-        self._segment, s, self._offset = self.track.project(self._segment, x, y)
-        self._s = s
+        segment, s, offset = track.project(self._segment, x, y)
+        limit = self._progress_limit
+        near = -limit <= offset <= limit
+        if not near and not self._legacy and track.may_be_within(x, y, limit):
+            # the local walk can lose the road after a far excursion (it follows the
+            # nearest part continuously): find it again, on the lap of the frontier
+            i = track.nearest_segment(x, y)
+            laps = round((self._frontier - track.s_vertex[i]) / self._lap_length)
+            found = track.project(i + laps * track.n, x, y)
+            if abs(found[2]) < abs(offset):
+                segment, s, offset = found
+                near = -limit <= offset <= limit
+        self._segment, self._s, self._offset = segment, s, offset
         off_road = self._check_off_road(x, y)
         self._off_road = off_road
-        if off_road:
-            self.penalty_points.append((x, y))
-            reward = self._progress_reward * (s - s_prev) - self.penalty_weight - self.time_cost
+        gained = 0.0
+        if near and s > s_prev:  # driving forward along the road (or near it)
+            frontier = self._frontier
+            ahead = s - frontier
+            target = s
+            if not 0.0 < ahead <= PROGRESS_WINDOW:  # maybe on another lap than the frontier
+                ahead %= self._lap_length
+                target = frontier + ahead
+            if 0.0 < ahead <= PROGRESS_WINDOW:
+                target = target if target < self._lap_length else self._lap_length
+                gained = target - frontier
+                self._frontier = target
+        if self._legacy:
+            paid = self._progress_reward * (s - s_prev)
         else:
-            reward = self._progress_reward * (s - s_prev) - self.time_cost
+            # paid only on the road, and not for a step that re-enters the margin (it
+            # may skip up to PROGRESS_WINDOW of centerline: a cut corner)
+            paid = (self._progress_reward * gained
+                    if self._was_near and not off_road else 0.0)
+        self._was_near = near
+        if off_road:  # (the legacy reward's order of operations, bit for bit)
+            self.penalty_points.append((x, y))
+            reward = paid - self.penalty_weight - self.time_cost
+        else:
+            reward = paid - self.time_cost
         x_lo, y_lo, x_hi, y_hi = self._play_box
         outside = not (x_lo <= x <= x_hi and y_lo <= y <= y_hi)
         if outside:
             reward -= self.exit_penalty
-        terminated = (outside or s >= self._lap_length
+        terminated = (outside or self._frontier >= self._lap_length
                       or (off_road and self.terminate_on_penalty))
+        self._needs_reset = terminated
         obs, info = self._observe(x, y)
         if self.render_mode == "human":
             self.render()
@@ -367,8 +512,7 @@ class CarTrackEnv(gym.Env):
         track = self.track
         i = self._segment % track.n
         heading_error = (angle - track._heading[i] + math.pi) % (2.0 * math.pi) - math.pi
-        progress = self._s / self._lap_length
-        progress = 0.0 if progress < 0.0 else 1.0 if progress > 1.0 else progress
+        progress = self._frontier / self._lap_length
         forward, lateral = c * vx + s * vy, c * vy - s * vx
         yaw_rate = body.angular_velocity
         # Only these components can leave their bounds (everything else is bounded by
@@ -387,6 +531,7 @@ class CarTrackEnv(gym.Env):
             "penalty": 1.0 if self._off_road else 0.0,
             "pose": np.array((x, y)),
             "progress": progress,
+            "is_success": self._frontier >= self._lap_length,
             "lap_time": self._steps * self.dt,
             "speed": math.hypot(vx, vy),
             "lateral_offset": self._offset,

@@ -50,12 +50,6 @@ class TrackRenderer:
         self.fps = fps
         self.size = size
         self.car_params = car_params
-        lo, hi = track.bounds
-        margin = track.half_width + 10.0
-        span = float(np.max(hi - lo)) + 2 * margin
-        self.scale = size / span
-        centre = 0.5 * (lo + hi)
-        self.origin = centre - 0.5 * span
         if mode == "human":
             pygame.display.init()
             self.window = pygame.display.set_mode((size, size))
@@ -64,6 +58,17 @@ class TrackRenderer:
         else:
             self.window = None
             self.clock = None
+        self.set_track(track)
+
+    def set_track(self, track) -> None:
+        """Frame ``track`` (a new one after a reset of a random-track env) and draw it."""
+        lo, hi = track.bounds
+        margin = track.half_width + 10.0
+        span = float(np.max(hi - lo)) + 2 * margin
+        self.scale = self.size / span
+        centre = 0.5 * (lo + hi)
+        self.origin = centre - 0.5 * span
+        self.track = track
         self.background = self._draw_background(track)
 
     def to_screen(self, points) -> np.ndarray:

@@ -267,6 +267,9 @@ class Track:
             code[k] = len(self._cell_segments)
             self._cell_segments.append(tuple(np.unique(seg_id[idx]).tolist()))
         self._grid = code.reshape(shape).tolist()
+        # every point of a cell is at least this far from the centerline
+        self._grid_near = np.maximum(dist - half_diag, 0.0).reshape(shape).tolist()
+        self._grid_reach = reach
         self._grid_lo = lo.tolist()
         self._grid_shape = shape.tolist()
         self._grid_cell = cell
@@ -340,6 +343,16 @@ class Track:
             if ex * ex + ey * ey <= limit:
                 return False
         return True
+
+    def may_be_within(self, x: float, y: float, radius: float) -> bool:
+        """False only if the point is certainly farther than ``radius`` (<= 40 m beyond
+        the road's edge) from the centerline: an O(1) lookup in the grid of
+        :meth:`is_off_road`, a prefilter for the exact (k-d tree) query."""
+        i = int((x - self._grid_lo[0]) // self._grid_cell)
+        j = int((y - self._grid_lo[1]) // self._grid_cell)
+        if not (0 <= i < self._grid_shape[0] and 0 <= j < self._grid_shape[1]):
+            return radius > self.half_width + self._grid_reach
+        return self._grid_near[i][j] <= radius
 
     def nearest_segment(self, x: float, y: float) -> int:
         """Index of the segment nearest to the point (global search, k-d tree)."""
