@@ -1,10 +1,43 @@
-"""Demonstration folders as Minari datasets (``lopal-export-minari``)."""
+"""Demonstration folders as Minari datasets (``lopal-export-minari``).
+
+:func:`export_minari` writes the shipped demonstration sets, or any folder recorded with
+this toolkit, as a `Minari <https://minari.farama.org>`_ dataset that
+``minari.load_dataset`` reads back and ``recover_environment()`` rebuilds:
+
+- the dataset's env spec is ``gym.make(env_id, **kwargs)`` with the kwargs every
+  episode shares; each episode's own kwargs (the pipe demos' simulated ``user``) are in
+  its metadata as JSON, ``episode_env_kwargs(dataset, i)`` reads them back (and
+  ``make_episode_env`` makes that env);
+- observations and actions are stored in the dtype of the env's spaces (float32);
+- ``infos["penalty"]`` and ``infos["pose"]`` hold the Demonstration's per-step penalty
+  and pose, N + 1 entries as Minari's infos (entry 0, the reset, is not part of a
+  Demonstration: NaN);
+- episode metadata also holds ``lopal_meta`` (the Demonstration's ``meta`` as JSON),
+  ``source`` (the file name) and ``dt``.
+
+What a Minari dataset cannot express is refused with :class:`DatasetExportError`, before
+anything is written: kwargs that are not JSON (a custom ``track=`` centerline array),
+episodes whose kwargs give them different observation or action spaces (two tracks),
+episodes of different envs. Minari is an optional dependency (``pip install
+"lopal[datasets]"``).
+"""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import shutil
+from pathlib import Path
 
-__all__ = ["json_env_kwargs"]
+import numpy as np
+
+__all__ = ["DatasetExportError", "episode_env_kwargs", "export_minari", "json_env_kwargs",
+           "make_episode_env"]
+
+
+class DatasetExportError(ValueError):
+    """The demonstrations cannot be written as one Minari dataset (the message says why)."""
 
 
 def json_env_kwargs(env) -> dict | None:
@@ -16,3 +49,225 @@ def json_env_kwargs(env) -> dict | None:
         return kwargs if json.loads(json.dumps(kwargs)) == kwargs else None
     except (TypeError, ValueError):
         return None
+
+
+def _import_minari():
+    try:
+        import minari
+    except ImportError as exc:
+        raise ImportError('Minari export needs minari: pip install "lopal[datasets]"') from exc
+    return minari
+
+
+@contextlib.contextmanager
+def _datasets_root(root):
+    """Minari finds its datasets through MINARI_DATASETS_PATH (or ~/.minari/datasets)."""
+    if root is None:
+        yield
+        return
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(Path(root).resolve())
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("MINARI_DATASETS_PATH", None)
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = old
+
+
+def _episode_kwargs(demo, name: str, override: dict) -> dict:
+    meta = demo.meta
+    if "env_kwargs" in meta:
+        kwargs = meta["env_kwargs"]
+        if kwargs is None:
+            raise DatasetExportError(
+                f"{name}: was recorded with gym.make kwargs that are not JSON (a custom "
+                "track= centerline array?); a Minari env spec holds only JSON kwargs")
+    elif isinstance(meta.get("track"), int) and not isinstance(meta.get("track"), bool):
+        kwargs = {"track": meta["track"]}  # car demos recorded before env_kwargs was kept
+    elif meta.get("track") == "custom":
+        raise DatasetExportError(f"{name}: drives a custom track= centerline, which a "
+                                 "Minari env spec (JSON kwargs) cannot hold")
+    else:
+        kwargs = {}
+    kwargs = {**kwargs, **override}
+    try:
+        if json.loads(json.dumps(kwargs)) != kwargs:
+            raise TypeError
+    except (TypeError, ValueError):
+        raise DatasetExportError(f"{name}: env kwargs {kwargs!r} are not JSON; a Minari env "
+                                 "spec holds only JSON kwargs") from None
+    return kwargs
+
+
+def _check_fields(demo, name: str):
+    from lopal import DemonstrationError
+
+    for field in ("observations", "actions", "rewards"):
+        if getattr(demo, field) is None:
+            raise DemonstrationError(f"{name}: field '{field}' is missing; a Minari episode "
+                                     "needs observations, actions and rewards")
+    if demo.env_id is None:
+        raise DemonstrationError(f"{name}: field 'env_id' is missing; a Minari dataset needs "
+                                 "the env that recorded it")
+
+
+def _space_values(values: np.ndarray, space, what: str, name: str) -> np.ndarray:
+    out = values.astype(space.dtype)
+    if out.shape[1:] != space.shape:
+        raise DatasetExportError(f"{name}: {what} have shape {values.shape[1:]} per step, the "
+                                 f"env's space {space.shape}")
+    bad = np.flatnonzero(~np.all((out >= space.low) & (out <= space.high), axis=1))
+    if len(bad):
+        raise DatasetExportError(f"{name}: {what}[{bad[0]}] lies outside the env's space "
+                                 "(recorded with other env kwargs?)")
+    return out
+
+
+def export_minari(source, dataset_id: str, *, env_kwargs: dict | None = None,
+                  datasets_root=None, overwrite: bool = False, description: str | None = None,
+                  author: str = "LOPAL toolkit", author_email: str = "n/a",
+                  code_permalink: str = "lopal_envs.datasets.export_minari"):
+    """Write demonstrations as a Minari dataset.
+
+    Parameters
+    ----------
+    source : path-like or list of path-like
+        A folder of ``.npz`` demonstrations (sorted by name, as ``lopal.load_demos``), or
+        the files.
+    dataset_id : str
+        Minari id, ``(namespace/)(env_name/)dataset_name-v<version>``, e.g.
+        ``"lopal/car-default-v0"``.
+    env_kwargs : dict, optional
+        Kwargs set on every episode, over what the demonstrations recorded.
+    datasets_root : path-like, optional
+        Folder of Minari datasets (default: ``MINARI_DATASETS_PATH`` or
+        ``~/.minari/datasets``); load with the same root.
+    overwrite : bool
+        Replace an existing dataset of that id (else ``DatasetExportError``).
+
+    Returns
+    -------
+    minari.MinariDataset
+
+    Raises
+    ------
+    DemonstrationError
+        A file is unreadable or lacks observations / actions / rewards / env_id.
+    DatasetExportError
+        What one Minari dataset cannot express (nothing is written then).
+    """
+    import gymnasium as gym
+
+    import lopal_envs  # noqa: F401  (registers the env ids)
+    from lopal import Demonstration, DemonstrationError
+
+    minari = _import_minari()
+    from minari.data_collector import EpisodeBuffer
+
+    if isinstance(source, (str, os.PathLike)) and Path(source).is_dir():
+        paths = sorted(Path(source).glob("*.npz"))
+        if not paths:
+            raise DemonstrationError(f"{source}: directory holds no .npz demonstration")
+    else:
+        paths = [Path(source)] if isinstance(source, (str, os.PathLike)) else [
+            Path(p) for p in source]
+    demos = [Demonstration.load(p) for p in paths]
+    names = [p.name for p in paths]
+    for demo, name in zip(demos, names, strict=True):
+        _check_fields(demo, name)
+    env_ids = sorted({d.env_id for d in demos})
+    if len(env_ids) > 1:
+        raise DatasetExportError(f"the demonstrations come from several envs {env_ids}; "
+                                 "a Minari dataset holds one")
+    env_id = env_ids[0]
+    per_episode = [_episode_kwargs(d, n, dict(env_kwargs or {}))
+                   for d, n in zip(demos, names, strict=True)]
+    common = {k: v for k, v in per_episode[0].items()
+              if all(k in kw and kw[k] == v for kw in per_episode)}
+
+    # the dataset's env and the spaces every episode's env must share
+    env = gym.make(env_id, **common)
+    spec, obs_space, act_space = env.spec, env.observation_space, env.action_space
+    env.close()
+    try:
+        spec.to_json()
+    except Exception as exc:  # gymnasium raises ValueError or TypeError
+        raise DatasetExportError(f"the env spec of {env_id} {common} cannot be serialised for "
+                                 f"Minari ({exc})") from exc
+    for kwargs in {json.dumps(kw, sort_keys=True) for kw in per_episode}:
+        kwargs = json.loads(kwargs)
+        if kwargs == common:
+            continue
+        other = gym.make(env_id, **kwargs)
+        same = other.observation_space == obs_space and other.action_space == act_space
+        other.close()
+        if not same:
+            raise DatasetExportError(
+                f"episodes recorded with {kwargs} have other observation / action spaces than "
+                f"with {common}; one Minari dataset has one pair of spaces: export them "
+                "separately")
+
+    buffers, metadata = [], []
+    for i, (demo, name, kwargs) in enumerate(zip(demos, names, per_episode, strict=True)):
+        n = len(demo)
+        terminations = np.zeros(n, dtype=bool)
+        truncations = np.zeros(n, dtype=bool)
+        terminations[-1], truncations[-1] = demo.terminated, demo.truncated
+        if not (demo.terminated or demo.truncated):
+            truncations[-1] = True  # an episode cut short by the recorder
+        nan_row = np.full((1, demo.poses.shape[1]), np.nan)
+        seed = demo.meta.get("seed")
+        buffers.append(EpisodeBuffer(
+            id=i, seed=int(seed) if isinstance(seed, int) else None,
+            observations=_space_values(demo.observations, obs_space, "observations", name),
+            actions=_space_values(demo.actions, act_space, "actions", name),
+            rewards=demo.rewards.tolist(), terminations=terminations.tolist(),
+            truncations=truncations.tolist(),
+            infos={"pose": np.concatenate([nan_row, demo.poses]),
+                   "penalty": np.concatenate([[np.nan], demo.penalties])}))
+        metadata.append({"env_kwargs": json.dumps(kwargs, sort_keys=True),
+                         "lopal_meta": json.dumps(demo.meta, sort_keys=True),
+                         "source": name, "dt": float(demo.dt or np.nan)})
+
+    with _datasets_root(datasets_root):
+        from minari.storage.datasets_root_dir import get_dataset_path
+
+        target = get_dataset_path(dataset_id)
+        if target.exists():
+            if not overwrite:
+                raise DatasetExportError(f"a Minari dataset '{dataset_id}' exists in "
+                                         f"{target.parent}; pass overwrite=True (--overwrite)")
+            shutil.rmtree(target)
+        demonstrators = sorted({str(d.meta.get("demonstrator", "unknown")) for d in demos})
+        try:
+            dataset = minari.create_dataset_from_buffers(
+                dataset_id, buffers, env=spec, eval_env=spec,
+                algorithm_name=", ".join(demonstrators), author=author,
+                author_email=author_email, code_permalink=code_permalink,
+                description=description or (
+                    f"{len(demos)} demonstrations of {env_id} exported by lopal-export-minari "
+                    f"from {', '.join(sorted({str(p.parent) for p in paths}))}"),
+                requirements=["lopal"], observation_space=obs_space, action_space=act_space)
+            dataset.storage.update_episode_metadata(metadata, range(len(metadata)))
+        except BaseException:
+            shutil.rmtree(target, ignore_errors=True)  # nothing partial is left behind
+            raise
+    return dataset
+
+
+def episode_env_kwargs(dataset, index: int) -> dict:
+    """The ``gym.make`` kwargs of episode ``index`` of an exported dataset."""
+    (meta,) = dataset.storage.get_episode_metadata([index])
+    return json.loads(meta["env_kwargs"])
+
+
+def make_episode_env(dataset, index: int, **kwargs):
+    """``gym.make`` the env that recorded episode ``index`` (its own kwargs, e.g. the
+    pipe demos' simulated user), over ``kwargs``."""
+    import gymnasium as gym
+
+    import lopal_envs  # noqa: F401
+
+    return gym.make(dataset.env_spec.id, **{**episode_env_kwargs(dataset, index), **kwargs})

@@ -6,6 +6,13 @@ being imperfect, lose contact in places. Six sets of four demonstrations (the pa
 "six datasets of four demonstrations"); demo ``i`` is by participant ``P{i % 8 + 1}``
 with env seed ``SEED0 + i``.
 
+The env is driven with the constant GC action (the user moves the robot); the recorded
+``actions`` are ``PipeTraceEnv.realised_action()`` of every step: the tip twist the
+motion realised, scaled to the action space, with compliance 1 (the action that makes
+the robot do that motion by itself), so behaviour cloning and offline RL have something
+to learn. This script is the single source of the shipped set: rerunning it rewrites
+identical files.
+
     python scripts/make_default_pipe_demos.py            # write lopal_envs/data/pipe_default
     python scripts/make_default_pipe_demos.py --check    # regenerate, compare with shipped
 """
@@ -29,6 +36,9 @@ from lopal_envs.rollout import rollout
 ENV_ID = "lopal/PipeTrace-v0"
 SEED0 = 1000
 GC_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float32)  # no twist, compliance 0
+ACTIONS_MEANING = ("realised tip twist of each step / (max_speed, max_angular_speed), "
+                   "compliance 1 (PipeTraceEnv.realised_action); the env was driven with "
+                   "the GC action [0, 0, 0, 0, 0, 0, -1]")
 FIELDS = ("poses", "penalties", "actions", "observations", "rewards")
 
 
@@ -39,15 +49,25 @@ def make_demos(n_sets: int, per_set: int, pipe: int, progress: bool = True):
     for i in tqdm(range(n_sets * per_set), desc="pipe demos", disable=not progress):
         participant = names[i % len(names)]
         seed = SEED0 + i
-        env = gym.make(ENV_ID, pipe=pipe, user=participant)
+        env_kwargs = {"pipe": pipe, "user": participant}
+        env = gym.make(ENV_ID, **env_kwargs)
+        realised = []
+
+        def record(*_, env=env, realised=realised):
+            realised.append(env.unwrapped.realised_action(1.0))
+
         try:
-            demo = rollout(env, lambda obs, info: GC_ACTION, seed=seed, meta={
-                "demonstrator": "SimulatedUser", "participant": participant, "seed": seed,
-                "pipe": pipe, "mode": "gravity compensation (kinesthetic)",
-                "set": i // per_set, "generator": "scripts/make_default_pipe_demos.py"})
+            demo = rollout(
+                env, lambda obs, info: GC_ACTION, seed=seed, on_step=record,
+                meta={"demonstrator": "SimulatedUser", "participant": participant,
+                      "seed": seed, "pipe": pipe, "env_kwargs": env_kwargs,
+                      "mode": "gravity compensation (kinesthetic)",
+                      "actions": ACTIONS_MEANING, "set": i // per_set,
+                      "generator": "scripts/make_default_pipe_demos.py"})
         finally:
             env.close()
-        demos.append(demo)
+        demo.actions = np.array(realised, dtype=np.float64)
+        demos.append(demo.validate())
     return demos
 
 

@@ -5,6 +5,7 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env
 from gymnasium.utils.passive_env_checker import env_render_passive_checker
 
@@ -174,10 +175,149 @@ def test_pose_penalties_vectorized_match_the_geometry(env):
 def test_bad_constructor_arguments():
     with pytest.raises(ValueError, match="reach"):
         PipeTraceEnv(pipe=[[0.5, 0, 0.3], [1.5, 0, 0.3]])
-    with pytest.raises(TypeError, match="user"):
-        PipeTraceEnv(user=3.5)
     with pytest.raises(ValueError, match="render_mode"):
         PipeTraceEnv(render_mode="ascii")
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    ({"user": 3.5}, "user"),
+    ({"user": "P9"}, "P9"),
+    ({"pipe": -3}, "pipe"),
+    ({"pipe": 1.5}, "pipe"),
+    ({"pipe": True}, "pipe"),
+    ({"pipe": "abc"}, "pipe"),
+    ({"n_substeps": 2.5}, "n_substeps"),
+    ({"n_substeps": 0}, "n_substeps"),
+    ({"n_substeps": True}, "n_substeps"),
+    ({"max_speed": np.nan}, "max_speed"),
+    ({"max_speed": "fast"}, "max_speed"),
+    ({"max_angular_speed": -1.0}, "max_angular_speed"),
+    ({"leash": 0.0}, "leash"),
+    ({"contact_tolerance": np.inf}, "contact_tolerance"),
+    ({"contact_tolerance": 0.0}, "contact_tolerance"),
+    ({"led_threshold": 1.5}, "led_threshold"),
+    ({"led_threshold": np.nan}, "led_threshold"),
+    ({"supports": (0.5, np.nan)}, "supports"),
+    ({"supports": (0.99,)}, "supports"),
+    ({"supports": 0.5}, "supports"),
+    ({"supports": (0.5,), "support_sides": (1.0, -1.0, 2.0)}, "support_sides"),
+    ({"supports": (0.3, 0.6), "support_sides": (1.0, 0.5)}, "support_sides"),
+])
+def test_bad_constructor_arguments_name_the_kwarg(kwargs, name):
+    with pytest.raises(ValueError, match=name) as caught:
+        PipeTraceEnv(**kwargs)
+    assert "\n" not in str(caught.value)
+
+
+def test_support_sides_default_alternates():
+    fractions = (0.25, 0.5, 0.75)
+    envs = [PipeTraceEnv(supports=fractions),
+            PipeTraceEnv(supports=fractions, support_sides=(1, -1, 1)),
+            PipeTraceEnv(supports=fractions, support_sides=(1, 1, 1))]
+    try:
+        bases = [np.array([s.base for s in e.pipe.supports]) for e in envs]
+        np.testing.assert_array_equal(bases[0], bases[1])
+        assert not np.array_equal(bases[0], bases[2])
+    finally:
+        for e in envs:
+            e.close()
+
+
+def test_reset_options_step_order_and_termination(env):
+    fresh = PipeTraceEnv()
+    try:
+        with pytest.raises(ResetNeeded, match="reset"):
+            fresh.step(np.zeros(7))
+    finally:
+        fresh.close()
+    with pytest.raises(ValueError, match=r"unknown reset options \['tip'\]"):
+        env.reset(options={"tip": (0.5, 0.0, 0.3)})
+    with pytest.raises(ValueError, match="tip_position"):
+        env.reset(options={"tip_position": (0.5, np.nan, 0.3)})
+    with pytest.raises(ValueError, match="tip_position"):
+        env.reset(options={"tip_position": "start"})
+    # start 5 mm before the end of the pipe, on it: the first step terminates
+    s = env.pipe.length - 0.005
+    tip = env.pipe.at(s) + env.pipe.top_normal(s) * (PIPE_RADIUS + TIP_RADIUS)
+    env.reset(seed=0, options={"tip_position": tip})
+    _, _, terminated, _, info = env.step(np.array([0, 0, 0, 0, 0, 0, 1.0]))
+    assert terminated and info["progress"] == 1.0
+    with pytest.raises(ResetNeeded, match="terminated"):
+        env.step(np.zeros(7))
+
+
+@pytest.mark.parametrize("how", ["deepcopy", "copy", "pickle"])
+def test_copies_raise_a_clear_type_error(env, how):
+    import copy
+    import pickle
+
+    env.reset(seed=0)
+    do = {"deepcopy": copy.deepcopy, "copy": copy.copy, "pickle": pickle.dumps}[how]
+    with pytest.raises(TypeError, match="PyBullet world"):
+        do(env)
+    env.step(np.zeros(7))  # the original is untouched
+
+
+def test_observation_names_match_the_observation(env):
+    names = env.observation_names
+    assert len(names) == env.observation_space.shape[0] == len(set(names))
+    obs, info = env.reset(seed=0)
+    assert obs[names.index("gap")] == pytest.approx(info["gap"], abs=1e-6)
+    assert obs[names.index("progress")] == info["progress"]
+    np.testing.assert_allclose(obs[[names.index(n) for n in ("tip_x", "tip_y", "tip_z")]],
+                               info["pose"][:3], atol=1e-6)
+
+
+def test_realised_action_is_the_motion_of_the_step():
+    """Hand formula: a[0:3] = (p_1 - p_0) / dt / max_speed, a[3:6] = rotvec(R_1 R_0^T) / dt
+    / max_angular_speed, a[6] = 2 c - 1; with a stiff robot it recovers the command."""
+    from scipy.spatial.transform import Rotation
+
+    e = PipeTraceEnv(user="P3")
+    try:
+        _, info = e.reset(seed=1)
+        with pytest.raises(ResetNeeded):
+            e.realised_action()
+        gc = np.array([0, 0, 0, 0, 0, 0, -1.0])
+        poses = [info["pose"]]
+        realised = []
+        for _ in range(150):  # the simulated user guides the compliant robot
+            _, _, _, _, info = e.step(gc)
+            poses.append(info["pose"])
+            realised.append(e.realised_action(compliance=0.0))
+        poses, realised = np.array(poses), np.array(realised)
+        speed = np.linalg.norm(np.diff(poses[:, :3], axis=0), axis=1) / e.dt
+        assert speed.max() > 0.01  # the user moved it (the commanded twist was zero)
+        expected = np.diff(poses[:, :3], axis=0) / e.dt / e.max_speed
+        np.testing.assert_allclose(realised[:, :3], np.clip(expected, -1, 1), atol=1e-6)
+        # the pose's rotation vector is that of R R_ref^T, so R_1 R_0^T = R(rv_1) R(rv_0)^T
+        rel = Rotation.from_rotvec(poses[1:, 3:]) * Rotation.from_rotvec(poses[:-1, 3:]).inv()
+        np.testing.assert_allclose(realised[:, 3:6],
+                                   rel.as_rotvec() / e.dt / e.max_angular_speed, atol=1e-4)
+        assert np.all(realised[:, 6] == -1.0)
+    finally:
+        e.close()
+    stiff = PipeTraceEnv()
+    try:
+        stiff.reset(seed=0)
+        command = np.array([0.3, -0.2, 0.25, 0.0, 0.0, 0.1, 1.0], dtype=np.float32)
+        for _ in range(60):
+            stiff.step(command)
+        np.testing.assert_allclose(stiff.realised_action(), command, atol=0.03)
+    finally:
+        stiff.close()
+
+
+def test_no_pybullet_start_up_prints(tmp_path):
+    import subprocess
+    import sys
+
+    code = ("import gymnasium as gym, lopal_envs; e = gym.make('lopal/PipeTrace-v0'); "
+            "e.reset(seed=0); e.step(e.action_space.sample()); e.render(); e.close(); "
+            "print('done')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True)
+    assert out.stdout == "done\n" and "pybullet" not in out.stderr and "argv" not in out.stderr
 
 
 def test_human_mode_without_a_display_fails_cleanly(monkeypatch):

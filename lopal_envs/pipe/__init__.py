@@ -6,6 +6,11 @@ Parts, assembled by :class:`lopal_envs.pipe.env.PipeTraceEnv`: the simulation wr
 and the simulated user (:mod:`~lopal_envs.pipe.user`).
 """
 
-from lopal_envs.pipe.user import PARTICIPANTS, SimulatedUser, UserParams
+from lopal_envs._quiet import quiet_native_output
+
+with quiet_native_output():  # PyBullet prints its build time when first imported
+    import pybullet  # noqa: F401
+
+from lopal_envs.pipe.user import PARTICIPANTS, SimulatedUser, UserParams  # noqa: E402
 
 __all__ = ["PARTICIPANTS", "SimulatedUser", "UserParams"]

@@ -19,7 +19,9 @@ Reward              ``100 * delta_progress - 0.1 * penalty - 1.0 * support_colli
 Penalty             ``info["penalty"]`` = 1.0 when the probe tip is not in contact with the
                     pipe (gap > ``contact_tolerance``, 2 mm by default), else 0.0.
 Termination         the probe reaches the pipe's end (arc length within 1 cm of the end and
-                    tip within 3 cm of the axis). Truncation: ``max_episode_steps`` (2000).
+                    tip within 3 cm of the axis); stepping on raises ``ResetNeeded`` (so
+                    does ``step()`` before ``reset()``). Truncation: ``max_episode_steps``
+                    (2000).
 Policy period       ``dt = n_substeps * 1 ms`` (default 10 ms, 100 Hz); physics and the
                     impedance controller run at 1 kHz.
 ==================  ==========================================================================
@@ -35,7 +37,10 @@ import time
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 
+from lopal_envs._checks import check_choice, check_int, check_number, reject_unknown
+from lopal_envs._quiet import quiet_native_output
 from lopal_envs.pipe.robot import (
     ARM_JOINTS,
     HOME,
@@ -73,6 +78,13 @@ OBS_LOW = -OBS_HIGH
 OBS_LOW[32:34] = [-0.05, 0.0]
 OBS_LOW[12:19] = JOINT_LOWER
 OBS_LOW[19:26] = -2.0 * JOINT_VELOCITY_MAX
+OBS_NAMES = (
+    "tip_x", "tip_y", "tip_z", "tip_rx", "tip_ry", "tip_rz",
+    "tip_vx", "tip_vy", "tip_vz", "tip_wx", "tip_wy", "tip_wz",
+    *(f"q{j}" for j in range(1, 8)), *(f"qd{j}" for j in range(1, 8)),
+    "force_x", "force_y", "force_z", "torque_x", "torque_y", "torque_z",
+    "gap", "progress",
+)
 PROGRESS_RADIUS = 0.03  # progress only counts while the tip is this close to the axis
 END_TOLERANCE = 0.01
 START_GAP = 0.001  # the probe starts 1 mm above the pipe's start (in contact)
@@ -96,56 +108,88 @@ class PipeTraceEnv(gym.Env):
         Twist for a unit action (m/s, rad/s).
     supports : sequence of float
         Arc-length fractions of the support posts.
-    support_sides : sequence of float
-        +1: post on the robot's side of the pipe, -1: far side.
+    support_sides : sequence of float or None
+        One +1 (post on the robot's side of the pipe) or -1 (far side) per support; None:
+        alternating, starting on the robot's side (the default: (1, -1)).
     contact_tolerance : float
-        Gap (m) still counted as contact.
-    led_threshold : float
+        Gap (m) still counted as contact, in (0, 5 cm].
+    led_threshold : float in [0, 1]
         The status LED turns red while the speed scale is below this value.
     leash : float
         The desired position stays within this distance (m) of the tip (the desired
         orientation within ``4 * leash`` rad): no wind-up while blocked or in GC mode.
+
+    Every argument is validated (``ValueError`` naming it). ``copy.deepcopy`` and
+    ``pickle`` raise ``TypeError``: the env owns a PyBullet world, which a copy would
+    share; make a second env instead (seeded resets are bit-exact).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}  # 1 / dt
+    observation_names = OBS_NAMES
 
     def __init__(self, pipe=0, user=None, render_mode: str | None = None,
                  n_substeps: int = 10, max_speed: float = 0.1,
                  max_angular_speed: float = 0.5, supports=(1 / 3, 2 / 3),
-                 support_sides=(1.0, -1.0), contact_tolerance: float = CONTACT_TOLERANCE,
+                 support_sides=None, contact_tolerance: float = CONTACT_TOLERANCE,
                  led_threshold: float = 0.7, leash: float = 0.02):
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
-        if not (isinstance(n_substeps, (int, np.integer)) and n_substeps >= 1):
-            raise ValueError(f"n_substeps must be a positive int, got {n_substeps!r}")
-        for name, value in (("max_speed", max_speed), ("max_angular_speed", max_angular_speed),
-                            ("leash", leash)):
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number, got {value!r}")
+        check_choice("render_mode", render_mode, (*self.metadata["render_modes"], None))
         self.render_mode = render_mode
-        self.n_substeps = int(n_substeps)
+        self.n_substeps = check_int("n_substeps", n_substeps, low=1, high=1000)
         self.physics_dt = 1e-3
         self.dt = self.n_substeps * self.physics_dt
-        self.max_speed = float(max_speed)
-        self.max_angular_speed = float(max_angular_speed)
+        self.max_speed = check_number("max_speed", max_speed, low=0.0, low_open=True)
+        self.max_angular_speed = check_number("max_angular_speed", max_angular_speed,
+                                              low=0.0, low_open=True)
         self._twist_scale = np.array([self.max_speed] * 3 + [self.max_angular_speed] * 3)
-        self.led_threshold = float(led_threshold)
-        self.leash = float(leash)
+        self.led_threshold = check_number("led_threshold", led_threshold, low=0.0, high=1.0)
+        self.leash = check_number("leash", leash, low=0.0, high=1.0, low_open=True)
+        contact_tolerance = check_number("contact_tolerance", contact_tolerance, low=0.0,
+                                         high=0.05, low_open=True)
         if isinstance(pipe, (int, np.integer)) and not isinstance(pipe, (bool, np.bool_)):
-            self.pipe_seed, centerline = int(pipe), make_centerline(int(pipe))
+            self.pipe_seed = check_int("pipe", pipe, low=0)
+            centerline = make_centerline(self.pipe_seed)
+        elif isinstance(pipe, (bool, np.bool_, str, bytes, float, np.floating)) or pipe is None:
+            raise ValueError(f"pipe must be an int seed >= 0 or a (K, 3) centerline array, "
+                             f"got {pipe!r}")
         else:
             self.pipe_seed, centerline = None, pipe
-        sides = None if support_sides is None else list(support_sides)[:len(supports)]
+        supports, sides = self._check_supports(supports, support_sides)
         self.pipe = PipeGeometry(centerline, supports, sides, contact_tolerance)
         self.user = self._make_user(user)
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(7,), dtype=np.float32)
         self.observation_space = spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
         self.speed_scale = 1.0
+        self._needs_reset = True
+        self._before = None
 
-        self.sim = PipeSim(render_mode, self.physics_dt)
+        with quiet_native_output():  # PyBullet's connect prints "argv[0]=" on stdout
+            self.sim = PipeSim(render_mode, self.physics_dt)
         self.robot = FR3Probe(self.sim.client, self.physics_dt)
         self._q_start, self._reference_quat = self._start_configuration()
+
+    @staticmethod
+    def _check_supports(supports, support_sides):
+        try:
+            fractions = [float(f) for f in supports]
+        except (TypeError, ValueError):
+            raise ValueError(f"supports must be a sequence of arc-length fractions, got "
+                             f"{supports!r}") from None
+        for f in fractions:
+            check_number("supports", f, low=0.05, high=0.95, low_open=True, high_open=True)
+        if len(fractions) > 8:
+            raise ValueError(f"supports: at most 8 support posts, got {len(fractions)}")
+        if support_sides is None:
+            return fractions, [1.0 if k % 2 == 0 else -1.0 for k in range(len(fractions))]
+        try:
+            sides = [float(v) for v in support_sides]
+        except (TypeError, ValueError):
+            sides = None
+        if sides is None or len(sides) != len(fractions) or any(v not in (1.0, -1.0)
+                                                                for v in sides):
+            raise ValueError(f"support_sides must hold one +1 or -1 per support "
+                             f"({len(fractions)}), got {support_sides!r}")
+        return fractions, sides
 
     @staticmethod
     def _make_user(user):
@@ -153,9 +197,16 @@ class PipeTraceEnv(gym.Env):
             return SimulatedUser(user)
         if user is None or all(hasattr(user, a) for a in ("reset", "wrench", "correcting")):
             return user  # a SimulatedUser or any object with its reset/wrench/correcting
-        raise TypeError(
+        raise ValueError(
             "user must be None, a preset name, UserParams, or an object with SimulatedUser's "
             f"reset(), wrench() and correcting (got {type(user).__name__})")
+
+    def __reduce_ex__(self, protocol):
+        # copy.copy, copy.deepcopy and pickle all come here
+        raise TypeError(
+            "PipeTraceEnv cannot be copied or pickled: it owns a PyBullet world that a copy "
+            "would share (stepping one would move the other). Make another env with the "
+            "same kwargs instead; reset(seed=...) replays episodes bit-exactly.")
 
     # ------------------------------------------------------------------ setup
     def _start_configuration(self):
@@ -283,13 +334,19 @@ class PipeTraceEnv(gym.Env):
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed=None, options=None):
         """Start an episode; ``options={"tip_position": (3,)}`` starts the probe (pointing
-        down) at that position instead of 1 mm above the pipe's start."""
+        down) at that position instead of 1 mm above the pipe's start (it must be
+        reachable: ``ValueError`` otherwise). Other option keys raise ``ValueError``."""
         super().reset(seed=seed)
+        options = reject_unknown(options, ("tip_position",))
         q_start = self._q_start
-        if options and options.get("tip_position") is not None:
-            tip = np.asarray(options["tip_position"], dtype=np.float64)
+        if options.get("tip_position") is not None:
+            try:
+                tip = np.asarray(options["tip_position"], dtype=np.float64)
+            except (TypeError, ValueError):
+                tip = np.zeros(0)
             if tip.shape != (3,) or not np.all(np.isfinite(tip)):
-                raise ValueError(f"options['tip_position'] must be 3 finite numbers, got {tip}")
+                raise ValueError("reset option 'tip_position' must be 3 finite numbers (m), "
+                                 f"got {options['tip_position']!r}")
             self.sim.build(self.pipe)
             self.robot.load(self.sim.table_uid, HOME)
             q_start = self._inverse_kinematics(tip, self._reference_quat, "tip_position")
@@ -300,6 +357,8 @@ class PipeTraceEnv(gym.Env):
         self._user_energy = self._user_peak_force = self._user_correction_time = 0.0
         self._compliance = 1.0
         self.speed_scale = 1.0
+        self._needs_reset = False
+        self._before = None
         obs = self._observe(track_progress=False)  # nothing traced yet
         self._target_pos, self._target_quat = self._state[0].copy(), self._state[1]
         if self.user is not None:
@@ -334,7 +393,11 @@ class PipeTraceEnv(gym.Env):
             self._target_quat = quat_multiply(rotvec_to_quat(delta * (limit / angle)), quat)
 
     def step(self, action):
+        if self._needs_reset:
+            raise ResetNeeded("PipeTraceEnv: call reset() before step() (and again after "
+                              "an episode has terminated)")
         a = self._check_action(action)
+        self._before = self._state[0].copy(), self._state[1]  # for realised_action()
         twist = a[:6] * self._twist_scale
         self._compliance = float(0.5 * (a[6] + 1.0))
         self._leash_target()
@@ -360,7 +423,33 @@ class PipeTraceEnv(gym.Env):
         reward = 100.0 * (self._progress - progress_before) - 0.1 * info["penalty"] - support
         if self.render_mode == "human":
             self._sync_real_time()
+        self._needs_reset = bool(self._at_end)
         return obs, float(reward), bool(self._at_end), False, info
+
+    def realised_action(self, compliance: float = 1.0) -> np.ndarray:
+        """The action whose twist is the motion the last step realised.
+
+        The tip's mean twist over the step, ``(p_1 - p_0) / dt`` and the rotation vector
+        of ``R_1 R_0^T`` over ``dt`` (world frame, eq. 5's convention), scaled by
+        ``max_speed`` / ``max_angular_speed`` and clipped to the action space, with
+        ``a[6] = 2 compliance - 1``. For a kinesthetic (GC) demonstration, where the
+        user moved the robot and the commanded action was the constant GC action, it
+        is what the robot must command to make that motion by itself (``compliance=1``:
+        full stiffness), i.e. an informative action for behaviour cloning / offline RL.
+
+        Returns
+        -------
+        ndarray, shape (7,), float32
+        """
+        if self._before is None:
+            raise ResetNeeded("realised_action() needs a step() after reset()")
+        compliance = check_number("compliance", compliance, low=0.0, high=1.0)
+        (p0, q0), (p1, q1) = self._before, self._state[:2]
+        linear = (p1 - p0) / self.dt
+        angular = np.asarray(quat_error(q1, q0)) / self.dt
+        action = np.concatenate([linear / self.max_speed, angular / self.max_angular_speed,
+                                 [2.0 * compliance - 1.0]])
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
 
     def _sync_real_time(self) -> None:
         wait = self.dt - (time.perf_counter() - self._last_frame)
