@@ -4,7 +4,12 @@ Each file is one lap of the default track (``lopal_envs.car.env.DEFAULT_TRACK``)
 scripted human-like driver listed in ``lopal_envs.car.demonstrator.DEFAULT_DEMOS``. The
 result is bit-exact: rerunning this script rewrites identical arrays.
 
-    python scripts/make_default_car_demos.py [--out DIR] [--check]
+    python scripts/make_default_car_demos.py [--out DIR] [--check] [--reward legacy]
+
+``--reward legacy`` records the same laps in ``CarTrack-v0(reward="legacy")``: the
+observations and rewards of the set shipped before progress was restricted to the road
+(the RLPD baseline's documented runs used it; poses, penalties and actions are the same
+in both sets). ``--check`` compares with the files in ``--out``.
 """
 
 from __future__ import annotations
@@ -18,7 +23,7 @@ import numpy as np
 from tqdm import tqdm
 
 import lopal_envs
-from lopal import save_demos
+from lopal import load_demos, save_demos
 from lopal_envs.car.demonstrator import DEFAULT_DEMOS, make_default_demo
 
 
@@ -29,9 +34,12 @@ def main(argv=None) -> int:
                         help="output folder (default: the shipped data folder)")
     parser.add_argument("--check", action="store_true",
                         help="do not write; fail if a regenerated demo differs from the files")
+    parser.add_argument("--reward", choices=["road", "legacy"], default="road",
+                        help="reward scheme of the env the laps are recorded in")
     args = parser.parse_args(argv)
 
-    env = gym.make("lopal/CarTrack-v0")
+    env = gym.make("lopal/CarTrack-v0",
+                   **({} if args.reward == "road" else {"reward": args.reward}))
     demos = [make_default_demo(i, env)
              for i in tqdm(range(len(DEFAULT_DEMOS)), desc="car demos", unit="demo")]
     env.close()
@@ -40,13 +48,14 @@ def main(argv=None) -> int:
               f"{len(demo):5d} steps, {int(demo.penalties.sum()):4d} penalised, "
               f"lap complete: {demo.terminated}")
     if args.check:
-        shipped = lopal_envs.default_demos("lopal/CarTrack-v0")
+        shipped = load_demos(args.out)
         same = len(shipped) == len(demos) and all(
             np.array_equal(a.poses, b.poses) and np.array_equal(a.actions, b.actions)
             and np.array_equal(a.rewards, b.rewards)
             and np.array_equal(a.observations, b.observations)
             and np.array_equal(a.penalties, b.penalties) for a, b in zip(shipped, demos, strict=True))
-        print("identical to the shipped set" if same else "DIFFERS from the shipped set")
+        print(f"identical to the files in {args.out}" if same
+              else f"DIFFERS from the files in {args.out}")
         return 0 if same else 1
     for path in save_demos(demos, args.out):
         print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB)")

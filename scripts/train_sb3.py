@@ -142,7 +142,8 @@ def write_csv(path: Path, rows: list[dict]) -> None:
         fh.write(buf.getvalue())
 
 
-def plot(path: Path, episodes: list[dict], evaluations: list[dict], title: str) -> None:
+def plot(path: Path, episodes: list[dict], evaluations: list[dict], title: str,
+         eval_env: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -172,7 +173,7 @@ def plot(path: Path, episodes: list[dict], evaluations: list[dict], title: str) 
         bottom.plot([e["timesteps"] for e in done], [e["return"] for e in done], "*",
                     color="tab:green", ms=8)
     bottom.set_xlabel("env steps")
-    bottom.set_ylabel("deterministic return")
+    bottom.set_ylabel(f"deterministic return\n{eval_env}", fontsize=9)
     if evaluations:
         bottom.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
@@ -236,7 +237,7 @@ def main(argv=None) -> int:
         }
         with atomic_write(args.out / "summary.json", "w") as fh:
             json.dump(summary, fh, indent=2)
-        plot(args.out / "learning_curve.png", episodes, evaluations, title)
+        plot(args.out / "learning_curve.png", episodes, evaluations, title, args.eval_env)
         return summary
 
     class Log(BaseCallback):

@@ -93,6 +93,17 @@ def test_regenerating_a_shipped_demo_is_bit_exact(shipped):
     assert fresh.meta == old.meta and fresh.terminated == old.terminated
 
 
+def test_the_legacy_reward_records_the_same_laps(shipped):
+    """The reward scheme changes rewards (and, during corner cuts, the progress
+    observation), never what the driver does."""
+    legacy = make_default_demo(14, gym.make(ENV_ID, reward="legacy"))
+    for field in ("poses", "penalties", "actions"):
+        assert np.array_equal(getattr(legacy, field), getattr(shipped[14], field)), field
+    assert np.array_equal(legacy.observations[:, :-1], shipped[14].observations[:, :-1])
+    assert legacy.rewards.sum() < -300 < 0 < shipped[14].rewards.sum()
+    assert legacy.meta["env_kwargs"] == {"reward": "legacy"}
+
+
 def test_keyboard_like_actions(shipped):
     actions = np.concatenate([d.actions for d in shipped[:5]])
     assert set(np.unique(actions[:, 0])) <= {-1.0, 0.0, 1.0}

@@ -393,7 +393,8 @@ class CarTrackEnv(gym.Env):
         outside = not (x_lo <= x <= x_hi and y_lo <= y <= y_hi)
         if outside:
             reward -= self.exit_penalty
-        terminated = (outside or self._frontier >= self._lap_length
+        lap = self._s if self._legacy else self._frontier
+        terminated = (outside or lap >= self._lap_length
                       or (off_road and self.terminate_on_penalty))
         self._needs_reset = terminated
         obs, info = self._observe(x, y)
@@ -512,7 +513,10 @@ class CarTrackEnv(gym.Env):
         track = self.track
         i = self._segment % track.n
         heading_error = (angle - track._heading[i] + math.pi) % (2.0 * math.pi) - math.pi
-        progress = self._frontier / self._lap_length
+        # legacy: the raw projection, clipped (shortcuts and all), as before
+        lap = self._s if self._legacy else self._frontier
+        progress = lap / self._lap_length
+        progress = 0.0 if progress < 0.0 else 1.0 if progress > 1.0 else progress
         forward, lateral = c * vx + s * vy, c * vy - s * vx
         yaw_rate = body.angular_velocity
         # Only these components can leave their bounds (everything else is bounded by
@@ -531,7 +535,7 @@ class CarTrackEnv(gym.Env):
             "penalty": 1.0 if self._off_road else 0.0,
             "pose": np.array((x, y)),
             "progress": progress,
-            "is_success": self._frontier >= self._lap_length,
+            "is_success": lap >= self._lap_length,
             "lap_time": self._steps * self.dt,
             "speed": math.hypot(vx, vy),
             "lateral_offset": self._offset,

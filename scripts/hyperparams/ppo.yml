@@ -1,18 +1,20 @@
 # Stock stable-baselines3 PPO on the car track (rl-baselines3-zoo format; see
-# scripts/train_sb3.py). Tuned on held-out tracks (see docs/car.md, "Stock RL").
-lopal/CarTrack-v0:
+# scripts/train_sb3.py). Trained on the strict variant (the episode ends at the first
+# step off the road), judged on whole laps of lopal/CarTrack-v0. Chosen on held-out
+# track seeds 3 and 11 (never on the default track 7): docs/car.md, "Stock RL".
+lopal/CarTrackStrict-v0:
   n_envs: 8
   n_timesteps: !!float 1e6
   policy: MlpPolicy
   normalize: true
   n_steps: 512
   batch_size: 256
-  gamma: 0.99
+  gamma: 0.995
   gae_lambda: 0.95
   n_epochs: 10
-  ent_coef: 0.0
+  ent_coef: 0.005
   learning_rate: !!float 3e-4
   clip_range: 0.2
   policy_kwargs:
-    log_std_init: -1.0
+    log_std_init: -0.5
     net_arch: [64, 64]
