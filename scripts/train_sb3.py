@@ -203,6 +203,9 @@ def main(argv=None) -> int:
     parser.add_argument("--eval-tracks", type=parse_tracks, default=[7],
                         help="comma-separated track seeds of the deterministic evaluations")
     parser.add_argument("--eval-every", type=int, default=50_000)
+    parser.add_argument("--time-budget", type=float, default=None, metavar="S",
+                        help="stop training after this many seconds of wall time (the run "
+                             "is sized to what fits; summary.json says how far it got)")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
     hyper_path = args.hyperparams or HERE / "hyperparams" / f"{args.algo}.yml"
@@ -233,7 +236,7 @@ def main(argv=None) -> int:
             "wall_s": round(time.perf_counter() - start, 1), "episodes": len(episodes),
             "first_good_training_lap": first(episodes),
             "first_good_evaluation_lap": first(evaluations),
-            "off_road_goal": OFF_ROAD_GOAL,
+            "off_road_goal": OFF_ROAD_GOAL, "time_budget_s": args.time_budget,
         }
         with atomic_write(args.out / "summary.json", "w") as fh:
             json.dump(summary, fh, indent=2)
@@ -264,7 +267,7 @@ def main(argv=None) -> int:
                                   f"{100 * e['off_road_path_fraction']:4.1f}%"
                                   for e in evaluations[-len(args.eval_tracks):]),
                       flush=True)
-            return True
+            return args.time_budget is None or wall < args.time_budget
 
     model.learn(total_timesteps=n_timesteps, callback=Log())
     model.save(args.out / "model.zip")

@@ -94,6 +94,21 @@ def test_the_issues_shortcut_neither_completes_the_lap_nor_pays():
     assert sum(r for r in rewards if r > 0) <= LAP_REWARD + 1e-9  # one lap, paid once
 
 
+def test_the_legacy_env_keeps_paying_the_shortcut_as_before():
+    env = quiet_env(action_mode="velocity", reward="legacy")
+    track = env.track
+    obs, info = env.reset(seed=0)
+    halfway = track.point_at(0.5 * track.length)
+    paid = 0.0
+    while np.linalg.norm(halfway - info["pose"]) > 3.0:
+        direction = halfway - info["pose"]
+        obs, reward, _, _, info = env.step(
+            env.twist_to_action(12.0 * direction / np.linalg.norm(direction)))
+        paid += reward + 1.0 * info["penalty"] + 0.02  # the progress term alone
+    # the raw projection jumped with the car, and the jump was paid
+    assert info["progress"] > 0.4 and paid == pytest.approx(100 * info["progress"], abs=1.0)
+
+
 def test_reverse_then_forward_pays_each_metre_once_and_completes_after_a_full_lap():
     env = quiet_env(track=RECTANGLE, action_mode="velocity")
     obs, info = env.reset(seed=0, options={"pose": (1.0, 0.0, math.pi), "speed": 8.0})

@@ -75,15 +75,16 @@ class CarTrackEnv(gym.Env):
                    centerline only forward, only while the car is within
                    ``progress_margin`` of the road, and by at most
                    :data:`PROGRESS_WINDOW` m a step: reversing, shortcuts and far
-                   excursions do not advance it.
+                   excursions do not advance it. (``reward="legacy"``: the raw
+                   projection ``s / L`` clipped to [0, 1], as before.)
     Reward         ``reward="road"`` (default): ``LAP_REWARD * df / L`` for the
                    frontier's advance ``df`` on steps on the road (off it: 0)
                    ``- penalty_weight * penalty - time_cost``; a lap of progress is
-                   worth 100 whatever the path. ``reward="legacy"``: the reward before
+                   worth 100 whatever the path. ``reward="legacy"``: the env before
                    progress was restricted to the road, ``100 * ds / L - penalty_weight
                    * penalty - time_cost`` with ``ds`` the raw projection's advance
-                   (negative backwards, paying shortcuts). Both: ``- exit_penalty``
-                   once when leaving the playfield.
+                   (negative backwards, paying shortcuts), bit-identical to it. Both:
+                   ``- exit_penalty`` once when leaving the playfield.
     Penalty        ``info["penalty"]`` = 1.0 while the car's centre is more than
                    ``track_width / 2`` from the centerline, else 0.0.
     Termination    the lap is complete (the frontier reaches ``L``;
@@ -126,7 +127,9 @@ class CarTrackEnv(gym.Env):
         attempt that has failed stops there instead of wandering on the grass until the
         time limit, so episodes are attempts at a penalty-free lap.
     reward : {"road", "legacy"}
-        Reward scheme (see the table).
+        Reward scheme (see the table); ``"legacy"`` also restores the previous progress
+        and lap completion (the RLPD baseline's documented runs used it, with
+        ``terminate_on_penalty=True``).
     progress_margin : float
         Metres beyond the road's edge within which the car still drives "along" the
         road for the progress frontier (default 3: half the smallest gap between two
