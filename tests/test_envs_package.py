@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 DOCS = Path(__file__).parents[1] / "docs"
 
 
@@ -21,15 +23,25 @@ def test_import_is_cheap_and_lazy():
     assert min(float(run[0]) for run in runs) <= 0.5, runs
 
 
-def test_spawn_vector_env_example_of_the_docs_runs(tmp_path):
+def run_docs_example(name: str, tmp_path) -> str:
     text = (DOCS / "car.md").read_text()
-    block = re.search(r"<!-- spawn example, run by tests/test_envs_package.py -->\s*"
+    block = re.search(rf"<!-- spawn example: {name}, run by tests/test_envs_package.py -->\s*"
                       r"```python\n(.*?)```", text, re.S)
-    assert block, "docs/car.md lost its spawn example"
+    assert block, f"docs/car.md lost its {name} spawn example"
     script = tmp_path / "spawn_example.py"
     script.write_text(block.group(1))
+    # the script never imports lopal_envs: the workers must find it by the id alone
     out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
                          timeout=300, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-2000:]
-    lines = out.stdout.split("\n")
-    assert "SubprocVecEnv (2, 16)" in lines and "AsyncVectorEnv (2, 16)" in lines
+    return out.stdout
+
+
+def test_spawn_async_vector_env_example_of_the_docs_runs(tmp_path):
+    assert "AsyncVectorEnv (2, 16)" in run_docs_example("AsyncVectorEnv", tmp_path)
+
+
+@pytest.mark.slow  # every SubprocVecEnv worker imports stable-baselines3 (torch): ~15 s
+def test_spawn_subproc_vec_env_example_of_the_docs_runs(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    assert "SubprocVecEnv (2, 16)" in run_docs_example("SubprocVecEnv", tmp_path)
