@@ -12,8 +12,8 @@ __all__ = ["check_bool", "check_choice", "check_int", "check_number", "reject_un
 
 
 def _interval(low, high, low_open: bool, high_open: bool) -> str:
-    left = "(" if low_open else "["
-    right = ")" if high_open else "]"
+    left = "(" if low_open or low is None else "["  # an infinite end is always open
+    right = ")" if high_open or high is None else "]"
     lo = "-inf" if low is None else f"{low:g}"
     hi = "inf" if high is None else f"{high:g}"
     return f"{left}{lo}, {hi}{right}"

@@ -60,7 +60,9 @@ def rollout(env, controller: Callable[[np.ndarray, dict], np.ndarray], *, seed=N
         poses=np.array(poses), penalties=np.array(penalties), actions=np.array(actions),
         observations=np.array(observations), rewards=np.array(rewards),
         terminated=bool(terminated), truncated=bool(truncated), dt=dt,
-        env_id=spec.id if spec is not None else None, meta=dict(meta or {}),
+        env_id=spec.id if spec is not None else None,
+        # the reset seed makes the episode replayable (relabelling its rewards, videos)
+        meta={**({"seed": int(seed)} if seed is not None else {}), **(meta or {})},
     )
 
 

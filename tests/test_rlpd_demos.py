@@ -164,3 +164,35 @@ def test_observation_statistics_match_hand_values():
     assert scale[1] == 1.0 and mean[1] == 3.0  # no spread: shifted, not blown up
     with pytest.raises(ValueError, match="need demonstrations"):
         observation_statistics([])
+
+
+def test_replayed_demos_carry_the_training_envs_reward():
+    import gymnasium as gym
+
+    import lopal_envs  # noqa: F401
+    from lopal_baselines.rlpd.demos import replay_rewards
+    from lopal_envs.rollout import rollout
+
+    road = gym.make("lopal/CarTrack-v0")
+    rng = np.random.default_rng(0)
+    actions = rng.uniform([-0.3, 0.6, 0.0], [0.3, 1.0, 0.1], (300, 3)).astype(np.float32)
+    steps = iter(actions)
+    demo = rollout(road, lambda obs, info: next(steps), seed=5, max_steps=300)
+    assert demo.meta["seed"] == 5  # rollout records its reset seed
+    legacy = gym.make("lopal/CarTrack-v0", reward="legacy")
+    relabelled = replay_rewards(demo, legacy.unwrapped, name="lap.npz")
+    again = iter(actions)
+    truth = rollout(legacy, lambda obs, info: next(again), seed=5, max_steps=300)
+    np.testing.assert_array_equal(relabelled.rewards, truth.rewards)
+    assert not np.array_equal(relabelled.rewards, demo.rewards)  # another reward function
+    np.testing.assert_array_equal(relabelled.poses, demo.poses)
+    same = replay_rewards(demo, road.unwrapped)
+    np.testing.assert_array_equal(same.rewards, demo.rewards)
+    other_track = gym.make("lopal/CarTrack-v0", track=3)
+    with pytest.raises(ValueError, match="lap.npz: replayed in the training env it leaves"):
+        replay_rewards(demo, other_track.unwrapped, name="lap.npz")
+    unseeded = Demonstration(poses=demo.poses, penalties=demo.penalties, actions=demo.actions)
+    with pytest.raises(ValueError, match="cannot be replayed"):
+        replay_rewards(unseeded, road.unwrapped)
+    for env in (road, legacy, other_track):
+        env.close()

@@ -115,6 +115,10 @@ def test_logs_and_leaderboard_row(runs):
     assert [int(e["timesteps"]) for e in evals] == [200, 400]
     assert row["eval_return"] == evals[-1]["return"]
     assert (runs["full"] / "training.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # the buffer learnt from the demos as replayed in the training env, kept in the run
+    replayed = sorted((runs["full"] / "demos").glob("*.npz"))
+    assert len(replayed) == 4
+    assert lopal.Demonstration.load(replayed[0]).meta["rewards"] == "replayed in the training env"
 
 
 def test_registry_method_loads_the_trained_actor(runs, demo_dir):

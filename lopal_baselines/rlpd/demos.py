@@ -24,6 +24,7 @@ from lopal import Demonstration
 __all__ = [
     "LocalPerformanceReward",
     "demos_to_transitions",
+    "replay_rewards",
     "observation_statistics",
     "scale_actions",
     "shaped_rewards",
@@ -273,3 +274,56 @@ def demos_to_transitions(demos: Sequence[Demonstration], observation_space: spac
     out["actions"] = out["actions"].astype(np.float32)
     out["rewards"] = out["rewards"].astype(np.float32)
     return out
+
+
+def replay_rewards(demo: Demonstration, env: gym.Env, name: str = "demonstration",
+                   atol: float = 1e-9) -> Demonstration:
+    """The demo with its rewards (and observations) those of ``env``, by replaying it.
+
+    The demo's actions are stepped in ``env`` from ``env.reset(seed=demo.meta["seed"])``:
+    a deterministic env retraces the demo exactly (checked on every pose), and its
+    rewards then come from the training env's own reward function. RLPD needs that: both
+    halves of every batch must carry the same reward, and a demo file records the reward
+    of the env it was recorded in (the shipped car demos: ``reward="road"``; the RLPD
+    runs documented in ``docs/baselines.md``: ``reward="legacy"``).
+
+    Parameters
+    ----------
+    demo : Demonstration
+        With ``actions`` and ``meta["seed"]`` (the reset seed it was recorded with).
+    env : gymnasium.Env
+        The training env's reward and dynamics, with no early termination (an episode
+        that ends at its first penalty cannot replay the rest of a demo).
+    name : str
+        The demo's name in errors (its file).
+    atol : float
+        Largest pose difference (pose units) still counted as the same motion.
+
+    Raises
+    ------
+    ValueError
+        Naming the demo: no actions or seed, or the replay leaves the recorded motion
+        (another track, other dynamics, or a demo that was not recorded in this env).
+    """
+    if demo.actions is None or "seed" not in demo.meta:
+        raise ValueError(f"{name}: cannot be replayed (needs 'actions' and meta['seed'])")
+    obs, _ = env.reset(seed=int(demo.meta["seed"]))
+    observations, rewards = [np.asarray(obs, dtype=np.float64)], []
+    for n, action in enumerate(demo.actions):
+        obs, reward, terminated, truncated, info = env.step(
+            np.asarray(action, dtype=env.action_space.dtype))
+        if not np.allclose(info["pose"], demo.poses[n], rtol=0.0, atol=atol):
+            raise ValueError(
+                f"{name}: replayed in the training env it leaves the recorded motion at step "
+                f"{n} ({info['pose']} vs {demo.poses[n]}): recorded on another track or "
+                "env configuration?")
+        observations.append(np.asarray(obs, dtype=np.float64))
+        rewards.append(float(reward))
+        if (terminated or truncated) and n + 1 < len(demo):
+            raise ValueError(f"{name}: the training env ended the replay at step {n + 1} of "
+                             f"{len(demo)}")
+    return Demonstration(poses=demo.poses, penalties=demo.penalties, actions=demo.actions,
+                         observations=np.array(observations), rewards=np.array(rewards),
+                         terminated=demo.terminated, truncated=demo.truncated, dt=demo.dt,
+                         env_id=demo.env_id,
+                         meta={**demo.meta, "rewards": "replayed in the training env"})

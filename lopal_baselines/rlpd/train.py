@@ -43,7 +43,11 @@ from lopal_baselines.rlpd.checkpoint import (
     remove_stale_temporaries,
     save_checkpoint,
 )
-from lopal_baselines.rlpd.demos import LocalPerformanceReward, observation_statistics
+from lopal_baselines.rlpd.demos import (
+    LocalPerformanceReward,
+    observation_statistics,
+    replay_rewards,
+)
 from lopal_baselines.rlpd.policies import DEFAULT_NET_ARCH, StandardizedObservation
 from lopal_baselines.rlpd.sac import RLPD
 from lopal_envs.cli.arguments import OneLineParser, nonnegative_int, one_line, positive_int
@@ -65,9 +69,10 @@ _PARAMS = ["utd", "n_critics", "n_target_critics", "net_arch", "batch_size", "le
 # Options a resumed run must share with the run it continues (--steps may grow).
 RESUME_FIXED = ["env", "env_kwargs", "demos", "seed", "utd", "n_critics", "n_target_critics",
                 "net_arch", "batch_size", "learning_starts", "buffer_size", "lp_weight",
-                "lp_window", "gamma", "success_progress", "normalize_observations"]
+                "lp_window", "gamma", "success_progress", "normalize_observations",
+                "replay_demo_rewards"]
 # Values of options added later, for run folders written before them.
-_LEGACY_DEFAULTS = {"normalize_observations": False}
+_LEGACY_DEFAULTS = {"normalize_observations": False, "replay_demo_rewards": False}
 
 
 def _json_object(text: str) -> dict:
@@ -129,6 +134,11 @@ def build_parser() -> argparse.ArgumentParser:
                              "added to demo and online rewards alike (0: the env's reward)")
     parser.add_argument("--lp-window", type=nonnegative_int, default=0,
                         help="half-window q of the trailing local performance l_t")
+    parser.add_argument("--replay-demo-rewards", action=argparse.BooleanOptionalAction,
+                        default=True,
+                        help="recompute the demos' rewards by replaying their actions in the "
+                             "training env (its reward function: --env-kwargs), written to "
+                             "OUT/demos/; off: the rewards recorded in the files")
     parser.add_argument("--normalize-observations", action=argparse.BooleanOptionalAction,
                         default=True,
                         help="standardise the networks' inputs with the demonstrations' "
@@ -344,7 +354,36 @@ def _prepare(args, parser) -> list[Demonstration]:
     if board.exists() and not board.is_file():
         parser.error(f"--leaderboard {board}: is not a file")
     args.demo_paths = demo_paths
+    if args.replay_demo_rewards and not args.resume:
+        try:
+            demos = _replayed(args, demos, demo_paths)
+        except ValueError as exc:
+            parser.error(f"--demos {args.demos}: {one_line(exc)} (--no-replay-demo-rewards "
+                         "uses the recorded rewards)")
     return demos
+
+
+def _replayed(args, demos: list[Demonstration], paths: list[str]) -> list[Demonstration]:
+    """The demos with the training env's rewards (:func:`replay_rewards`), each replayed
+    with the kwargs it was recorded with, overridden by ``--env-kwargs``, and no early
+    termination (a replay must run to the demo's end)."""
+    envs: dict[str, gym.Env] = {}
+    out = []
+    try:
+        for demo, path in zip(demos, paths, strict=True):
+            kwargs = {**demo.meta.get("env_kwargs", {}), **args.env_kwargs}
+            key = json.dumps(kwargs, sort_keys=True, default=str)
+            if key not in envs:
+                env = gym.make(args.env, **kwargs)
+                if getattr(env.unwrapped, "terminate_on_penalty", False):
+                    env.close()
+                    env = gym.make(args.env, **{**kwargs, "terminate_on_penalty": False})
+                envs[key] = env
+            out.append(replay_rewards(demo, envs[key].unwrapped, name=path))
+    finally:
+        for env in envs.values():
+            env.close()
+    return out
 
 
 def _check_resume(args, parser, out: Path) -> None:
@@ -412,6 +451,10 @@ def train(args, demos: list[Demonstration], out: Path) -> int:
     vec_env = DummyVecEnv([lambda: recorder])
     eval_env = _make_env(args, shaped=False)
     tensorboard = str(out / "tensorboard") if _tensorboard_available() else None
+    demo_paths = args.demo_paths
+    if args.replay_demo_rewards and ckpt is None:  # the buffer reads the replayed files
+        demo_paths = [str(d.save(out / "demos" / Path(p).name))
+                      for d, p in zip(demos, args.demo_paths, strict=True)]
 
     if ckpt is not None:
         try:
@@ -439,7 +482,7 @@ def train(args, demos: list[Demonstration], out: Path) -> int:
             n_target_critics=args.n_target_critics, tensorboard_log=tensorboard,
             compile_critic=args.compile,
             policy_kwargs=policy_kwargs,
-            replay_buffer_kwargs=demo_buffer_kwargs(args, args.demo_paths, eval_env),
+            replay_buffer_kwargs=demo_buffer_kwargs(args, demo_paths, eval_env),
         )
         state = {"episodes": 0, "first_penalty_free": None, "last_eval": None,
                  "next_eval": args.eval_every, "next_checkpoint": args.checkpoint_every}
