@@ -9,6 +9,11 @@ learning curve (:func:`lopal_envs.experiments.plots.plot_training`). The CSVs ar
 through the experiments layer's leaderboard (file-locked, each row once, a ``seed``
 column), and the whole run holds an exclusive lock on ``--out`` (``.<out>.lock`` beside
 it): a second launch into the same folder is refused while the first one runs.
+
+``--seeds K1 K2 ...`` trains one such run per seed, each in ``OUT/seed_<k>`` with its
+own lock, checkpoints and exact resume, on the runner's backends (``--backend local``
+with ``--jobs`` processes, or ``--backend ray [--address ...]``), and writes the
+summary over the seeds (:mod:`lopal_baselines.rlpd.seeds`).
 """
 
 from __future__ import annotations
@@ -51,7 +56,7 @@ from lopal_envs.experiments.leaderboard import Leaderboard, Schema, format_value
 from lopal_envs.experiments.provenance import demo_set_hash
 
 __all__ = ["EPISODE_COLUMNS", "EVAL_COLUMNS", "SCHEMA", "build_parser",
-           "demo_buffer_kwargs", "main"]
+           "demo_buffer_kwargs", "leaderboard_key", "main", "run_lock", "train", "train_run"]
 
 EPISODE_COLUMNS = ["seed", "episode", "timesteps", "return", "length", "penalty", "progress",
                    "complete"]
@@ -97,8 +102,15 @@ def build_parser() -> argparse.ArgumentParser:
                         help="folder of .npz demonstrations; None: the env's shipped set")
     parser.add_argument("--steps", type=positive_int, default=200_000, help="total env steps")
     parser.add_argument("--out", required=True, help="run folder (created)")
-    parser.add_argument("--seed", type=nonnegative_int, default=0,
-                        help="seed of everything random")
+    seeds = parser.add_mutually_exclusive_group()
+    seeds.add_argument("--seed", type=nonnegative_int, default=0,
+                       help="seed of everything random")
+    seeds.add_argument("--seeds", type=nonnegative_int, nargs="+", default=None,
+                       metavar="SEED",
+                       help="one run per seed, each in OUT/seed_<SEED> (own lock, "
+                            "checkpoints, --resume); the rows go to the leaderboard, the "
+                            "summary over the seeds to OUT/seeds_summary.csv and "
+                            "OUT/seeds.png")
     parser.add_argument("--eval-every", type=nonnegative_int, default=10_000,
                         help="env steps between evaluations (0: only at the end)")
     parser.add_argument("--eval-episodes", type=positive_int, default=1,
@@ -148,6 +160,17 @@ def build_parser() -> argparse.ArgumentParser:
                         help="run the critic update through torch.compile (needs a C++ "
                              "compiler; ~1.3-1.5x faster on a CPU, falls back to eager)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    g = parser.add_argument_group("several seeds (--seeds)")
+    g.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="where the seeds run: 'local' (this machine, --jobs processes) or "
+                        "'ray' (a local Ray instance, or the cluster at --address; "
+                        "needs pip install -e \".[cluster]\")")
+    g.add_argument("--address", default=None, metavar="ADDRESS",
+                   help="with --backend ray: the Ray cluster to join ('auto', HOST:PORT, "
+                        "ray://HOST:PORT); default: start a local instance")
+    g.add_argument("--jobs", type=positive_int, default=None,
+                   help="seeds trained at once (each uses --threads CPUs); default 1, or "
+                        "with --address every CPU of the cluster")
     return parser
 
 
@@ -311,12 +334,24 @@ def _validate(args, parser) -> None:
         parser.error("--batch-size must be >= 2 (half demonstrations, half online)")
     if not math.isfinite(args.success_progress) or not 0 < args.success_progress <= 1:
         parser.error("--success-progress must lie in (0, 1]")
+    if args.seeds is None:
+        given = [o for o, v in (("--backend", args.backend != "local"),
+                                ("--address", args.address is not None),
+                                ("--jobs", args.jobs is not None)) if v]
+        if given:
+            parser.error(f"{', '.join(given)}: only with --seeds (one run is one process)")
+    else:
+        if len(set(args.seeds)) != len(args.seeds):
+            parser.error(f"--seeds repeats a seed: {' '.join(map(str, args.seeds))}")
+        if args.address is not None and args.backend != "ray":
+            parser.error("--address is for --backend ray")
 
 
 def _config(args) -> dict:
     # how fast a run goes, not what it computes: free to change on --resume
     return {k: v for k, v in vars(args).items()
-            if k not in ("resume", "quiet", "threads", "compile", "demo_paths")}
+            if k not in ("resume", "quiet", "threads", "compile", "demo_paths", "seeds",
+                         "backend", "address", "jobs")}
 
 
 def _prepare(args, parser) -> list[Demonstration]:
@@ -348,6 +383,7 @@ def _prepare(args, parser) -> list[Demonstration]:
 
 
 def _check_resume(args, parser, out: Path) -> None:
+    """A --resume matches the run in ``out``; a fresh run does not overwrite one."""
     config_path = out / "config.json"
     if args.resume:
         if not config_path.exists():
@@ -382,6 +418,10 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     demos = _prepare(args, parser)
+    if args.seeds is not None:
+        from lopal_baselines.rlpd.seeds import train_seeds
+
+        return train_seeds(args, parser, demos)
     out = Path(args.out)
     lock = run_lock(out)
     try:
@@ -397,7 +437,23 @@ def main(argv=None) -> int:
 
 
 def train(args, demos: list[Demonstration], out: Path) -> int:
-    """One run (the caller holds :func:`run_lock` of ``out``)."""
+    """One run (the caller holds :func:`run_lock` of ``out``); returns the exit status."""
+    try:
+        train_run(args, demos, out)
+    except CheckpointError as exc:
+        print(f"lopal-train-rlpd: error: {one_line(exc)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def train_run(args, demos: list[Demonstration], out: Path) -> dict:
+    """One run (the caller holds :func:`run_lock` of ``out``); returns its leaderboard row.
+
+    Raises
+    ------
+    CheckpointError
+        The checkpoint to resume from is unusable.
+    """
     th.set_num_threads(args.threads)
     ckpt = latest_checkpoint(out / "checkpoints") if args.resume else None
     out.mkdir(parents=True, exist_ok=True)
@@ -414,11 +470,7 @@ def train(args, demos: list[Demonstration], out: Path) -> int:
     tensorboard = str(out / "tensorboard") if _tensorboard_available() else None
 
     if ckpt is not None:
-        try:
-            model, state = load_checkpoint(ckpt, RLPD, vec_env, recorder)
-        except CheckpointError as exc:
-            print(f"lopal-train-rlpd: error: {one_line(exc)}", file=sys.stderr)
-            return 1
+        model, state = load_checkpoint(ckpt, RLPD, vec_env, recorder)
         model.tensorboard_log = tensorboard
         model.compile_critic = args.compile  # a speed option: may differ from the run's
         model._setup_critic_loss()
@@ -444,8 +496,10 @@ def train(args, demos: list[Demonstration], out: Path) -> int:
         state = {"episodes": 0, "first_penalty_free": None, "last_eval": None,
                  "next_eval": args.eval_every, "next_checkpoint": args.checkpoint_every}
 
-    progress = None if args.quiet else tqdm(total=args.steps, initial=model.num_timesteps,
-                                            unit="step", desc="rlpd", dynamic_ncols=True)
+    progress = None if args.quiet else tqdm(
+        total=args.steps, initial=model.num_timesteps, unit="step", desc="rlpd",
+        dynamic_ncols=True,
+        mininterval=0.1 if sys.stderr.isatty() else 30.0)  # a log file: a line per 30 s
     monitor = TrainingMonitor(args, out, recorder, eval_env, state, progress)
     remaining = args.steps - model.num_timesteps
     if remaining > 0:
@@ -458,13 +512,15 @@ def train(args, demos: list[Demonstration], out: Path) -> int:
         monitor.checkpoint_now()
     if progress is not None:
         progress.close()
-    _write_leaderboard(args, model, state, demos)
+    row = _leaderboard_row(args, model, state, demos)
+    path = Path(args.leaderboard) if args.leaderboard else Path(args.out) / "leaderboard.csv"
+    Leaderboard.of(path, SCHEMA).append([row])  # a resumed, finished run: already there
     _plot_training(out, state, title=f"RLPD on {args.env}, seed {args.seed}")
     first = state["first_penalty_free"]
     print(f"lopal-train-rlpd: {model.num_timesteps} steps, {state['episodes']} episodes; first "
           "penalty-free complete episode: "
           + (f"episode {first['episodes']} (step {first['steps']})" if first else "none"))
-    return 0
+    return row
 
 
 def _plot_training(out: Path, state: dict, title: str) -> None:
@@ -478,16 +534,23 @@ def _plot_training(out: Path, state: dict, title: str) -> None:
     plt.close(fig)
 
 
-def _write_leaderboard(args, model, state: dict, demos: list[Demonstration]) -> None:
-    from datetime import datetime, timezone
-
-    first = state["first_penalty_free"] or {}
-    last = state["last_eval"] or {}
-    row = {
+def leaderboard_key(args, demos: list[Demonstration]) -> dict:
+    """The key columns of a run's leaderboard row."""
+    return {
         "env": args.env.split(":", 1)[-1], "env_kwargs": format_value(args.env_kwargs),
         "demos": str(args.demos), "demo_set": demo_set_hash(demos), "method": "rlpd",
         "params": format_value({k: getattr(args, k) for k in _PARAMS}),
         "n_demos": len(demos), "session": args.session, "seed": args.seed,
+    }
+
+
+def _leaderboard_row(args, model, state: dict, demos: list[Demonstration]) -> dict:
+    from datetime import datetime, timezone
+
+    first = state["first_penalty_free"] or {}
+    last = state["last_eval"] or {}
+    return {
+        **leaderboard_key(args, demos),
         "episodes_to_penalty_free": first.get("episodes"),
         "steps_to_penalty_free": first.get("steps"),
         "episodes": state["episodes"], "steps": int(model.num_timesteps),
@@ -495,8 +558,6 @@ def _write_leaderboard(args, model, state: dict, demos: list[Demonstration]) -> 
         "eval_progress": last.get("progress"), "lopal_version": lopal.__version__,
         "timestamp": datetime.now(timezone.utc).isoformat(timespec="seconds"),
     }
-    path = Path(args.leaderboard) if args.leaderboard else Path(args.out) / "leaderboard.csv"
-    Leaderboard.of(path, SCHEMA).append([row])  # a resumed, finished run: already there
 
 
 if __name__ == "__main__":

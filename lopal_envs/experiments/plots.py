@@ -7,6 +7,8 @@
   (red) and each method's generated motion for one training set (the paper's Fig. 4).
 - :func:`plot_training`: an online learner's episodes (final progress, penalised or
   not) against env steps, with its evaluations and the first penalty-free episode.
+- :func:`plot_seeds`: per-seed values of an online learner's result columns (e.g. the
+  episodes to the first penalty-free lap) with their mean +- std over the seeds.
 """
 
 from __future__ import annotations
@@ -25,7 +27,8 @@ from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from lopal_envs.experiments.metrics import demo_metric_for  # noqa: E402
 
-__all__ = ["method_style", "plot_penalties_vs_demos", "plot_track", "plot_training"]
+__all__ = ["method_style", "plot_penalties_vs_demos", "plot_seeds", "plot_track",
+           "plot_training"]
 
 # The paper's colours (Fig. 4-5); other methods get the default colour cycle.
 _PAPER_STYLES = {
@@ -262,5 +265,44 @@ def plot_training(episodes: Sequence[Mapping], evaluations: Sequence[Mapping] = 
     ax.set_ylim(-0.02, 1.05)
     ax.set_title(title)
     ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def plot_seeds(rows: Sequence[Mapping], metrics: Sequence[str], *, title: str = ""):
+    """One panel per metric: each seed's value, and the mean +- std over the seeds.
+
+    Parameters
+    ----------
+    rows : sequence of mapping
+        One row per seed with ``seed`` and the ``metrics`` (strings accepted: CSV rows;
+        NaN, e.g. a seed that never reached a penalty-free lap, is listed, not drawn).
+    metrics : sequence of str
+    title : str
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig, axes = plt.subplots(1, len(metrics), figsize=(3.6 * len(metrics), 3.4),
+                             squeeze=False)
+    seeds = [str(r["seed"]) for r in rows]
+    for ax, metric in zip(axes[0], metrics, strict=True):
+        values = np.array([_float(r[metric]) for r in rows])
+        reached = np.isfinite(values)
+        x = np.arange(len(rows))
+        ax.plot(x[reached], values[reached], "o", color="tab:purple", label="seed")
+        if reached.sum() > 1:
+            mean, std = values[reached].mean(), values[reached].std(ddof=1)
+            ax.axhline(mean, color="k", lw=1, label=f"mean {mean:.4g} +- {std:.3g}")
+            ax.axhspan(mean - std, mean + std, color="k", alpha=0.1)
+        missing = [s for s, ok in zip(seeds, reached, strict=True) if not ok]
+        ax.set_xticks(x, seeds)
+        ax.set_xlabel("seed" + (f" (none reached: {', '.join(missing)})" if missing else ""))
+        ax.set_ylabel(metric.replace("_", " "))
+        ax.set_ylim(bottom=0)
+        ax.legend(fontsize=8, loc="best")
+    if title:
+        fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return fig

@@ -19,7 +19,8 @@ rows are not in the leaderboard yet and appends their rows as each finishes:
 - **Shutdown.** SIGINT and SIGTERM stop the workers before the driver exits; a worker
   whose driver died (even by SIGKILL) exits within a second (it watches its parent).
 
-Backends: in this process (``jobs=1``) or a pool of spawned processes (``jobs > 1``);
+Backends: in this process (``jobs=1``), a pool of spawned processes (``jobs > 1``), or
+Ray actors on a local instance or a cluster (:mod:`lopal_envs.experiments.ray_backend`);
 results do not depend on the backend. A study object is sent to each worker once (its
 demonstrations with it: workers need no shared filesystem), opened there into a
 per-worker context (e.g. envs reused across units), and asked to run units.
@@ -47,6 +48,7 @@ from typing import Callable, Protocol
 from lopal_envs.experiments.leaderboard import Leaderboard, Schema
 
 __all__ = [
+    "BACKENDS",
     "Backend",
     "InProcessBackend",
     "ProcessPoolBackend",
@@ -239,14 +241,28 @@ class ProcessPoolBackend:
                 process.join(timeout=5)
 
 
-def make_backend(name: str = "local", *, jobs: int = 1, address: str | None = None):
-    """The backend called ``name``: ``"local"`` (this process for ``jobs == 1``, else a
-    spawned process pool)."""
+BACKENDS = ("local", "ray")
+
+
+def make_backend(name: str = "local", *, jobs: int = 1, address: str | None = None,
+                 cpus_per_unit: int = 1):
+    """The backend called ``name``.
+
+    ``"local"``: this process for ``jobs == 1``, else a spawned process pool.
+    ``"ray"``: :class:`lopal_envs.experiments.ray_backend.RayBackend` (a private local
+    Ray instance, or the cluster at ``address``), imported only here: a missing Ray is
+    an ``ImportError`` saying how to install it. ``cpus_per_unit``: CPUs Ray reserves
+    per worker (the local backends ignore it).
+    """
     if name == "local":
         if address is not None:
             raise ValueError("--address is for --backend ray")
         return InProcessBackend() if jobs == 1 else ProcessPoolBackend(jobs)
-    raise ValueError(f"unknown backend '{name}'; known: local")
+    if name == "ray":
+        from lopal_envs.experiments.ray_backend import RayBackend
+
+        return RayBackend(jobs, address, cpus_per_unit=cpus_per_unit)
+    raise ValueError(f"unknown backend '{name}'; known: {', '.join(BACKENDS)}")
 
 
 # ------------------------------------------------------------------------------ claims
