@@ -128,13 +128,14 @@ def _check_seed_folders(study: SeedsStudy, parser, board: Path) -> None:
         out = seed_folder(args.out, unit.spec)
         if out.exists() and not out.is_dir():
             parser.error(f"--out {args.out}: {out} is a file, not a run folder")
-        lock = run_lock(out)
-        try:
-            lock.acquire(timeout=0)
-        except Timeout:
-            parser.error(f"{out}: another lopal-train-rlpd is running in it "
-                         f"(lock {lock.lock_file})")
-        lock.release()
+        if out.parent.is_dir():  # else no run can hold its lock (and OUT stays uncreated)
+            lock = run_lock(out)
+            try:
+                lock.acquire(timeout=0)
+            except Timeout:
+                parser.error(f"{out}: another lopal-train-rlpd is running in it "
+                             f"(lock {lock.lock_file})")
+            lock.release()
         started |= (out / "config.json").exists() or unit.keys[0] in done
         if (out / "config.json").exists() or not args.resume:
             _check_resume(study.seed_args(unit.spec), parser, out)
@@ -177,43 +178,29 @@ def _write_summary(rows: list[dict], out: Path) -> list[dict]:
 
 def train_seeds(args, parser, demos: list) -> int:
     """``lopal-train-rlpd --seeds ...`` after :func:`~lopal_baselines.rlpd.train._prepare`."""
+    from lopal_envs.cli.backend import backend_session, open_backend
     from lopal_envs.experiments.leaderboard import LeaderboardError
-    from lopal_envs.experiments.runner import make_backend, run_study, study_rows
+    from lopal_envs.experiments.runner import run_study, study_rows
     from lopal_envs.experiments.statistics import format_table
 
     out = Path(args.out)
     board = Path(args.leaderboard) if args.leaderboard else out / "leaderboard.csv"
     study = SeedsStudy(args, tuple(demos))
     _check_seed_folders(study, parser, board)
+    backend = open_backend(parser, args.backend, jobs=args.jobs or 1, address=args.address,
+                           cpus_per_unit=args.threads)
     try:
-        backend = make_backend(args.backend, jobs=args.jobs or 1, address=args.address,
-                               cpus_per_unit=args.threads)
-    except (ImportError, ValueError) as exc:
-        parser.error(one_line(exc))
-    connect = getattr(backend, "connect", None)  # Ray: start it / join the cluster now
-    try:
-        if connect is not None:
-            from lopal_envs.experiments.ray_backend import ClusterError
-
-            try:
-                connect()
-            except ClusterError as exc:
-                parser.error(one_line(exc))
-        out.mkdir(parents=True, exist_ok=True)
-        print(f"lopal-train-rlpd: seeds {' '.join(map(str, args.seeds))} on --backend "
-              f"{args.backend} ({backend.capacity} at once); each seed's log: "
-              f"{out}/seed_<k>/train.log", flush=True)
-        try:
+        with backend_session(backend):
+            out.mkdir(parents=True, exist_ok=True)
+            print(f"lopal-train-rlpd: seeds {' '.join(map(str, args.seeds))} on --backend "
+                  f"{args.backend} ({backend.capacity} at once); each seed's log: "
+                  f"{out}/seed_<k>/train.log", flush=True)
             failures = run_study(study, board, backend=backend, progress=not args.quiet,
                                  out_dir=out)
-            rows = study_rows(study, board)
-        except LeaderboardError as exc:
-            print(f"lopal-train-rlpd: error: {one_line(exc)}", file=sys.stderr)
-            return 2
-    finally:
-        shutdown = getattr(backend, "shutdown", None)
-        if shutdown is not None:
-            shutdown()
+        rows = study_rows(study, board)
+    except LeaderboardError as exc:
+        print(f"lopal-train-rlpd: error: {one_line(exc)}", file=sys.stderr)
+        return 2
     if rows:
         summary = _write_summary(rows, out)
         print(f"first penalty-free complete episode over the seeds (n: seeds that reached "

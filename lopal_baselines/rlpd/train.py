@@ -52,6 +52,7 @@ from lopal_baselines.rlpd.demos import LocalPerformanceReward, observation_stati
 from lopal_baselines.rlpd.policies import DEFAULT_NET_ARCH, StandardizedObservation
 from lopal_baselines.rlpd.sac import RLPD
 from lopal_envs.cli.arguments import OneLineParser, nonnegative_int, one_line, positive_int
+from lopal_envs.cli.backend import add_backend_options
 from lopal_envs.experiments.leaderboard import Leaderboard, Schema, format_value
 from lopal_envs.experiments.provenance import demo_set_hash
 
@@ -161,13 +162,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "compiler; ~1.3-1.5x faster on a CPU, falls back to eager)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     g = parser.add_argument_group("several seeds (--seeds)")
-    g.add_argument("--backend", choices=("local", "ray"), default="local",
-                   help="where the seeds run: 'local' (this machine, --jobs processes) or "
-                        "'ray' (a local Ray instance, or the cluster at --address; "
-                        "needs pip install -e \".[cluster]\")")
-    g.add_argument("--address", default=None, metavar="ADDRESS",
-                   help="with --backend ray: the Ray cluster to join ('auto', HOST:PORT, "
-                        "ray://HOST:PORT); default: start a local instance")
+    add_backend_options(g, "seeds")
     g.add_argument("--jobs", type=positive_int, default=None,
                    help="seeds trained at once (each uses --threads CPUs); default 1, or "
                         "with --address every CPU of the cluster")
@@ -344,7 +339,7 @@ def _validate(args, parser) -> None:
         if len(set(args.seeds)) != len(args.seeds):
             parser.error(f"--seeds repeats a seed: {' '.join(map(str, args.seeds))}")
         if args.address is not None and args.backend != "ray":
-            parser.error("--address is for --backend ray")
+            parser.error(f"--address {args.address}: only with --backend ray")
 
 
 def _config(args) -> dict:

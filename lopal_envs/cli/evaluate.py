@@ -8,6 +8,10 @@ the paper's 50 sessions on 2 processes, and the pipe study's six datasets of fou
 
     lopal-evaluate --sessions 50 --jobs 2 --out results
     lopal-evaluate --env lopal/PipeTrace-v0 --dataset-size 4 --jobs 2 --out results/pipe
+
+and the same on a Ray cluster (``docs/cluster.md``)::
+
+    lopal-evaluate --sessions 50 --backend ray --address auto --out results
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ from lopal_envs.cli.arguments import (
     positive_int,
     scalar,
 )
+from lopal_envs.cli.backend import add_backend_options, backend_session, open_backend
 from lopal_envs.experiments import leaderboard, statistics
 from lopal_envs.experiments.lfd import (
     DEFAULT_METHODS,
@@ -115,8 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
     g = parser.add_argument_group("execution and output")
     g.add_argument("--jobs", type=positive_int, default=1,
                    help="parallel worker processes (results do not depend on it)")
-    g.add_argument("--backend", choices=("local",), default="local",
-                   help="where units run: 'local' (this machine: --jobs processes)")
+    add_backend_options(g)
     g.add_argument("--out", type=Path, default=Path("results"), metavar="DIR",
                    help="output folder")
     g.add_argument("--no-plots", action="store_true", help="write no figures")
@@ -308,8 +312,9 @@ def main(argv=None) -> int:
         return 0
     study, methods = _validate(args, parser)
     config, demos = study.config, study.demos
+    backend = open_backend(parser, args.backend, jobs=args.jobs, address=args.address)
 
-    from lopal_envs.experiments.runner import make_backend, run_study, study_rows
+    from lopal_envs.experiments.runner import run_study, study_rows
 
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -318,11 +323,12 @@ def main(argv=None) -> int:
     n_units = config.n_sessions(len(demos)) * n_sizes
     print(f"{config.env_id}: {len(demos)} demos ({config.demos_label}, set {study.demo_set}), "
           f"{config.n_sessions(len(demos))} session(s) x {n_sizes} training-set sizes = "
-          f"{n_units} units, methods {' '.join(methods)}; jobs {args.jobs}; leaderboard {board}")
+          f"{n_units} units, methods {' '.join(methods)}; backend {args.backend} "
+          f"({backend.capacity} worker(s)); leaderboard {board}")
     start = time.perf_counter()
     try:
-        failures = run_study(study, board, backend=make_backend(args.backend, jobs=args.jobs),
-                             progress=not args.no_progress)
+        with backend_session(backend):
+            failures = run_study(study, board, backend=backend, progress=not args.no_progress)
         rows = study_rows(study, board)
     except leaderboard.LeaderboardError as exc:
         print(f"lopal-evaluate: error: {one_line(exc)}", file=sys.stderr)

@@ -7,6 +7,10 @@ Example (the default protocol: 4 modes x 8 participants x 3 trials on 2 processe
 and a quick look at one participant::
 
     lopal-teach --modes lopal sa-gmr --participants P1 --trials 1 --out runs/quick
+
+and on a Ray cluster (``docs/cluster.md``)::
+
+    lopal-teach --backend ray --address auto --out runs/teach
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from lopal_envs.cli.arguments import (
     one_line,
     positive_int,
 )
+from lopal_envs.cli.backend import add_backend_options, backend_session, open_backend
 from lopal_envs.experiments import leaderboard, statistics
 
 __all__ = ["build_parser", "main"]
@@ -104,8 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
     g = parser.add_argument_group("execution and output")
     g.add_argument("--jobs", type=positive_int, default=1,
                    help="parallel worker processes (results do not depend on it)")
-    g.add_argument("--backend", choices=("local",), default="local",
-                   help="where units run: 'local' (this machine: --jobs processes)")
+    add_backend_options(g)
     g.add_argument("--out", type=Path, default=Path("runs/teach"), metavar="DIR",
                    help="output folder")
     g.add_argument("--no-plots", action="store_true", help="write no figures")
@@ -156,7 +160,7 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     config, initial = _validate(args, parser)
-    from lopal_envs.experiments.runner import make_backend
+    backend = open_backend(parser, args.backend, jobs=args.jobs, address=args.address)
     from lopal_envs.experiments.teaching.analysis import CLAIM_COLUMNS, write_reports
     from lopal_envs.experiments.teaching.run import run_teaching
 
@@ -164,9 +168,10 @@ def main(argv=None) -> int:
     label = "generated" if args.initial_demo is None else str(args.initial_demo)
     start = time.perf_counter()
     try:
-        rows, failures = run_teaching(config, args.out, initial=initial, initial_label=label,
-                                      backend=make_backend(args.backend, jobs=args.jobs),
-                                      progress=not args.no_progress)
+        with backend_session(backend):
+            rows, failures = run_teaching(config, args.out, initial=initial,
+                                          initial_label=label, backend=backend,
+                                          progress=not args.no_progress)
     except leaderboard.LeaderboardError as exc:
         print(f"lopal-teach: error: {one_line(exc)}", file=sys.stderr)
         return 2

@@ -57,6 +57,33 @@ class ClusterError(RuntimeError):
     """Ray could not be started or the cluster at ``address`` could not be joined."""
 
 
+def _probe(address: str, timeout: float = 5.0) -> None:
+    """Fail fast unless something accepts TCP connections at ``address``.
+
+    ``ray.init`` retries an unreachable GCS for ever, logging a warning every few
+    seconds; a mistyped ``--address`` must be one line instead.
+    """
+    import socket
+
+    target = address
+    if address == "auto":
+        try:  # where 'ray start' on this machine left its address (Ray's own lookup)
+            from ray._private.services import get_ray_address_from_environment
+
+            target = get_ray_address_from_environment("auto", None)
+        except Exception as exc:  # no cluster started here: Ray's message says so
+            raise ClusterError(f"--address auto: {' '.join(str(exc).split())}") from exc
+    host, sep, port = target.removeprefix("ray://").rpartition(":")
+    if not sep or not host or not port.isdigit():
+        raise ClusterError(f"--address {address}: expected 'auto', HOST:PORT or "
+                           "ray://HOST:PORT")
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise ClusterError(f"cannot join the Ray cluster at --address {address}: nothing "
+                           f"answers at {host}:{port} ({exc.strerror or exc})") from None
+
+
 @ray.remote(max_restarts=0, max_task_retries=0)
 class _UnitWorker:
     """One worker slot: the study's context, opened once, and the units run in it."""
@@ -125,6 +152,7 @@ class RayBackend:
                            object_store_memory=LOCAL_OBJECT_STORE_BYTES)
         else:
             options["address"] = self.address
+            _probe(self.address)
         try:
             ray.init(**options)
         except Exception as exc:  # ConnectionError, ValueError (address), RuntimeError
