@@ -6,8 +6,8 @@ the four default methods, open and closed loop, as ``lopal-evaluate --sessions 2
 - ``--backend local --jobs N``: the spawned process pool (its start included), and
 - ``--backend ray`` with N workers on a private local Ray instance of N CPUs,
 
-alternating the two ``--repeats`` times (the best of each is kept: the machine may be
-shared), and prints the throughput ratio (units/s of Ray over the pool's; the goal on 2
+alternating the two ``--repeats`` times in ABBA order (the best of each is kept: the
+machine may be shared, and its load drift must favour neither), and prints the throughput ratio (units/s of Ray over the pool's; the goal on 2
 cores: >= 0.9), the time to start the Ray instance (paid once per command, before the
 first unit, reported apart), and Ray's shutdown time. Both runs must write the same rows
 (wall-time columns aside): checked, a mismatch is an error.
@@ -30,6 +30,13 @@ from lopal_envs.experiments.runner import ProcessPoolBackend, run_study
 
 ENV = "lopal/CarTrack-v0"
 WALL = {m.name for m in METRICS.values() if m.timing} | {"timestamp"}
+
+
+def _compute_seconds(path: Path) -> float:
+    """Seconds the workers spent fitting, scoring and driving (the rows' timing columns)."""
+    return sum(float(r[c]) for r in read_rows(path)
+               for c in ("fit_time_s", "reference_time_s", "rollout_time_s")
+               if r[c] not in ("", "nan"))
 
 
 def _rows(path: Path) -> dict:
@@ -67,22 +74,32 @@ def main() -> None:
                      tuple(lopal_envs.default_demos(ENV)))
     units = len(study.plan())
     local, ray_start, ray_run, ray_stop = [], [], [], []
+    reference = None
     with tempfile.TemporaryDirectory() as tmp:
-        for i in range(args.repeats):
-            folder = Path(tmp) / f"local_{i}"
-            local.append(_local(study, args.jobs, folder))
-            print(f"local pool, {args.jobs} processes: {units} units in {local[-1]:.1f} s",
-                  flush=True)
-            reference = _rows(folder / "leaderboard.csv")
-            folder = Path(tmp) / f"ray_{i}"
-            s, r, e = _ray(study, args.jobs, folder)
-            ray_start.append(s)
-            ray_run.append(r)
-            ray_stop.append(e)
-            print(f"ray, {args.jobs} actors: start {s:.1f} s, {units} units in {r:.1f} s, "
-                  f"shutdown {e:.1f} s", flush=True)
-            if _rows(folder / "leaderboard.csv") != reference:
-                raise SystemExit("the Ray backend wrote other rows than the local pool")
+        # ABBA order (local, ray, ray, local, ...): a load that drifts during the run
+        # (a shared machine) favours neither backend
+        order = [b for i in range(args.repeats)
+                 for b in (("local", "ray") if i % 2 == 0 else ("ray", "local"))]
+        for i, name in enumerate(order):
+            folder = Path(tmp) / f"{name}_{i}"
+            if name == "local":
+                local.append(_local(study, args.jobs, folder))
+                print(f"local pool, {args.jobs} processes: {units} units in {local[-1]:.1f} s"
+                      f" (compute in the workers "
+                      f"{_compute_seconds(folder / 'leaderboard.csv'):.1f} s)", flush=True)
+            else:
+                s, r, e = _ray(study, args.jobs, folder)
+                ray_start.append(s)
+                ray_run.append(r)
+                ray_stop.append(e)
+                print(f"ray, {args.jobs} actors: start {s:.1f} s, {units} units in {r:.1f} s"
+                      f" (compute in the workers "
+                      f"{_compute_seconds(folder / 'leaderboard.csv'):.1f} s), shutdown "
+                      f"{e:.1f} s", flush=True)
+            rows = _rows(folder / "leaderboard.csv")
+            reference = rows if reference is None else reference
+            if rows != reference:
+                raise SystemExit(f"run {i} ({name}) wrote other rows than run 0")
     best_local, best_ray = min(local), min(ray_run)
     print(f"\nthroughput: local pool {units / best_local:.3f} units/s, Ray "
           f"{units / best_ray:.3f} units/s -> Ray / local ratio {best_local / best_ray:.2f}x "

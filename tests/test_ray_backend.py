@@ -444,3 +444,28 @@ def test_evaluate_on_a_ray_start_cluster_equals_the_local_backend(cluster, demo_
     assert "backend ray (2 worker(s))" in done.stdout  # one per CPU of the two nodes
     assert _comparable(tmp_path / "cluster" / "leaderboard.csv") == \
         _comparable(tmp_path / "local" / "leaderboard.csv")
+
+
+def test_rlpd_seeds_on_ray_equal_the_local_backend(ray_instance, tmp_path):
+    from test_rlpd_envs import record_demos
+    from test_rlpd_seeds import SEEDS, same_run, seeds_args
+
+    from lopal_baselines.rlpd.train import SCHEMA as RLPD
+    from lopal_baselines.rlpd.train import main
+
+    demos = tmp_path / "demos"
+    lopal.save_demos(record_demos(4, seed=0), demos)
+    assert main(seeds_args(demos, tmp_path / "local", "--seeds", *SEEDS)) == 0
+    assert main(seeds_args(demos, tmp_path / "ray", "--seeds", *SEEDS, "--backend", "ray",
+                           "--jobs", "2")) == 0
+    for seed in SEEDS:  # trained in the actors, the same runs to the last weight
+        same_run(tmp_path / "ray" / f"seed_{seed}", tmp_path / "local" / f"seed_{seed}")
+
+    def rows(folder):
+        return {RLPD.key(r): {k: v for k, v in r.items() if k != "timestamp"}
+                for r in leaderboard.read_rows(folder / "leaderboard.csv")}
+
+    assert len(rows(tmp_path / "local")) == len(SEEDS)
+    assert rows(tmp_path / "ray") == rows(tmp_path / "local")
+    assert (tmp_path / "ray" / "seeds_summary.csv").read_text() == \
+        (tmp_path / "local" / "seeds_summary.csv").read_text()

@@ -3,6 +3,7 @@
 =================  ===================================================================
 ``runner``         the one resumable runner: units, backends (this process, a spawned
                    pool), exactly-once rows, claims, failures, progress, shutdown
+``ray_backend``    the runner's Ray backend (imported only for ``--backend ray``)
 ``leaderboard``    the leaderboard CSV: one schema mechanism, file lock, key index
 ``metrics``        the metric registry (each column declared once) and its maths
 ``provenance``     content hashes of demonstrations

@@ -148,8 +148,11 @@ class RayBackend:
         options = {"log_to_driver": False, "logging_level": logging.ERROR,
                    "include_dashboard": False}
         if self.address is None:
+            # Ray runs its workers 15 niceness steps below its daemons by default; the
+            # private instance runs them at the driver's, as the local process pool.
             options.update(address="local", num_cpus=self.jobs * self.cpus_per_unit,
-                           object_store_memory=LOCAL_OBJECT_STORE_BYTES)
+                           object_store_memory=LOCAL_OBJECT_STORE_BYTES,
+                           _system_config={"worker_niceness": 0})
         else:
             options["address"] = self.address
             _probe(self.address)
