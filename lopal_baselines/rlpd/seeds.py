@@ -169,7 +169,10 @@ def _write_summary(rows: list[dict], out: Path) -> list[dict]:
 
     summary = summarize_seeds(rows)
     write_csv(out / "seeds_summary.csv", summary, SUMMARY_COLUMNS)
-    fig = plot_seeds(rows, SUMMARY_METRICS)
+    fig = plot_seeds(rows, SUMMARY_METRICS, labels={
+        "episodes_to_penalty_free": "episodes to the first penalty-free complete one",
+        "steps_to_penalty_free": "env steps to the first penalty-free complete episode"},
+        title=f"RLPD on {rows[0]['env']}: first penalty-free complete episode per seed")
     with atomic_write(out / "seeds.png", "wb") as fh:
         fig.savefig(fh, format="png", dpi=110)
     plt.close(fig)

@@ -269,7 +269,8 @@ def plot_training(episodes: Sequence[Mapping], evaluations: Sequence[Mapping] = 
     return fig
 
 
-def plot_seeds(rows: Sequence[Mapping], metrics: Sequence[str], *, title: str = ""):
+def plot_seeds(rows: Sequence[Mapping], metrics: Sequence[str], *,
+               labels: Mapping[str, str] | None = None, title: str = ""):
     """One panel per metric: each seed's value, and the mean +- std over the seeds.
 
     Parameters
@@ -278,12 +279,15 @@ def plot_seeds(rows: Sequence[Mapping], metrics: Sequence[str], *, title: str = 
         One row per seed with ``seed`` and the ``metrics`` (strings accepted: CSV rows;
         NaN, e.g. a seed that never reached a penalty-free lap, is listed, not drawn).
     metrics : sequence of str
+    labels : mapping, optional
+        ``{metric: axis label}``; default: the column name.
     title : str
 
     Returns
     -------
     matplotlib.figure.Figure
     """
+    labels = dict(labels or {})
     fig, axes = plt.subplots(1, len(metrics), figsize=(3.6 * len(metrics), 3.4),
                              squeeze=False)
     seeds = [str(r["seed"]) for r in rows]
@@ -294,12 +298,15 @@ def plot_seeds(rows: Sequence[Mapping], metrics: Sequence[str], *, title: str = 
         ax.plot(x[reached], values[reached], "o", color="tab:purple", label="seed")
         if reached.sum() > 1:
             mean, std = values[reached].mean(), values[reached].std(ddof=1)
-            ax.axhline(mean, color="k", lw=1, label=f"mean {mean:.4g} +- {std:.3g}")
+            text = (f"{mean:,.0f} +- {std:,.0f}" if abs(mean) >= 100 else
+                    f"{mean:.3g} +- {std:.2g}")
+            ax.axhline(mean, color="k", lw=1, label=f"mean {text} (n={int(reached.sum())})")
             ax.axhspan(mean - std, mean + std, color="k", alpha=0.1)
         missing = [s for s, ok in zip(seeds, reached, strict=True) if not ok]
         ax.set_xticks(x, seeds)
+        ax.set_xlim(-0.5, len(rows) - 0.5)
         ax.set_xlabel("seed" + (f" (none reached: {', '.join(missing)})" if missing else ""))
-        ax.set_ylabel(metric.replace("_", " "))
+        ax.set_ylabel(labels.get(metric, metric))
         ax.set_ylim(bottom=0)
         ax.legend(fontsize=8, loc="best")
     if title:
