@@ -173,7 +173,7 @@ def test_killing_the_driver_leaves_no_worker_alive(tmp_path, demo_dir, sig):
     cmd = _evaluate_cmd(demo_dir, tmp_path / "out", "--jobs", "2")
     cmd[cmd.index("fake-mean.delay=0.05")] = "fake-mean.delay=0.5"
     driver = subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL, start_new_session=True)
+                              stderr=subprocess.PIPE, text=True, start_new_session=True)
     board = tmp_path / "out" / "leaderboard.csv"
     deadline = time.monotonic() + 120
     while not (board.exists() and leaderboard.read_rows(board)):  # workers are computing
@@ -182,7 +182,9 @@ def test_killing_the_driver_leaves_no_worker_alive(tmp_path, demo_dir, sig):
     family = _descendants(driver.pid)
     assert len(family) >= 2  # the two workers (and the resource tracker)
     os.kill(driver.pid, sig)
-    driver.wait(30)
+    err = driver.communicate(timeout=30)[1]
+    if sig == signal.SIGTERM:  # stopped cleanly: one line, no traceback
+        assert "Traceback" not in err and "interrupted; rows written so far are kept" in err
     deadline = time.monotonic() + 5
     while any(_alive(p) for p in family) and time.monotonic() < deadline:
         time.sleep(0.1)

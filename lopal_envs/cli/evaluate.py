@@ -315,6 +315,15 @@ def _validate(args, parser) -> tuple[LfDStudy, list[str]]:
 
 
 def main(argv=None) -> int:
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the runner stopped the workers
+        print("lopal-evaluate: interrupted; rows written so far are kept, a re-run resumes",
+              file=sys.stderr)
+        return 130
+
+
+def _main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.list_methods:

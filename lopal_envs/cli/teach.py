@@ -171,6 +171,15 @@ def _validate(args, parser):
 
 
 def main(argv=None) -> int:
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the runner stopped the workers
+        print("lopal-teach: interrupted; rows written so far are kept, a re-run resumes",
+              file=sys.stderr)
+        return 130
+
+
+def _main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     config, initial = _validate(args, parser)
