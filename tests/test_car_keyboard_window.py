@@ -92,9 +92,18 @@ def test_pause_discard_save_and_quit_keys(xserver, tmp_path):
     xserver.xdotool("keyup", "Up")
     xserver.xdotool("key", "Return")  # save this lap now (incomplete)
     time.sleep(0.6)
-    xserver.xdotool("key", "space")  # pause lap 2
-    time.sleep(0.4)
+    xserver.xdotool("key", "space")  # pause lap 2 (in its countdown or driving)
+
+    def shows_pause(shot):  # a dark box over the (green) infield in the middle of the view
+        patch = shot[centre[1] - 10:centre[1] + 10, centre[0] - 60:centre[0] + 60]
+        return (np.all(patch < 70, axis=-1).mean() > 0.4
+                and np.all(patch > 240, axis=-1).mean() > 0.03)
+
+    deadline = time.monotonic() + 20  # a loaded machine draws late: look until it shows
     paused = xserver.screenshot(tmp_path / "paused.png")
+    while not shows_pause(paused) and time.monotonic() < deadline:
+        time.sleep(0.3)
+        paused = xserver.screenshot(tmp_path / "paused.png")
     xserver.xdotool("key", "Escape")  # quit: lap 2 is not saved
     stdout, stderr = stop(proc)
     assert proc.returncode == 0, stderr
@@ -105,7 +114,4 @@ def test_pause_discard_save_and_quit_keys(xserver, tmp_path):
     # saved after the discard: it holds only the second attempt (~0.6 s of gas plus
     # the coasting until Enter), not the first one's 1 s as well
     assert 10 <= np.sum(demo.actions[:, 1] == 1.0) <= 45
-    # the pause message: a dark box over the (green) infield in the middle of the view
-    patch = paused[centre[1] - 10:centre[1] + 10, centre[0] - 60:centre[0] + 60]
-    dark, white = np.all(patch < 70, axis=-1).mean(), np.all(patch > 240, axis=-1).mean()
-    assert dark > 0.4 and white > 0.03, "no PAUSED message in the middle of the window"
+    assert shows_pause(paused), "no PAUSED message in the middle of the window"

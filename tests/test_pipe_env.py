@@ -298,7 +298,9 @@ def test_realised_action_is_the_motion_of_the_step():
         assert np.all(realised[:, 6] == -1.0)
     finally:
         e.close()
-    stiff = PipeTraceEnv()
+    # the bookkeeping, not the drive train: without joint friction's stick-slip the
+    # step's motion is the commanded twist
+    stiff = PipeTraceEnv(joint_friction=False)
     try:
         stiff.reset(seed=0)
         command = np.array([0.3, -0.2, 0.25, 0.0, 0.0, 0.1, 1.0], dtype=np.float32)

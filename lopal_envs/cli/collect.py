@@ -214,7 +214,7 @@ class KeyboardSession:
                         continue
                     if event.key in (pygame.K_ESCAPE, pygame.K_q):
                         return self.saved
-                    if event.key in (pygame.K_SPACE, pygame.K_p) and self.countdown_left <= 0:
+                    if event.key in (pygame.K_SPACE, pygame.K_p):  # the countdown too
                         self.paused = not self.paused
                     elif event.key == pygame.K_BACKSPACE:
                         notice, notice_left = "lap discarded", 1.5
@@ -227,13 +227,13 @@ class KeyboardSession:
                 if self.saved >= self.n_laps:
                     break
                 message = None
-                if self.countdown_left > 0:
+                if self.paused:
+                    message = "PAUSED (Space)"
+                elif self.countdown_left > 0:
                     message = str(int(np.ceil(self.countdown_left)))
                     self.countdown_left -= self.dt
                     if self.countdown_left <= 0:
                         notice, notice_left = "GO!", 0.6
-                elif self.paused:
-                    message = "PAUSED (Space)"
                 else:
                     pressed = pygame.key.get_pressed()
                     action = keys_to_action(
