@@ -46,6 +46,11 @@ def _train(argv):
     return main(argv)
 
 
+def _collect(argv):
+    from lopal_envs.cli.collect import main
+    return main(argv)
+
+
 # (tool, arguments, what the one line must say); "{x}" names a fixture file
 CASES = [
     (_evaluate, ["--out", "{file}"], "is a file, not a folder"),
@@ -88,6 +93,10 @@ CASES = [
     (_train, ["--demos", "{corrupt}"], "demo_999.npz"),
     (_train, ["--leaderboard", "{board_dir}/leaderboard.csv"], "is not a file"),
     (_train, ["--resume"], "holds no run (no config.json)"),
+    (_collect, ["--seed", "-1"], "--seed"),
+    (_collect, ["--track", "-3"], "--track"),
+    (_collect, ["--prefix", "../x"], "--prefix"),
+    (_collect, ["--out", "{file}"], "a_file.txt"),
 ]
 
 

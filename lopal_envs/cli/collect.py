@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lopal_envs.cli.arguments import OneLineParser
+
 __all__ = ["KEYS", "KeyboardSession", "LapRecorder", "keys_to_action", "main"]
 
 ENV_ID = "lopal/CarTrack-v0"
@@ -270,7 +272,7 @@ def _parser() -> argparse.ArgumentParser:
     from lopal_envs.car.env import DEFAULT_TRACK
 
     keys = "\n".join(f"  {k:<22} {v}" for k, v in KEYS)
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="lopal-collect",
         description="Record demonstrations in lopal/CarTrack-v0, one .npz per lap, with "
                     "the scripted human-like driver or from the keyboard.",
@@ -405,7 +407,8 @@ def _collect_keyboard(parser, args, paths, env) -> int:
 
     session = KeyboardSession(
         env, save, len(paths), args.seed,
-        {"demonstrator": "keyboard", "track": args.track, "track_width": args.track_width},
+        {"demonstrator": "keyboard", "track": args.track, "track_width": args.track_width,
+         "env_kwargs": {"track": args.track, "track_width": args.track_width}},
         countdown=args.countdown, zoom=args.zoom)
     try:
         session.run()

@@ -17,11 +17,13 @@ import json
 import sys
 from pathlib import Path
 
+from lopal_envs.cli.arguments import OneLineParser
+
 __all__ = ["main"]
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="lopal-export-minari",
         description="Write lopal demonstrations (.npz files of a folder) as a Minari dataset "
                     "that minari.load_dataset reads and recover_environment() rebuilds.")

@@ -22,9 +22,9 @@ __all__ = ["main"]
 
 
 def _parser() -> argparse.ArgumentParser:
-    from lopal_envs.cli.arguments import key_value
+    from lopal_envs.cli.arguments import OneLineParser, key_value
 
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="lopal-replay",
         description="Render recorded demonstrations (a .npz file or a folder of them) as "
                     "an mp4 video: the scene, the path so far (red where penalised) and a "

@@ -31,6 +31,7 @@ from typing import Callable
 
 import numpy as np
 
+from lopal_envs.cli.arguments import OneLineParser
 from lopal_envs.pipe.robot import HANDLE_OFFSET, quat_to_matrix
 from lopal_envs.pipe.user import SimulatedUser
 
@@ -334,7 +335,7 @@ def run_human_trial(env, policy=None, *, seed: int | None = None,
 # ---------------------------------------------------------------------- command line
 def _parser() -> argparse.ArgumentParser:
     keys = "\n".join(f"  {k:<16} {v}" for k, v in KEYS)
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="python -m lopal_envs.pipe.human",
         description="Record one pipe-tracing demonstration by dragging the robot with the "
                     "mouse in lopal/PipeTrace-v0's window: in gravity compensation, or in "
