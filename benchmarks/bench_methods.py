@@ -8,7 +8,11 @@ a baseline measured in the same run, so that a loaded machine shows up in both:
   defaults); goal: LP-GMR+I <= 1 s;
 - GMR (``condition``) of M queries against the ``gmr`` package conditioning per query;
 - ``DSPolicy.act`` median latency against a bare ``cKDTree.query`` of one point and
-  against the 1 ms budget of a 1 kHz loop; goal <= 20 us (2-D car pose and 6-D pose).
+  against the 1 ms budget of a 1 kHz loop, with the default forward-window search and
+  with eq. 5's global nearest search (``search_window=None``, the paper's, a k-d tree
+  query of the whole reference every step); goal <= 20 us (2-D car pose and 6-D pose);
+- fit + reference of LP-GMR+I with the paper preset (K = 95 on the demos' own sample
+  count), for comparison.
 """
 
 from __future__ import annotations
@@ -106,26 +110,34 @@ def main(argv=None):
         print(f"GMR of {args.M} queries: {t_ours * 1e3:.1f} ms (gmr package not installed)")
 
     rng = np.random.default_rng(0)
-    for label, policy in (("2-D car", models["lp-gmr+i"].policy(args.M)),
-                          ("6-D pose", _six_d_policy(args.M))):
-        ref = policy.reference
+    car_ref = models["lp-gmr+i"].reference(args.M)
+    for label, ref in (("2-D car", car_ref), ("6-D pose", _six_d_reference(args.M))):
         # Poses along the reference with noise, in order: a lap as the controller sees it.
         along = np.linspace(0, len(ref) - 1, args.steps).astype(int)
         poses = ref.poses[along] + rng.normal(scale=0.05, size=(args.steps, ref.poses.shape[1]))
-        lat = np.median(step_latencies(policy, poses))
         tree = cKDTree(ref.poses)
         tree_lat = np.median([best_of(lambda p=p, tree=tree: tree.query(p), 1) for p in poses[:1000]])
-        print(f"DS step {label}: median {lat * 1e6:.1f} us = {lat / tree_lat:.2f} x one "
-              f"cKDTree.query ({tree_lat * 1e6:.1f} us), {lat / 1e-3 * 100:.1f} % of a 1 kHz "
-              f"loop (goal <= 20 us)")
+        for search, window in (("window", "auto"), ("global nearest", None)):
+            lat = np.median(step_latencies(lopal.DSPolicy(ref, search_window=window), poses))
+            print(f"DS step {label}, {search:14s}: median {lat * 1e6:.1f} us = "
+                  f"{lat / tree_lat:.2f} x one cKDTree.query ({tree_lat * 1e6:.1f} us), "
+                  f"{lat / 1e-3 * 100:.1f} % of a 1 kHz loop (goal <= 20 us)")
+
+    def paper_fit():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            lopal.fit(demos, "lp-gmr+i", preset="paper").reference(args.M)
+
+    t = best_of(paper_fit, 1)
+    print(f"fit + reference lp-gmr+i, paper preset (K=95, {int(np.median([len(x) for x in demos]))}"
+          f" samples per demo): {t:.1f} s = {t / base:.0f} x sklearn fit")
 
 
-def _six_d_policy(m):
+def _six_d_reference(m):
     s = np.linspace(0, 1, m)
     poses = np.column_stack([s, np.sin(3 * s), 0 * s, 0 * s, 0 * s, 2.0 + 2.0 * s])
     twist = np.gradient(poses, s, axis=0)
-    ref = lopal.Reference(phase=s, poses=poses, performance=np.ones(m), twist=twist)
-    return lopal.DSPolicy(ref)
+    return lopal.Reference(phase=s, poses=poses, performance=np.ones(m), twist=twist)
 
 
 if __name__ == "__main__":

@@ -25,6 +25,7 @@ from lopal.gmm import GMM, condition, fit_gmm  # noqa: E402
 from lopal.interpolation import interpolate_low_performance  # noqa: E402
 from lopal.methods import TrajectoryModel  # noqa: E402  (registers the four methods)
 from lopal.performance import local_performance, phase  # noqa: E402
+from lopal.presets import PRESETS  # noqa: E402
 from lopal.registry import (  # noqa: E402
     UnknownMethodError,
     available_methods,
@@ -39,6 +40,7 @@ from lopal.teaching import teach  # noqa: E402
 __all__ = [
     "DSPolicy",
     "GMM",
+    "PRESETS",
     "TrajectoryModel",
     "align_demonstrations",
     "condition",

@@ -15,7 +15,7 @@ import numpy as np
 
 from lopal.demonstration import Demonstration, DemonstrationError
 from lopal.performance import DEFAULT_ROTATION_LENGTH, local_performance, phase
-from lopal.rotations import pose_dims, unwrap_rotvecs
+from lopal.rotations import pose_dims, pose_distance, unwrap_rotvecs
 
 __all__ = ["AlignedDemonstrations", "align_demonstrations", "check_demos"]
 
@@ -47,14 +47,30 @@ class AlignedDemonstrations:
     penalties: np.ndarray
 
 
-def check_demos(demos) -> list[Demonstration]:
+def check_demos(demos, q: int = 1,
+                rotation_length: float = DEFAULT_ROTATION_LENGTH) -> list[Demonstration]:
     """Validate a demonstration set; returns it as a list.
+
+    A demonstration the method cannot learn from is an error, not a silent result:
+    fewer samples than the window of eq. 1 (``2 q + 1``), or a path of zero length
+    (every pose the same: the phase, the normalized cumulative pose distance of
+    Sec. II-A, cannot advance, and a reference from it would stand still and score
+    "no penalty" for any method).
+
+    Parameters
+    ----------
+    demos : sequence of Demonstration
+    q : int
+        Half-window of eq. 1; every demo needs at least ``max(2, 2 q + 1)`` samples.
+    rotation_length : float
+        Metres per radian in the path length of 6-D poses.
 
     Raises
     ------
     DemonstrationError
-        If the set is empty, an item is not a :class:`Demonstration`, one is malformed or
-        has fewer than 2 samples, or pose sizes differ.
+        If the set is empty, an item is not a :class:`Demonstration`, one is malformed,
+        too short or has zero path length, or pose sizes differ. The message names the
+        demo's file (:attr:`Demonstration.source`) where it has one, and its index.
     """
     if isinstance(demos, Demonstration):
         demos = [demos]
@@ -64,17 +80,29 @@ def check_demos(demos) -> list[Demonstration]:
         raise DemonstrationError(f"demos must be a sequence of Demonstration ({exc})") from exc
     if not demos:
         raise DemonstrationError("demos: the demonstration set is empty")
+    where = []
     for i, demo in enumerate(demos):
         if not isinstance(demo, Demonstration):
             raise DemonstrationError(
                 f"demos[{i}] is a {type(demo).__name__}, not a Demonstration"
             )
-        demo.validate(where=f"demos[{i}]")
-        if len(demo) < 2:
-            raise DemonstrationError(f"demos[{i}]: needs at least 2 samples, has {len(demo)}")
+        where.append(f"{demo.source} (demos[{i}])" if demo.source else f"demos[{i}]")
+        demo.validate(where=where[i])
     dims = {demo.poses.shape[1] for demo in demos}
     if len(dims) > 1:
         raise DemonstrationError(f"demos: pose sizes differ ({sorted(dims)})")
+    min_samples = max(2, 2 * int(q) + 1)
+    for demo, name in zip(demos, where, strict=True):
+        if len(demo) < min_samples:
+            raise DemonstrationError(
+                f"{name}: field 'poses' has {len(demo)} samples; needs at least "
+                f"{min_samples} (at least 2, and the window 2 q + 1 of eq. 1 with q = {q})")
+        steps = pose_distance(demo.poses[1:], demo.poses[:-1], rotation_length)
+        scale = max(1.0, float(np.abs(demo.poses).max()))
+        if not steps.sum() > 1e-12 * scale:
+            raise DemonstrationError(
+                f"{name}: field 'poses' has zero path length (all {len(demo)} poses are "
+                "the same), so its phase cannot advance")
     return demos
 
 
@@ -103,7 +131,7 @@ def align_demonstrations(demos: Sequence[Demonstration], n_samples: int, q: int 
     -------
     AlignedDemonstrations
     """
-    demos = check_demos(demos)
+    demos = check_demos(demos, q=q, rotation_length=rotation_length)
     if int(n_samples) != n_samples or n_samples < 2:
         raise ValueError(f"align_demonstrations: n_samples must be an integer >= 2, "
                          f"got {n_samples}")

@@ -81,6 +81,9 @@ class Demonstration:
     env_id : str, optional
     meta : dict
         JSON-serialisable information (demonstrator, seed, track, ...).
+    source : str, optional
+        Where the demo was read from (set by :meth:`load`; not stored in the file), so
+        that errors found later (a degenerate demo in a set) can name the file.
     """
 
     poses: np.ndarray
@@ -93,6 +96,7 @@ class Demonstration:
     dt: float | None = None
     env_id: str | None = None
     meta: dict = field(default_factory=dict)
+    source: str | None = field(default=None, compare=False)
 
     def __post_init__(self):
         self.validate()
@@ -239,6 +243,7 @@ class Demonstration:
             demo.dt = float(dt) if dt is not None else None
             demo.env_id = str(env_id) if env_id is not None else None
             demo.meta = meta
+            demo.source = where
         return demo.validate(where)
 
 

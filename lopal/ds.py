@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy.spatial import cKDTree
 
 from lopal.demonstration import Reference
 from lopal.performance import DEFAULT_ROTATION_LENGTH
-from lopal.rotations import e_rot, nearest_equivalent_rotvec, pose_dims
+from lopal.rotations import _e_rot_floats, _nearest_equivalent, pose_dims
 
 __all__ = ["DSPolicy", "speed_scale"]
 
@@ -99,7 +101,11 @@ class DSPolicy:
     use_speed_scale : bool
         False fixes ``s = 1``.
     search_window : int, "auto" or None
-        Samples searched ahead of the last index; "auto" is ``max(10, M // 20)``.
+        Samples searched ahead of the last index; "auto" is ``max(10, M // 20)`` (a
+        deviation from eq. 5: progress is monotonic). None: the nearest sample of the
+        whole reference every step (k-d tree), eq. 5 and Algorithm 2 as the paper
+        writes them; a pose pushed onto another part of the path (a correction, a
+        closed loop's end near its start) then jumps there.
     rotation_length : float
         Metres per radian in the nearest-sample distance (6-D poses).
 
@@ -141,12 +147,17 @@ class DSPolicy:
         self.reference = reference
         self.search_window = None if search_window is None else int(search_window)
         self._position, self._rotation = pose_dims(d)
+        # A slice (a view, not a fancy-index copy): act() runs every control step.
+        self._rot = slice(3, 6) if self._rotation.size else None
         self._dim = d
         self._gain = np.full(d, float(k_ds_translation))
         self._gain[self._rotation] = k_ds_rotation
         self._rotation_length = float(rotation_length)
         self._poses = reference.poses
         self._twist = reference.twist
+        # Reference orientations as Python floats, for the per-step scalar rotation maths.
+        self._ref_rotations = (self._poses[:, 3:6].tolist() if self._rot is not None
+                               else None)
         self._keys = self._poses.copy()
         self._keys[:, self._rotation] *= self._rotation_length
         self._tree = cKDTree(self._keys)
@@ -169,12 +180,12 @@ class DSPolicy:
         self._searched = False
 
     def _key(self, pose: np.ndarray, j: int) -> np.ndarray:
-        if not self._rotation.size:
+        if self._rot is None:
             return pose
-        key = pose.copy()
-        key[self._rotation] = self._rotation_length * nearest_equivalent_rotvec(
-            pose[self._rotation], self._poses[j, self._rotation])
-        return key
+        x, y, z, rx, ry, rz = pose.tolist()
+        length = self._rotation_length
+        gx, gy, gz = _nearest_equivalent(rx, ry, rz, *self._ref_rotations[j])
+        return np.array([x, y, z, length * gx, length * gy, length * gz])
 
     def _nearest(self, pose: np.ndarray) -> int:
         if self._searched and self.search_window is not None:
@@ -210,7 +221,8 @@ class DSPolicy:
         if pose.shape != (self._dim,):
             raise ValueError(f"DSPolicy.act: pose must have shape ({self._dim},), "
                              f"got {pose.shape}")
-        if not np.isfinite(pose).all():
+        # A finite sum means finite entries (cheaper than isfinite().all() per step).
+        if not math.isfinite(pose.sum()) and not np.isfinite(pose).all():
             raise ValueError("DSPolicy.act: pose contains NaN or inf")
         j = self._nearest(pose)
         self._searched = True
@@ -218,6 +230,6 @@ class DSPolicy:
         s = self._scales[j]
         self.speed_scale = float(s)
         error = self._poses[j] - pose
-        if self._rotation.size:
-            error[self._rotation] = e_rot(self._poses[j, self._rotation], pose[self._rotation])
+        if self._rot is not None:
+            error[self._rot] = _e_rot_floats(*self._ref_rotations[j], *pose[self._rot].tolist())
         return self._gain * error + s * self._twist[j]

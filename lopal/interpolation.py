@@ -6,9 +6,9 @@ import math
 import warnings
 
 import numpy as np
-from scipy.signal import butter, filtfilt
+from scipy.signal import butter, filtfilt, sosfilt, sosfilt_zi
 
-__all__ = ["LowPerformanceWarning", "interpolate_low_performance", "lowpass"]
+__all__ = ["LOWPASS_MODES", "LowPerformanceWarning", "interpolate_low_performance", "lowpass"]
 
 
 class LowPerformanceWarning(UserWarning):
@@ -68,8 +68,32 @@ def interpolate_low_performance(x_ref, phi_ref, l_ref, l_th: float) -> np.ndarra
     return np.column_stack([np.interp(phi_ref, phi_ref[good], c[good]) for c in x_ref.T])
 
 
-def lowpass(signal, sampling_rate: float, cutoff: float, order: int = 2) -> np.ndarray:
-    """Zero-phase Butterworth low-pass filter along axis 0 (``butter`` + ``filtfilt``).
+LOWPASS_MODES = ("single-pass", "zero-phase", "none")
+
+
+def lowpass(signal, sampling_rate: float, cutoff: float, order: int = 2,
+            mode: str = "zero-phase") -> np.ndarray:
+    """Butterworth low-pass filter along axis 0 (the smoothing after eq. 4).
+
+    The paper (Sec. III-A, Algorithm 2 line 6) applies "a second-order Butterworth
+    low-pass filter with a cutoff frequency of 2 Hz" to the interpolated reference; it
+    does not say at which sampling rate nor how the ends are treated.
+
+    - ``"single-pass"``: the paper's filter as written, one causal pass (``butter`` +
+      ``sosfilt``): -3 dB at ``cutoff``, a phase lag (-90 degrees at ``cutoff`` for
+      order 2; a group delay of about ``sqrt(2) / (2 pi cutoff)`` s for slow signals).
+      Start: the filter starts in its steady state at the first sample
+      (``sosfilt_zi``), so the first pose is kept and there is no start-up transient.
+      End: the output lags, so the last sample falls short of the last pose by about
+      the group delay times the speed there.
+    - ``"zero-phase"``: forward and backward (``filtfilt``), the project's deviation: no
+      phase lag, the magnitude response squared (-6 dB at ``cutoff``, effectively of
+      order ``2 order``). Ends: an odd extension of three cutoff periods at both ends
+      (scipy's default pads only ``3 (order + 1)`` samples), so the start-up transient
+      dies out before the data and the first and last samples are kept (with the short
+      default padding the pipe reference ended 1.6 mm short and never reached the
+      pipe env's goal region).
+    - ``"none"``: no filter (returns a copy).
 
     Parameters
     ----------
@@ -79,24 +103,30 @@ def lowpass(signal, sampling_rate: float, cutoff: float, order: int = 2) -> np.n
     cutoff : float
         Cutoff frequency, Hz.
     order : int
+    mode : {"single-pass", "zero-phase", "none"}
 
     Returns
     -------
     ndarray, shape (M, k)
-        Filtered (zero phase; odd extension of three cutoff periods at both ends, so
-        the first and last samples are kept); returned unchanged when the cutoff is at or above the Nyquist
-        frequency (nothing to remove) or the signal is too short for ``filtfilt``'s
-        padding (``M <= 3 (order + 1)``).
+        Returned unchanged (a copy) when the cutoff is at or above the Nyquist frequency
+        (nothing to remove) and, for ``"zero-phase"``, when the signal is too short for
+        ``filtfilt``'s padding (``M <= 3 (order + 1)``).
     """
     signal = np.asarray(signal, dtype=np.float64)
+    if mode not in LOWPASS_MODES:
+        raise ValueError(f"lowpass: mode must be one of {LOWPASS_MODES}, got {mode!r}")
     if not (sampling_rate > 0 and cutoff > 0):
         raise ValueError("lowpass: sampling_rate and cutoff must be positive")
     normalized = cutoff / (0.5 * sampling_rate)
-    if normalized >= 1.0 or signal.shape[0] <= 3 * (order + 1):
+    if mode == "none" or normalized >= 1.0:
+        return signal.copy()
+    if mode == "single-pass":
+        sos = butter(order, normalized, output="sos")
+        # Steady state at the first sample: the output starts where the signal does.
+        zi = sosfilt_zi(sos).reshape(sos.shape[0], 2, *[1] * (signal.ndim - 1)) * signal[0]
+        return sosfilt(sos, signal, axis=0, zi=zi)[0]
+    if signal.shape[0] <= 3 * (order + 1):
         return signal.copy()
     b, a = butter(order, normalized)
-    # Odd extension over three cutoff periods (scipy's default pads 6 samples): the
-    # start-up transient then dies out before the data, so the end poses are kept
-    # (a reference whose end falls short may never reach an env's goal region).
     padlen = min(signal.shape[0] - 1, math.ceil(3.0 * sampling_rate / cutoff))
     return filtfilt(b, a, signal, axis=0, padlen=padlen)

@@ -3,19 +3,21 @@
 - ``"gmr"``: GMM on ``[phase, pose]``; reference = GMR pose | phase.
 - ``"p-gmr"``: the same, after pruning penalized samples.
 - ``"lp-gmr"``: GMM on ``[phase, l, pose]`` (Algorithm 1); ``l_ref`` from eq. 2, pose
-  from eq. 3 conditioned on ``[phase, l_ref]`` (``l_ref`` unclipped).
+  from eq. 3 conditioned on ``[phase, l_ref]`` (the ``eq3`` parameter says how).
 - ``"lp-gmr+i"``: LP-GMR, then eq. 4 interpolation of positions where
-  ``clip(l_ref) < l_th``, a zero-phase second-order Butterworth low-pass and numerical
-  differentiation (Algorithm 2, lines 5-7).
+  ``clip(l_ref) < l_th``, a second-order Butterworth low-pass (the ``lowpass``
+  parameter says which) and numerical differentiation (Algorithm 2, lines 5-7).
 
-Every method returns a :class:`TrajectoryModel`; ``lopal.fit(demos, name, **params)``
-passes ``params`` to :func:`fit_trajectory_model`.
+Every method returns a :class:`TrajectoryModel`; ``lopal.fit(demos, name, preset=None,
+**params)`` passes ``preset`` and ``params`` to :func:`fit_trajectory_model`. Every
+parameter and its value in the ``"default"`` and ``"paper"`` presets is declared once,
+in :data:`lopal.presets.PARAMETERS`.
 """
 
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -23,21 +25,25 @@ from lopal.alignment import align_demonstrations, check_demos
 from lopal.demonstration import Reference
 from lopal.ds import DSPolicy
 from lopal.gmm import GMM, condition, fit_gmm
-from lopal.interpolation import interpolate_low_performance, lowpass
-from lopal.performance import DEFAULT_ROTATION_LENGTH
+from lopal.interpolation import LOWPASS_MODES, interpolate_low_performance, lowpass
+from lopal.presets import PRESETS, resolve_preset
 from lopal.registry import register_method
 from lopal.rotations import pose_dims, twist_from_poses
 
 __all__ = [
     "DegenerateDataWarning",
+    "EQ3_MODES",
     "METHODS",
     "TrajectoryModel",
+    "condition_pose_on_performance",
     "default_n_components",
     "default_n_samples",
     "fit_trajectory_model",
 ]
 
 METHODS = ("gmr", "p-gmr", "lp-gmr", "lp-gmr+i")
+EQ3_MODES = ("paper", "clip", "widen")
+_DEFAULT = PRESETS["default"]
 DEFAULT_DT = 1.0 / 50.0
 DEFAULT_M = 1000
 
@@ -47,22 +53,70 @@ class DegenerateDataWarning(UserWarning):
 
 
 def default_n_samples(lengths) -> int:
-    """Aligned samples per demo: the median demo length, clipped to [100, 200].
+    """Aligned samples per demo (``n_samples="auto"``): the median demo length, clipped
+    to [100, 200].
 
     200 points along a lap of the car track (about 2,000 recorded samples) resolve
-    every bend; more only slows EM down.
+    every bend; more only slows EM down. ``n_samples="median"`` keeps the median
+    length unclipped (the paper's "N samples" per demo, no down-sampling).
     """
     return int(np.clip(np.median(lengths), 100, 200))
 
 
 def default_n_components(n_samples: int) -> int:
-    """K: one component per 5 aligned samples of a demo, clipped to [4, 40].
+    """K (``n_components="auto"``): one component per 5 aligned samples of a demo,
+    clipped to [4, 40].
 
     K follows the resolution along the path, not the number of demos: components are
     spread along the phase, and where demos disagree (a good and a bad pass) EM splits
-    a phase slot between them.
+    a phase slot between them. Table I's K = 95 is ``n_components=95``.
     """
     return int(np.clip(n_samples // 5, 4, 40))
+
+
+def condition_pose_on_performance(gmm: GMM, phi, l_ref, pose_out, eq3: str = "paper",
+                                  performance_bandwidth: float = 0.0) -> np.ndarray:
+    """Reference poses of eq. 3: GMR of the pose given ``[phase, l]``.
+
+    The GMM's dimensions are ``[phase, l, ...]``. What the pose is conditioned on:
+
+    - ``"paper"``: ``[phi, l_ref]`` with ``l_ref`` unclipped, eq. 3 as written. eq. 2
+      puts ``l_ref`` at mean + 2 std, which exceeds 1 (the largest ``l`` of the data)
+      wherever good and bad samples share a phase; a component of perfect samples has
+      an ``l`` variance of about ``reg_covar`` only, so the query beyond 1 is then
+      likelier under the widest component in ``l`` (a bad or mixed one) than under the
+      best one.
+    - ``"clip"``: ``[phi, min(l_ref, 1)]``: eq. 2's target clipped to the range of
+      ``l`` (eq. 1 gives ``l`` in [0, 1]), for eq. 3 only (a deviation).
+    - ``"widen"``: ``[phi, l_ref]`` unclipped, with ``performance_bandwidth ** 2`` added
+      to every component's ``l`` variance, as if every ``l`` were measured with that
+      noise (a deviation): far queries in ``l`` then weigh components by their mean
+      ``l``, not by their spread.
+
+    Parameters
+    ----------
+    gmm : GMM
+        Over ``[phase, l, pose...]``.
+    phi, l_ref : ndarray, shape (M,)
+    pose_out : sequence of int
+        The pose dimensions of ``gmm``.
+    eq3 : {"paper", "clip", "widen"}
+    performance_bandwidth : float
+        Standard deviation of the widening (``"widen"`` only).
+
+    Returns
+    -------
+    ndarray, shape (M, len(pose_out))
+    """
+    if eq3 not in EQ3_MODES:
+        raise ValueError(f"eq3 must be one of {EQ3_MODES}, got {eq3!r}")
+    target = np.minimum(l_ref, 1.0) if eq3 == "clip" else l_ref
+    if eq3 == "widen":
+        covariances = gmm.covariances.copy()
+        covariances[:, 1, 1] += performance_bandwidth ** 2
+        gmm = GMM(gmm.weights, gmm.means, covariances)
+    poses, _ = condition(gmm, np.column_stack([phi, target]), [0, 1], pose_out)
+    return poses
 
 
 @dataclass(frozen=True)
@@ -79,25 +133,36 @@ class TrajectoryModel:
         d.
     duration : float
         Seconds the reference takes at full speed (mean demo duration ``N dt``).
+    eq3 : {"paper", "clip", "widen"}
+        What eq. 3 conditions on (:func:`condition_pose_on_performance`).
     performance_bandwidth : float
-        Standard deviation added to the ``l`` variance of every component for eq. 3
-        (see :func:`fit_trajectory_model`); eq. 2 uses ``gmm`` as fitted.
+        Standard deviation of ``eq3="widen"``; eq. 2 uses ``gmm`` as fitted.
     l_th : float
         Interpolation threshold (lp-gmr+i).
+    lowpass : {"single-pass", "zero-phase", "none"}
+        Low-pass after eq. 4 (lp-gmr+i; :func:`lopal.interpolation.lowpass`).
     cutoff_hz : float
         Low-pass cutoff (lp-gmr+i).
+    lowpass_rate : float or "reference"
+        Sampling rate (Hz) the low-pass assumes; "reference" is ``(M - 1) / duration``.
     rotation_length : float
         Metres per radian, passed on to the policy's nearest-pose search.
+    policy_params : dict
+        Defaults of :meth:`policy` (from the preset or ``fit``'s policy parameters).
     """
 
     method: str
     gmm: GMM
     pose_dim: int
     duration: float
-    performance_bandwidth: float = 0.3
-    l_th: float = 0.7
-    cutoff_hz: float = 2.0
-    rotation_length: float = DEFAULT_ROTATION_LENGTH
+    eq3: str = _DEFAULT["eq3"]
+    performance_bandwidth: float = _DEFAULT["performance_bandwidth"]
+    l_th: float = _DEFAULT["l_th"]
+    lowpass: str = _DEFAULT["lowpass"]
+    cutoff_hz: float = _DEFAULT["cutoff_hz"]
+    lowpass_rate: float | str = _DEFAULT["lowpass_rate"]
+    rotation_length: float = _DEFAULT["rotation_length"]
+    policy_params: dict = field(default_factory=dict)
 
     @property
     def encodes_performance(self) -> bool:
@@ -107,7 +172,9 @@ class TrajectoryModel:
         """Generate the reference motion at ``M`` phase values ``linspace(0, 1, M)``.
 
         The reference is timed uniformly in phase over :attr:`duration`, i.e. sample
-        ``m`` is at ``t = phi_m * duration``; ``twist`` is the time derivative.
+        ``m`` is at ``t = phi_m * duration``; ``twist`` is the time derivative. (The
+        path speed is not constant: reference poses evenly spaced in phase are not
+        evenly spaced in distance where GMR blends or switches between demos.)
 
         Returns
         -------
@@ -122,11 +189,8 @@ class TrajectoryModel:
         if self.encodes_performance:
             l_mean, l_cov = condition(self.gmm, phi, [0], [1])
             l_ref = l_mean[:, 0] + 2.0 * np.sqrt(np.maximum(l_cov[:, 0, 0], 0.0))  # eq. 2
-            covariances = self.gmm.covariances.copy()
-            covariances[:, 1, 1] += self.performance_bandwidth ** 2
-            widened = GMM(self.gmm.weights, self.gmm.means, covariances)
-            poses, _ = condition(widened, np.column_stack([phi, l_ref]), [0, 1],
-                                 pose_out)  # eq. 3
+            poses = condition_pose_on_performance(self.gmm, phi, l_ref, pose_out, self.eq3,
+                                                  self.performance_bandwidth)  # eq. 3
         else:
             l_ref = np.ones(M)
             poses, _ = condition(self.gmm, phi, [0], pose_out)
@@ -135,7 +199,9 @@ class TrajectoryModel:
             position, _ = pose_dims(self.pose_dim)
             poses[:, position] = interpolate_low_performance(poses[:, position], phi, l_ref,
                                                              self.l_th)  # eq. 4
-            poses = lowpass(poses, (M - 1) / self.duration, self.cutoff_hz, order=2)
+            rate = ((M - 1) / self.duration if self.lowpass_rate == "reference"
+                    else float(self.lowpass_rate))
+            poses = lowpass(poses, rate, self.cutoff_hz, order=2, mode=self.lowpass)
         return Reference(phase=phi, poses=poses, performance=l_ref,
                          twist=twist_from_poses(poses, times))
 
@@ -143,48 +209,94 @@ class TrajectoryModel:
         """A :class:`~lopal.ds.DSPolicy` tracking :meth:`reference` (``M`` samples).
 
         ``params`` go to :class:`~lopal.ds.DSPolicy` (``k_ds_translation``,
-        ``k_ds_rotation``, ``delta``, ``s_min``, ``use_speed_scale``, ``search_window``).
+        ``k_ds_rotation``, ``delta``, ``s_min``, ``use_speed_scale``, ``search_window``)
+        and override :attr:`policy_params`.
         """
-        params.setdefault("rotation_length", self.rotation_length)
+        params = {"rotation_length": self.rotation_length, **self.policy_params, **params}
         return DSPolicy(self.reference(M), **params)
 
 
-def fit_trajectory_model(demos, method: str, *, n_components="auto", n_samples="auto",
-                         q: int = 3, reg_covar: float = 1e-4, performance_bandwidth: float = 0.3,
-                         prune_threshold: float = 0.0, l_th: float = 0.7,
-                         cutoff_hz: float = 2.0, dt: float | None = None,
-                         rotation_length: float = DEFAULT_ROTATION_LENGTH,
-                         random_state=0, n_init: int = 1) -> TrajectoryModel:
+def _is_integer(value, low: int) -> bool:
+    return _is_number(value) and float(value).is_integer() and value >= low
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, bool)
+
+
+def _check_params(p: dict) -> None:
+    if not _is_integer(p["q"], 1):
+        raise ValueError(f"q must be an integer >= 1, got {p['q']!r}")
+    if p["dt"] is not None and not (np.isfinite(p["dt"]) and p["dt"] > 0):
+        raise ValueError(f"dt must be a positive number, got {p['dt']}")
+    if not p["performance_bandwidth"] >= 0:
+        raise ValueError(f"performance_bandwidth must be >= 0, got {p['performance_bandwidth']}")
+    if not 0.0 <= p["l_th"] <= 1.0:
+        raise ValueError(f"l_th must lie in [0, 1], got {p['l_th']}")
+    if not p["cutoff_hz"] > 0:
+        raise ValueError(f"cutoff_hz must be positive, got {p['cutoff_hz']}")
+    if p["eq3"] not in EQ3_MODES:
+        raise ValueError(f"eq3 must be one of {EQ3_MODES}, got {p['eq3']!r}")
+    if p["lowpass"] not in LOWPASS_MODES:
+        raise ValueError(f"lowpass must be one of {LOWPASS_MODES}, got {p['lowpass']!r}")
+    rate = p["lowpass_rate"]
+    if rate != "reference" and not (_is_number(rate) and np.isfinite(rate) and rate > 0):
+        raise ValueError(f"lowpass_rate must be 'reference' or a positive number (Hz), "
+                         f"got {rate!r}")
+    n = p["n_samples"]
+    if n not in ("auto", "median") and not _is_integer(n, 2):
+        raise ValueError(f"n_samples must be 'auto', 'median' or an integer >= 2, got {n!r}")
+    k = p["n_components"]
+    if k != "auto" and not _is_integer(k, 1):
+        raise ValueError(f"n_components must be 'auto' or a positive integer, got {k!r}")
+
+
+def fit_trajectory_model(demos, method: str, *, preset: str | None = None,
+                         **params) -> TrajectoryModel:
     """Fit one of the four methods (Algorithm 1 for the LP variants).
+
+    Every parameter, its project default and its value in the paper's preset is
+    declared in :data:`lopal.presets.PARAMETERS` (shown in ``docs/fidelity.md``).
 
     Parameters
     ----------
     demos : sequence of Demonstration
     method : str
         One of :data:`METHODS`.
+    preset : {None, "default", "paper"}
+        Parameter set; explicit ``params`` override it. ``"paper"`` is the method as
+        the paper writes it (Table I: K = 95, q = 3, l_th = 0.7; eq. 3 literal; the
+        single-pass Butterworth; global nearest search).
+    n_samples : int, "auto" or "median"
+        Samples per demo after alignment; "auto" is :func:`default_n_samples`,
+        "median" the median demo length.
     n_components : int or "auto"
         K; "auto" is :func:`default_n_components` (reduced to the number of samples
-        left when that is smaller).
-    n_samples : int or "auto"
-        Samples per demo after alignment; "auto" is :func:`default_n_samples`.
+        left when that is smaller). An int larger than the samples left is an error.
     q : int
-        Half-window of eq. 1 (on the original samples).
+        Half-window of eq. 1 (on the original samples); every demo needs at least
+        ``2 q + 1`` samples.
     reg_covar : float
         EM covariance floor, relative to each dimension's variance (standardized data).
+    eq3 : {"paper", "clip", "widen"}
+        What eq. 3 conditions the pose on (lp-gmr, lp-gmr+i); see
+        :func:`condition_pose_on_performance`.
     performance_bandwidth : float
-        Standard deviation added to the ``l`` variance of every component when
-        conditioning the pose on ``[phase, l_ref]`` (eq. 3), as if each ``l`` were
-        measured with that noise. Without it a component of perfect samples (``l = 1``
-        exactly) has a near-zero ``l`` variance, and conditioning on ``l_ref > 1``
-        (eq. 2 is mean + 2 std) prefers the *widest* component, often a bad one, over
-        the best one. eq. 2 itself uses the GMM as fitted, so the bandwidth does not
-        raise ``l_ref`` where every demo is bad.
+        Standard deviation added to every component's ``l`` for ``eq3="widen"``. eq. 2
+        uses the GMM as fitted, so the bandwidth does not raise ``l_ref`` where every
+        demo is bad.
     prune_threshold : float
         p-gmr drops aligned samples with penalty above this.
     l_th : float
         eq. 4 threshold (lp-gmr+i).
+    lowpass : {"single-pass", "zero-phase", "none"}
+        The Butterworth after eq. 4 (lp-gmr+i); see :func:`lopal.interpolation.lowpass`.
     cutoff_hz : float
-        Butterworth cutoff (lp-gmr+i); the sampling rate is ``(M - 1) / duration``.
+        Its cutoff.
+    lowpass_rate : float or "reference"
+        Its sampling rate (Hz); "reference": ``(M - 1) / duration``, the rate at which
+        the reference of M samples is timed.
     dt : float, optional
         Sample period of the demos, seconds; default: each demo's own ``dt``, else 1/50.
     rotation_length : float
@@ -193,6 +305,8 @@ def fit_trajectory_model(demos, method: str, *, n_components="auto", n_samples="
         Seed of EM's initialisation.
     n_init : int
         EM restarts.
+    search_window, k_ds_translation, k_ds_rotation, delta, s_min
+        Policy parameters (eq. 5-6): kept as :attr:`TrajectoryModel.policy_params`.
 
     Returns
     -------
@@ -201,25 +315,27 @@ def fit_trajectory_model(demos, method: str, *, n_components="auto", n_samples="
     Raises
     ------
     DemonstrationError
-        On an empty or malformed demo set.
+        On an empty or malformed demo set, or a degenerate demo (fewer than ``2 q + 1``
+        samples, zero path length); the message names the file.
     ValueError
-        On an unknown method or invalid parameter.
+        On an unknown method, preset or invalid parameter.
+    TypeError
+        On an unknown parameter.
     """
     method = method.lower()
     if method not in METHODS:
         raise ValueError(f"unknown LOPAL method '{method}'; expected one of {METHODS}")
-    demos = check_demos(demos)
-    if dt is not None and not (np.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt must be a positive number, got {dt}")
-    if not performance_bandwidth >= 0:
-        raise ValueError(f"performance_bandwidth must be >= 0, got {performance_bandwidth}")
-    if not 0.0 <= l_th <= 1.0:
-        raise ValueError(f"l_th must lie in [0, 1], got {l_th}")
-    if not cutoff_hz > 0:
-        raise ValueError(f"cutoff_hz must be positive, got {cutoff_hz}")
+    p, policy_params = resolve_preset(preset, params)
+    _check_params(p)
+    demos = check_demos(demos, q=p["q"], rotation_length=p["rotation_length"])
+    lengths = [len(d) for d in demos]
+    n_samples = p["n_samples"]
     if n_samples == "auto":
-        n_samples = default_n_samples([len(d) for d in demos])
-    aligned = align_demonstrations(demos, n_samples, q=q, rotation_length=rotation_length)
+        n_samples = default_n_samples(lengths)
+    elif n_samples == "median":
+        n_samples = int(np.median(lengths))
+    aligned = align_demonstrations(demos, n_samples, q=p["q"],
+                                   rotation_length=p["rotation_length"])
     n_demos, n_samples, pose_dim = aligned.poses.shape
     phi = np.broadcast_to(aligned.phase, (n_demos, n_samples))
     if method in ("lp-gmr", "lp-gmr+i"):
@@ -228,21 +344,26 @@ def fit_trajectory_model(demos, method: str, *, n_components="auto", n_samples="
         columns = [phi[..., None], aligned.poses]
     data = np.concatenate(columns, axis=-1).reshape(n_demos * n_samples, -1)
     if method == "p-gmr":
-        keep = aligned.penalties.reshape(-1) <= prune_threshold
+        keep = aligned.penalties.reshape(-1) <= p["prune_threshold"]
         if keep.sum() < 2:
             warnings.warn("p-gmr: every sample is penalized; fitting all samples instead "
                           "(the result is plain GMR)", DegenerateDataWarning, stacklevel=3)
         else:
             data = data[keep]
+    n_components = p["n_components"]
     if n_components == "auto":
         n_components = min(default_n_components(n_samples), data.shape[0])
-    gmm = fit_gmm(data, n_components, reg_covar=reg_covar, random_state=random_state,
-                  n_init=n_init)
+    gmm = fit_gmm(data, n_components, reg_covar=p["reg_covar"],
+                  random_state=p["random_state"], n_init=p["n_init"])
+    dt = p["dt"]
     durations = [len(d) * (dt if dt is not None else (d.dt or DEFAULT_DT)) for d in demos]
-    return TrajectoryModel(method=method, gmm=gmm, pose_dim=pose_dim,
-                           duration=float(np.mean(durations)),
-                           performance_bandwidth=float(performance_bandwidth), l_th=float(l_th),
-                           cutoff_hz=float(cutoff_hz), rotation_length=float(rotation_length))
+    lowpass_rate = p["lowpass_rate"]
+    return TrajectoryModel(
+        method=method, gmm=gmm, pose_dim=pose_dim, duration=float(np.mean(durations)),
+        eq3=p["eq3"], performance_bandwidth=float(p["performance_bandwidth"]),
+        l_th=float(p["l_th"]), lowpass=p["lowpass"], cutoff_hz=float(p["cutoff_hz"]),
+        lowpass_rate=lowpass_rate if lowpass_rate == "reference" else float(lowpass_rate),
+        rotation_length=float(p["rotation_length"]), policy_params=policy_params)
 
 
 def _register() -> None:

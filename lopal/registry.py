@@ -91,6 +91,10 @@ def available_methods() -> list[str]:
 def fit(demos, method: str, **params):
     """Fit ``method`` to ``demos``; ``params`` go to the method (see its docstring).
 
+    The four LOPAL methods also take ``preset`` (``None``/``"default"``: the project's
+    defaults; ``"paper"``: the paper's method as written, Table I included), which
+    explicit ``params`` override; see :mod:`lopal.presets`.
+
     Raises
     ------
     UnknownMethodError

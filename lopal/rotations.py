@@ -58,20 +58,25 @@ def nearest_equivalent_rotvec(rotvec, target) -> np.ndarray:
     -------
     ndarray, shape (3,)
     """
-    # Scalar arithmetic: the DS policy calls this every control step.
-    x, y, z = (float(v) for v in rotvec)
-    tx, ty, tz = (float(v) for v in target)
+    x, y, z = np.asarray(rotvec, dtype=np.float64).tolist()
+    return np.array(_nearest_equivalent(x, y, z,
+                                        *np.asarray(target, dtype=np.float64).tolist()))
+
+
+def _nearest_equivalent(x: float, y: float, z: float, tx: float, ty: float,
+                        tz: float) -> tuple[float, float, float]:
+    """:func:`nearest_equivalent_rotvec` on Python floats (the DS policy's every step)."""
     theta = math.sqrt(x * x + y * y + z * z)
     if theta < 1e-12:
         # Identity: equivalent to any multiple of 2 pi about any axis; take the target's.
         norm = math.sqrt(tx * tx + ty * ty + tz * tz)
         if norm < 1e-12:
-            return np.zeros(3)
+            return 0.0, 0.0, 0.0
         scale = TWO_PI * round(norm / TWO_PI) / norm
-        return np.array([scale * tx, scale * ty, scale * tz])
+        return scale * tx, scale * ty, scale * tz
     along = (x * tx + y * ty + z * tz) / theta
     scale = (theta + TWO_PI * round((along - theta) / TWO_PI)) / theta
-    return np.array([scale * x, scale * y, scale * z])
+    return scale * x, scale * y, scale * z
 
 
 def unwrap_rotvecs(rotvecs, start=None) -> np.ndarray:
@@ -126,8 +131,7 @@ def e_rot(gamma_1, gamma_2) -> np.ndarray:
     return (r1 * r2.inv()).as_rotvec()
 
 
-def _quaternion(rotvec) -> tuple[float, float, float, float]:
-    x, y, z = float(rotvec[0]), float(rotvec[1]), float(rotvec[2])
+def _quaternion(x: float, y: float, z: float) -> tuple[float, float, float, float]:
     theta = math.sqrt(x * x + y * y + z * z)
     # sin(theta / 2) / theta, with its limit 1/2 - theta^2 / 48 near 0.
     k = math.sin(0.5 * theta) / theta if theta > 1e-6 else 0.5 - theta * theta / 48.0
@@ -135,24 +139,30 @@ def _quaternion(rotvec) -> tuple[float, float, float, float]:
 
 
 def _e_rot_one(gamma_1: np.ndarray, gamma_2: np.ndarray) -> np.ndarray:
-    """:func:`e_rot` of one pair with scalar quaternion algebra.
+    """:func:`e_rot` of one pair with scalar quaternion algebra."""
+    return np.array(_e_rot_floats(*gamma_1.tolist(), *gamma_2.tolist()))
+
+
+def _e_rot_floats(x1: float, y1: float, z1: float, x2: float, y2: float,
+                  z2: float) -> tuple[float, float, float]:
+    """:func:`e_rot` of one pair of rotation vectors given as Python floats.
 
     The DS policy calls this every control step; scipy's ``Rotation`` costs about
     70 us per call for a single rotation (array-API overhead), 10x the step budget.
     """
-    w1, x1, y1, z1 = _quaternion(gamma_1)
-    w2, x2, y2, z2 = _quaternion(gamma_2)
+    w1, a1, b1, c1 = _quaternion(x1, y1, z1)
+    w2, a2, b2, c2 = _quaternion(x2, y2, z2)
     # q1 * conj(q2)
-    w = w1 * w2 + x1 * x2 + y1 * y2 + z1 * z2
-    x = -w1 * x2 + x1 * w2 - y1 * z2 + z1 * y2
-    y = -w1 * y2 + y1 * w2 - z1 * x2 + x1 * z2
-    z = -w1 * z2 + z1 * w2 - x1 * y2 + y1 * x2
+    w = w1 * w2 + a1 * a2 + b1 * b2 + c1 * c2
+    x = -w1 * a2 + a1 * w2 - b1 * c2 + c1 * b2
+    y = -w1 * b2 + b1 * w2 - c1 * a2 + a1 * c2
+    z = -w1 * c2 + c1 * w2 - a1 * b2 + b1 * a2
     if w < 0:  # the same rotation; w >= 0 is the one with angle <= pi
         w, x, y, z = -w, -x, -y, -z
     norm = math.sqrt(x * x + y * y + z * z)
     angle = 2.0 * math.atan2(norm, w)
     scale = angle / norm if norm > 1e-12 else 2.0 / max(w, 1e-12)
-    return np.array([scale * x, scale * y, scale * z])
+    return scale * x, scale * y, scale * z
 
 
 def angular_velocity(rotvecs, times) -> np.ndarray:

@@ -77,14 +77,14 @@ def test_eq2_eq3_single_component_by_hand():
     cov = np.array([[0.1, 0.0, 0.0], [0.0, 0.05, 0.03], [0.0, 0.03, 0.04]])
     gmm = GMM(np.ones(1), np.array([[0.5, 0.6, 0.0]]), cov[None])
     model = TrajectoryModel(method="lp-gmr", gmm=gmm, pose_dim=1, duration=2.0,
-                            performance_bandwidth=0.0)
+                            eq3="paper")
     ref = model.reference(M=5)
     np.testing.assert_allclose(ref.performance, np.full(5, 0.6 + 2 * np.sqrt(0.05)))
     np.testing.assert_allclose(ref.poses[:, 0], np.full(5, 0.6 * 2 * np.sqrt(0.05)))
     np.testing.assert_allclose(ref.phase, np.linspace(0, 1, 5))
     # A bandwidth of 0.3 widens var(l) to 0.05 + 0.09 in eq. 3 only (eq. 2 unchanged).
     wide = TrajectoryModel(method="lp-gmr", gmm=gmm, pose_dim=1, duration=2.0,
-                           performance_bandwidth=0.3).reference(M=5)
+                           eq3="widen", performance_bandwidth=0.3).reference(M=5)
     np.testing.assert_allclose(wide.performance, ref.performance)
     np.testing.assert_allclose(wide.poses[:, 0], 0.03 / 0.14 * 2 * np.sqrt(0.05))
 
