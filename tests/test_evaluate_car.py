@@ -75,3 +75,26 @@ def test_videos_are_one_flag_away_and_change_no_row(tmp_path):
     assert sorted(p.name for p in (filmed / "videos").glob("*.mp4")) == [
         "gmr_session0_n1.mp4", "gmr_session0_n2.mp4", "lp-gmr+i_session0_n1.mp4",
         "lp-gmr+i_session0_n2.mp4"]
+
+
+def test_the_paper_preset_is_one_flag_away_and_keyed_apart(tmp_path):
+    import json
+
+    import lopal
+    from lopal_envs.cli.evaluate import main
+
+    argv = ["--methods", "gmr", "lp-gmr+i", "--sessions", "1", "--max-demos", "1",
+            "--no-rollout", "--no-plots", "--no-progress", "--bootstrap-resamples", "20",
+            "--out", str(tmp_path)]
+    assert main(argv) == 0 and main(argv + ["--preset", "paper"]) == 0
+    rows = leaderboard.read_rows(tmp_path / "leaderboard.csv")
+    presets = sorted(json.loads(r["params"])["fit"].get("preset", "default") for r in rows)
+    assert presets == ["default", "default", "paper", "paper"]
+    paper = next(r for r in rows if r["method"] == "lp-gmr+i" and "paper" in r["params"])
+    demo = lopal_envs.default_demos(ENV)[int(paper["demo_order"])]
+    model = lopal.fit([demo], "lp-gmr+i", preset="paper")
+    ref = model.reference(1000)
+    env_penalties = __import__("gymnasium").make(ENV).unwrapped.pose_penalties(ref.poses)
+    from lopal_envs.experiments.metrics import path_penalty_fraction
+    assert float(paper["ref_penalty_path_fraction"]) == path_penalty_fraction(ref.poses,
+                                                                              env_penalties)

@@ -106,6 +106,10 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="METHOD.PARAM=VALUE",
                    help="fit parameter of one method (repeatable), e.g. lp-gmr+i.l_th=0.7 "
                         "or rlpd.checkpoint=runs/x/model.zip")
+    g.add_argument("--preset", choices=("default", "paper"), default="default",
+                   help="parameters of the four LOPAL methods: the project's defaults, or "
+                        "the paper's method as written (Table I included; "
+                        "docs/fidelity.md); --param overrides it")
     g.add_argument("--policy-param", type=method_key_value, action="append", default=[],
                    metavar="METHOD.PARAM=VALUE",
                    help="parameter of one method's model.policy() (repeatable)")
@@ -161,6 +165,17 @@ def _per_method(items, methods, parser, option) -> dict:
                          f"({', '.join(methods)})")
         out.setdefault(method, {})[param] = value
     return out
+
+
+def _with_preset(method_params: dict, methods, preset: str) -> dict:
+    """``preset`` added to the fit parameters of the LOPAL methods among ``methods``
+    (the default preset adds nothing: rows keep the keys they always had)."""
+    from lopal.methods import METHODS
+
+    if preset == "default":
+        return method_params
+    return {**method_params, **{m: {"preset": preset, **method_params.get(m, {})}
+                                for m in methods if m in METHODS}}
 
 
 def _load_demos(args, parser):
@@ -293,7 +308,8 @@ def _validate(args, parser) -> tuple[LfDStudy, list[str]]:
         config = EvaluationConfig(
             env_id=args.env, env_kwargs=env_kwargs, methods=tuple(methods),
             sessions=args.sessions, max_demos=args.max_demos, seed=args.seed,
-            method_params=_per_method(args.param, methods, parser, "--param"),
+            method_params=_with_preset(_per_method(args.param, methods, parser, "--param"),
+                                       methods, args.preset),
             policy_params=_per_method(args.policy_param, methods, parser, "--policy-param"),
             ref_points=args.ref_points, rollout=not args.no_rollout,
             rollout_max_steps=args.rollout_max_steps, demos_label=label,

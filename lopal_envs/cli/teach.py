@@ -89,6 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--param", type=method_key_value, action="append", default=[],
                    metavar="METHOD.PARAM=VALUE",
                    help="fit parameter of a learner (repeatable), e.g. gmr.n_components=20")
+    g.add_argument("--preset", choices=("default", "paper"), default="default",
+                   help="parameters of the learners: the project's defaults, or the paper's "
+                        "method as written (Table I; docs/fidelity.md); --param overrides it")
     g.add_argument("--max-steps", type=positive_int, default=None, metavar="N",
                    help="cut every episode after N steps (default: the env's limit, 2000)")
     g.add_argument("--stall-time", type=float, default=2.0, metavar="S",
@@ -126,11 +129,15 @@ def build_parser() -> argparse.ArgumentParser:
 def _validate(args, parser):
     """Every argument and file, checked before anything runs or is written."""
     import lopal
+    from lopal.methods import METHODS
     from lopal_envs.experiments.teaching.config import ENV_ID, TeachingConfig
 
     method_params: dict = {}
     for method, param, value in args.param:
         method_params.setdefault(method, {})[param] = value
+    if args.preset != "default":  # every learner of the study that is a LOPAL method
+        for method in METHODS:
+            method_params[method] = {"preset": args.preset, **method_params.get(method, {})}
     arbitration = {key: getattr(args, name) for key, name in ARBITRATION_OPTIONS
                    if getattr(args, name) is not None}
     from lopal_envs.experiments.teaching.config import HUMAN
