@@ -22,6 +22,7 @@ __all__ = [
     "one_line",
     "positive_int",
     "report_failures",
+    "resumable_main",
     "scalar",
     "unit_interval",
 ]
@@ -178,3 +179,23 @@ def report_failures(failures, out: Path) -> int:
     for failure in failures:
         print(f"  {failure}", file=sys.stderr)
     return 1
+
+
+def resumable_main(prog: str):
+    """Decorate a study CLI's ``main``: Ctrl-C or SIGTERM (which the runner turns into
+    KeyboardInterrupt after stopping its workers) is one line and exit status 130."""
+    import functools
+
+    def wrap(main):
+        @functools.wraps(main)
+        def wrapped(argv=None) -> int:
+            try:
+                return main(argv)
+            except KeyboardInterrupt:
+                import sys
+
+                print(f"{prog}: interrupted; rows written so far are kept, a re-run resumes",
+                      file=sys.stderr)
+                return 130
+        return wrapped
+    return wrap

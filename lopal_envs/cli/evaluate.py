@@ -35,6 +35,7 @@ from lopal_envs.cli.arguments import (
     one_line,
     positive_int,
     report_failures,
+    resumable_main,
     scalar,
 )
 from lopal_envs.cli.backend import add_backend_options, backend_session, open_backend
@@ -330,16 +331,8 @@ def _validate(args, parser) -> tuple[LfDStudy, list[str]]:
     return study, methods
 
 
+@resumable_main("lopal-evaluate")
 def main(argv=None) -> int:
-    try:
-        return _main(argv)
-    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the runner stopped the workers
-        print("lopal-evaluate: interrupted; rows written so far are kept, a re-run resumes",
-              file=sys.stderr)
-        return 130
-
-
-def _main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.list_methods:

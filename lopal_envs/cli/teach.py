@@ -30,6 +30,7 @@ from lopal_envs.cli.arguments import (
     one_line,
     positive_int,
     report_failures,
+    resumable_main,
 )
 from lopal_envs.cli.backend import add_backend_options, backend_session, open_backend
 from lopal_envs.experiments import leaderboard, statistics
@@ -177,16 +178,8 @@ def _validate(args, parser):
     return config, initial
 
 
+@resumable_main("lopal-teach")
 def main(argv=None) -> int:
-    try:
-        return _main(argv)
-    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the runner stopped the workers
-        print("lopal-teach: interrupted; rows written so far are kept, a re-run resumes",
-              file=sys.stderr)
-        return 130
-
-
-def _main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     config, initial = _validate(args, parser)
