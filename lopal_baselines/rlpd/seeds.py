@@ -38,6 +38,7 @@ from filelock import Timeout
 from lopal_baselines.rlpd.train import (
     SCHEMA,
     _check_resume,
+    hold_run_lock,
     leaderboard_key,
     run_lock,
     train_run,
@@ -129,13 +130,7 @@ def _check_seed_folders(study: SeedsStudy, parser, board: Path) -> None:
         if out.exists() and not out.is_dir():
             parser.error(f"--out {args.out}: {out} is a file, not a run folder")
         if out.parent.is_dir():  # else no run can hold its lock (and OUT stays uncreated)
-            lock = run_lock(out)
-            try:
-                lock.acquire(timeout=0)
-            except Timeout:
-                parser.error(f"{out}: another lopal-train-rlpd is running in it "
-                             f"(lock {lock.lock_file})")
-            lock.release()
+            hold_run_lock(parser, out, "seed folder").release()
         started |= (out / "config.json").exists() or unit.keys[0] in done
         if (out / "config.json").exists() or not args.resume:
             _check_resume(study.seed_args(unit.spec), parser, out)

@@ -439,6 +439,18 @@ def _check_resume(args, parser, out: Path) -> None:
                      "another --out")
 
 
+def hold_run_lock(parser, out: Path, what: str) -> FileLock:
+    """:func:`run_lock` of ``out``, taken (the caller releases it); one line if it is
+    held by another run."""
+    lock = run_lock(out)
+    try:
+        lock.acquire(timeout=0)
+    except Timeout:
+        parser.error(f"{what} {out}: another lopal-train-rlpd is running in it "
+                     f"(lock {lock.lock_file})")
+    return lock
+
+
 def run_lock(out: Path) -> FileLock:
     """The exclusive lock of a run folder (a file beside it, so that it exists before
     the folder does and holds nothing inside it)."""
@@ -457,12 +469,7 @@ def main(argv=None) -> int:
 
         return train_seeds(args, parser, demos)
     out = Path(args.out)
-    lock = run_lock(out)
-    try:
-        lock.acquire(timeout=0)
-    except Timeout:
-        parser.error(f"--out {out}: another lopal-train-rlpd is running in it "
-                     f"(lock {lock.lock_file})")
+    lock = hold_run_lock(parser, out, "--out")
     try:
         _check_resume(args, parser, out)  # under the lock: no other run can race it
         return train(args, demos, out)
