@@ -69,7 +69,9 @@ def default_n_components(n_samples: int) -> int:
 
     K follows the resolution along the path, not the number of demos: components are
     spread along the phase, and where demos disagree (a good and a bad pass) EM splits
-    a phase slot between them. Table I's K = 95 is ``n_components=95``.
+    a phase slot between them. Not the default: Table I's K = 95 (``n_components=95``)
+    drove better on held-out tracks (``docs/fidelity.md``); "auto" stays an option for
+    fits that must be fast.
     """
     return int(np.clip(n_samples // 5, 4, 40))
 
@@ -272,8 +274,9 @@ def fit_trajectory_model(demos, method: str, *, preset: str | None = None,
         Samples per demo after alignment; "auto" is :func:`default_n_samples`,
         "median" the median demo length.
     n_components : int or "auto"
-        K; "auto" is :func:`default_n_components` (reduced to the number of samples
-        left when that is smaller). An int larger than the samples left is an error.
+        K (default 95, Table I); "auto" is :func:`default_n_components`. Either is
+        reduced to the number of samples left when that is smaller (one demo of few
+        samples, or P-GMR's pruning).
     q : int
         Half-window of eq. 1 (on the original samples); every demo needs at least
         ``2 q + 1`` samples.
@@ -352,7 +355,8 @@ def fit_trajectory_model(demos, method: str, *, preset: str | None = None,
             data = data[keep]
     n_components = p["n_components"]
     if n_components == "auto":
-        n_components = min(default_n_components(n_samples), data.shape[0])
+        n_components = default_n_components(n_samples)
+    n_components = min(int(n_components), data.shape[0])
     gmm = fit_gmm(data, n_components, reg_covar=p["reg_covar"],
                   random_state=p["random_state"], n_init=p["n_init"])
     dt = p["dt"]

@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable, Iterable, Sequence
 
-from lopal.demonstration import Demonstration
+from lopal.demonstration import Demonstration, DemonstrationError
 
 __all__ = ["TeachingResult", "Trial", "teach"]
 
@@ -35,6 +35,10 @@ class Trial:
         Size of the dataset the model was fitted on.
     replayed : bool
         True if the trial was taken from ``completed`` (a resumed run), not run.
+    rejected : str or None
+        Why the trial was left out of the dataset (the learner refused it, e.g. a
+        trial in which the robot never moved has zero path length); None if it was
+        added. A rejected trial keeps the previous model and ``n_demos``.
     """
 
     index: int
@@ -42,6 +46,7 @@ class Trial:
     model: object
     n_demos: int
     replayed: bool = False
+    rejected: str | None = None
 
 
 @dataclass(frozen=True)
@@ -51,7 +56,7 @@ class TeachingResult:
     Attributes
     ----------
     demos : list of Demonstration
-        The final dataset: the initial demonstrations, then one per trial.
+        The final dataset: the initial demonstrations, then one per accepted trial.
     initial_model : object or None
         The model fitted on the initial demonstrations (None without any).
     trials : list of Trial
@@ -101,6 +106,12 @@ def teach(initial_demos: Iterable[Demonstration],
     ------
     TypeError
         If ``run_trial`` returns something other than a Demonstration.
+    DemonstrationError
+        If the initial demonstrations cannot be fitted. A *trial* the learner refuses
+        (``fit_fn`` raises DemonstrationError on the grown set, which fitted without
+        it, or on the trial alone) is not an error: it is recorded with ``rejected``
+        set and the dataset and model stay as they were, as a teacher would discard a
+        failed demonstration.
     ValueError
         If ``n_trials`` is negative, ``completed`` is longer than ``n_trials``, or a
         trial's pose dimension differs from the dataset's.
@@ -126,11 +137,17 @@ def teach(initial_demos: Iterable[Demonstration],
         if not isinstance(demo, Demonstration):
             raise TypeError(f"teach: trial {index} returned a {type(demo).__name__}, "
                             "not a Demonstration")
-        demos.append(demo)
-        _check_dims(demos, f"trial {index}")
-        model = fit_fn(list(demos))
+        _check_dims(demos + [demo], f"trial {index}")
+        rejected = None
+        try:
+            grown_model = fit_fn(demos + [demo])
+        except DemonstrationError as exc:  # the set fitted without it: the trial is at fault
+            rejected = str(exc)
+        else:
+            demos.append(demo)
+            model = grown_model
         trial = Trial(index=index, demonstration=demo, model=model, n_demos=len(demos),
-                      replayed=replayed)
+                      replayed=replayed, rejected=rejected)
         trials.append(trial)
         if on_trial is not None:
             on_trial(trial)

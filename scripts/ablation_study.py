@@ -8,13 +8,13 @@ held-out track by the scripted human-like driver (the shipped set's 15 (driver, 
 pairs, :data:`lopal_envs.car.demonstrator.DEFAULT_DEMOS`; cached under ``--cache``,
 deterministic from the seeds).
 
-Per variant and track, the reference is scored by ``run_protocol`` (open loop:
-``ref_penalty_path_fraction``); the closed loop is run here, because the path-weighted
-closed-loop fraction (penalised distance / driven distance, from the rollout's poses) is
-not a column of today's evaluator: the same fit, the same session order and rollout
-seed (``session_order``, ``rollout_seed``), the env's DS gains. Every variant is stored
-by its fully resolved parameters, so results are resumed (a killed run continues) and a
-variant equal to another is computed once.
+Each (variant, track) is one run of the toolkit's protocol (``run_protocol``, the runner
+``lopal-evaluate`` uses): every unit fits, scores the reference open loop
+(``ref_penalty_path_fraction``) and drives one closed-loop lap
+(``rollout_penalty_path_fraction``: penalised distance / driven distance) with the env's
+DS gains, into one leaderboard ``OUT/leaderboard.csv``. A method's row is keyed by the
+parameters it uses (:data:`IGNORED`), so a killed run resumes and a variant equal to
+another for a method is computed once. ``OUT/summary.md`` compares the variants.
 
     nice -n 10 python scripts/ablation_study.py --out runs/ablation --sessions 10 \\
         --max-demos 5 --jobs 2 [--variants start start+eq3-clip ...] [--tracks heldout]
@@ -23,38 +23,26 @@ variant equal to another is computed once.
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import multiprocessing
 import os
 import sys
 import time
-import warnings
 from collections import defaultdict
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
-from threadpoolctl import threadpool_limits  # noqa: E402
 
 import lopal  # noqa: E402
 import lopal_envs  # noqa: E402
 from lopal.atomic import atomic_write  # noqa: E402
 from lopal.presets import POLICY_PARAMETERS, resolve_preset  # noqa: E402
 from lopal_envs.car.demonstrator import DEFAULT_DEMOS, record_demo  # noqa: E402
-from lopal_envs.evaluation import leaderboard  # noqa: E402
-from lopal_envs.evaluation.metrics import path_penalty_fraction, penalty_metrics  # noqa: E402
-from lopal_envs.evaluation.protocol import (  # noqa: E402
-    EvaluationConfig,
-    rollout_seed,
-    run_protocol,
-    session_order,
-)
-from lopal_envs.evaluation.statistics import paired_test  # noqa: E402
-from lopal_envs.rollout import rollout, twist_controller  # noqa: E402
+from lopal_envs.experiments.leaderboard import read_rows, write_csv  # noqa: E402
+from lopal_envs.experiments.lfd import EvaluationConfig, run_protocol  # noqa: E402
+from lopal_envs.experiments.statistics import paired_test  # noqa: E402
 
 ENV_ID = "lopal/CarTrack-v0"
 DEFAULT_TRACK = (7, 10.0)
@@ -82,6 +70,8 @@ FACTORS = {
     "cutoff-0.5": ({"cutoff_hz": 0.5}, ("lp-gmr+i",)),
     "cutoff-1": ({"cutoff_hz": 1.0}, ("lp-gmr+i",)),
     "cutoff-2": ({"cutoff_hz": 2.0}, ("lp-gmr+i",)),
+    "single-pass-1hz": ({"lowpass": "single-pass", "cutoff_hz": 1.0}, ("lp-gmr+i",)),
+    "zero-phase-1hz": ({"lowpass": "zero-phase", "cutoff_hz": 1.0}, ("lp-gmr+i",)),
     "K95": ({"n_components": 95}, ALL),
     "n-median": ({"n_samples": "median"}, ALL),
     "search-global": ({"search_window": None}, ALL),
@@ -98,12 +88,23 @@ VARIANTS = {
        for name, (params, methods) in FACTORS.items()},
     "paper": ("paper", {}, ALL),
 }
-CLOSED_KEYS = ["track", "track_width", "method", "params", "n_demos", "session", "seed"]
-CLOSED_COLUMNS = CLOSED_KEYS + [
-    "demo_order", "ref_penalty_path_fraction", "rollout_steps", "rollout_completed",
-    "rollout_progress", "rollout_penalty_fraction", "rollout_penalty_path_fraction",
-    "rollout_path_length", "fit_time_s", "rollout_time_s",
-]
+
+
+
+#: Parameters a method does not use: variants that differ only there share its results.
+IGNORED = {
+    "gmr": {"q", "eq3", "performance_bandwidth", "l_th", "lowpass", "cutoff_hz",
+            "lowpass_rate", "prune_threshold"},
+    "p-gmr": {"q", "eq3", "performance_bandwidth", "l_th", "lowpass", "cutoff_hz",
+              "lowpass_rate"},
+    "lp-gmr": {"l_th", "lowpass", "cutoff_hz", "lowpass_rate", "prune_threshold"},
+    "lp-gmr+i": {"prune_threshold"},
+}
+
+
+def method_params(variant: str, method: str) -> dict:
+    """The parameters of ``variant`` that ``method`` uses."""
+    return {k: v for k, v in resolved_params(variant).items() if k not in IGNORED[method]}
 
 
 def resolved_params(variant: str) -> dict:
@@ -139,65 +140,26 @@ def describe_demos(label: str, demos) -> str:
             f"{sum(d.terminated for d in demos)} complete laps")
 
 
-# ------------------------------------------------------------------ closed loop
-_WORKER: dict = {}
+# ------------------------------------------------------------------ the runs
+#: the env's own DS gains win over a preset's (Table I's are an arm's), as in lopal-evaluate
+ENV_DS_DEFAULTS = frozenset(gym.make(ENV_ID).unwrapped.ds_policy_defaults)
 
 
-def _init_worker(cache: str) -> None:
-    threadpool_limits(1)  # as run_protocol's workers: EM's tiny solves gain nothing
-    warnings.simplefilter("ignore")
-    _WORKER["cache"] = Path(cache)
-
-
-def _env_and_demos(seed: int, width: float):
-    key = (seed, width)
-    if key not in _WORKER:
-        env = gym.make(ENV_ID, track=seed, track_width=width, action_mode="velocity")
-        _WORKER[key] = (env, track_demos(seed, width, _WORKER["cache"]))
-    return _WORKER[key]
-
-
-def closed_loop_unit(seed: int, width: float, session: int, n_demos: int, params: dict,
-                     methods: tuple, base_seed: int) -> list[dict]:
-    """Fit each method on the session's first ``n_demos`` demos; reference and one lap."""
-    env, demos = _env_and_demos(seed, width)
-    order = session_order(len(demos), base_seed, session)[:n_demos]
-    subset = [demos[i] for i in order]
-    episode_seed = rollout_seed(base_seed, session, n_demos)
-    defaults = dict(env.unwrapped.ds_policy_defaults)
-    policy_params = {k: v for k, v in params.items() if k in POLICY_PARAMETERS}
-    # The env's DS gains win over the preset's (Table I's are an arm's), as in run_protocol.
-    explicit_policy = {k: v for k, v in policy_params.items() if k not in defaults}
-    rows = []
+def variant_config(variant: str, track: tuple, sessions: int, max_demos: int,
+                   seed: int) -> EvaluationConfig:
+    """The protocol run of one variant on one track (``track``: (seed, road width))."""
+    _, _, methods = VARIANTS[variant]
+    fit_params, policy_params = {}, {}
     for method in methods:
-        start = time.perf_counter()
-        model = lopal.fit(subset, method, **params)
-        fit_time = time.perf_counter() - start
-        ref = model.reference(1000)
-        ref_pen = env.unwrapped.pose_penalties(ref.poses)
-        start = time.perf_counter()
-        policy = model.policy(**{**defaults, **explicit_policy})
-        infos = []
-        episode = rollout(env, twist_controller(env, policy), seed=episode_seed,
-                          on_step=lambda *step, infos=infos: infos.append(step[-1]))
-        progress = float(infos[-1]["progress"])
-        completed = bool(episode.terminated and progress >= 1.0 - 1e-6)
-        rows.append({
-            "track": seed, "track_width": width, "method": method,
-            "params": json.dumps(params, sort_keys=True, separators=(",", ":")),
-            "n_demos": n_demos, "session": session, "seed": base_seed,
-            "demo_order": " ".join(str(int(i)) for i in order),
-            "ref_penalty_path_fraction": penalty_metrics(ref.poses, ref_pen)["path_fraction"],
-            "rollout_steps": len(episode), "rollout_completed": completed,
-            "rollout_progress": progress,
-            "rollout_penalty_fraction": float(episode.penalties.mean()),
-            "rollout_penalty_path_fraction": path_penalty_fraction(episode.poses,
-                                                                   episode.penalties),
-            "rollout_path_length": float(np.linalg.norm(np.diff(episode.poses, axis=0),
-                                                        axis=1).sum()),
-            "fit_time_s": fit_time, "rollout_time_s": time.perf_counter() - start,
-        })
-    return rows
+        params = method_params(variant, method)
+        fit_params[method] = {k: v for k, v in params.items() if k not in POLICY_PARAMETERS}
+        policy_params[method] = {k: v for k, v in params.items()
+                                 if k in POLICY_PARAMETERS and k not in ENV_DS_DEFAULTS}
+    return EvaluationConfig(
+        env_id=ENV_ID, env_kwargs={"track": track[0], "track_width": track[1]},
+        methods=methods, sessions=sessions, max_demos=max_demos, seed=seed,
+        method_params=fit_params, policy_params=policy_params,
+        demos_label=f"ablation-track{track[0]}-w{track[1]:g}")
 
 
 # ------------------------------------------------------------------ summary
@@ -205,44 +167,31 @@ def _mean(values) -> float:
     return float(np.mean(values)) if len(values) else math.nan
 
 
-def summarize(out: Path, variants, tracks, sessions: int, max_demos: int) -> str:
-    # A unit is computed once; a run killed between its rows and the next check may
-    # have appended one twice (identical values): keep one.
-    closed = list({leaderboard.row_key(r, CLOSED_KEYS): r
-                   for r in leaderboard.read_rows(out / "closed_loop.csv")}.values())
-    board = leaderboard.read_rows(out / "leaderboard.csv")
-    # run_protocol's reference score of each unit, to check the closed-loop pass refits
-    # the same model: keyed by (track, method, fit params, n_demos, session).
-    protocol_ref = {}
-    for r in board:
-        fit_params = json.dumps(json.loads(r["params"])["fit"], sort_keys=True)
-        kwargs = json.loads(r["env_kwargs"])
-        protocol_ref[(str(kwargs["track"]), str(float(kwargs["track_width"])), r["method"],
-                      fit_params, r["n_demos"], r["session"])] = float(
-                          r["ref_penalty_path_fraction"])
-    table = defaultdict(list)  # (variant, split, method, n) -> [(session key, ref, closed)]
-    mismatch = 0.0
-    for variant in VARIANTS:  # all of them: a variant's unchanged methods come from its base
-        params = json.dumps(resolved_params(variant), sort_keys=True, separators=(",", ":"))
-        for r in closed:
-            if r["params"] != params or int(r["session"]) >= sessions \
-                    or int(r["n_demos"]) > max_demos:
-                continue
-            track = (int(r["track"]), float(r["track_width"]))
-            if track not in tracks:
-                continue
+def summarize(out: Path, variants, tracks, sessions: int, max_demos: int,
+              seed: int) -> str:
+    board = read_rows(out / "leaderboard.csv")
+    by_key = {(r["env_kwargs"], r["params"], r["method"], r["n_demos"], r["session"],
+               r["seed"]): r for r in board}
+    table = defaultdict(list)  # (variant, split, method, n) -> [(unit, ref, closed, done)]
+    for variant in variants:
+        for track in tracks:
+            config = variant_config(variant, track, sessions, max_demos, seed)
             split = "default" if track == DEFAULT_TRACK else "held-out"
-            ref = float(r["ref_penalty_path_fraction"])
-            fit_params = json.dumps(json.loads(r["params"]), sort_keys=True)
-            key = (r["track"], str(float(r["track_width"])), r["method"], fit_params,
-                   r["n_demos"], r["session"])
-            if key in protocol_ref:
-                mismatch = max(mismatch, abs(protocol_ref[key] - ref))
-            table[(variant, split, r["method"], int(r["n_demos"]))].append(
-                ((r["track"], r["session"]), ref, float(r["rollout_penalty_path_fraction"]),
-                 float(r["rollout_penalty_fraction"]), r["rollout_completed"] == "1"))
-    lines = [f"sessions {sessions} per track, n_demos 1..{max_demos}; "
-             f"max |run_protocol ref - closed-loop pass ref| = {mismatch:.2e}", ""]
+            for method in ALL:
+                for n in range(1, max_demos + 1):
+                    for session in range(sessions):
+                        key = config.key(method, n, session, demo_set="")
+                        row = by_key.get((key["env_kwargs"], key["params"], method, str(n),
+                                          str(session), str(seed)))
+                        if row is None:
+                            continue
+                        table[(variant, split, method, n)].append((
+                            (track, session), float(row["ref_penalty_path_fraction"]),
+                            float(row["rollout_penalty_path_fraction"]),
+                            row["rollout_completed"] in ("1", "True", "true")))
+    lines = [f"sessions {sessions} per track, n_demos 1..{max_demos}, seed {seed}; held-out "
+             f"tracks {', '.join(f'{t} ({w:g} m)' for t, w in tracks if (t, w) != DEFAULT_TRACK)}",
+             ""]
     for split in ("default", "held-out"):
         lines += [f"## {split} track(s)", "",
                   "| variant | n | " + " | ".join(f"{m} ref / closed" for m in ALL)
@@ -251,11 +200,9 @@ def summarize(out: Path, variants, tracks, sessions: int, max_demos: int) -> str
         for variant in variants:
             for n in range(1, max_demos + 1):
                 cells, closed_by_method = [], {}
-                base = VARIANTS[variant][0]
                 for method in ALL:
-                    rows = table.get((variant, split, method, n)) or table.get(
-                        (base, split, method, n), [])
-                    closed_by_method[method] = {k: c for k, _, c, _, _ in rows}
+                    rows = table.get((variant, split, method, n), [])
+                    closed_by_method[method] = {k: c for k, _, c, _ in rows}
                     cells.append(f"{_mean([x[1] for x in rows]):.4f} / "
                                  f"{_mean([x[2] for x in rows]):.4f}" if rows else "-")
                 ours = closed_by_method["lp-gmr+i"]
@@ -270,7 +217,7 @@ def summarize(out: Path, variants, tracks, sessions: int, max_demos: int) -> str
                     comparison = (f"{a.mean() - b.mean():+.4f} vs {best} "
                                   f"(p {test['p_value']:.3f}, {len(keys)} pairs)")
                 rows = table.get((variant, split, "lp-gmr+i", n), [])
-                done = f"{_mean([x[4] for x in rows]):.2f}" if rows else "-"
+                done = f"{_mean([x[3] for x in rows]):.2f}" if rows else "-"
                 if any(table.get((variant, split, m, n)) for m in ALL):
                     lines.append(f"| {variant} | {n} | " + " | ".join(cells)
                                  + f" | {comparison} | {done} |")
@@ -304,7 +251,8 @@ def main(argv=None) -> int:
             print(describe_demos(f"track {seed} (width {width:g} m)",
                                  track_demos(seed, width, cache)), flush=True)
         run(args, tracks, cache)
-    summary = summarize(args.out, args.variants, tracks, args.sessions, args.max_demos)
+    summary = summarize(args.out, args.variants, tracks, args.sessions, args.max_demos,
+                        args.seed)
     with atomic_write(args.out / "summary.md", "w") as fh:
         fh.write(summary + "\n")
     print(summary)
@@ -312,52 +260,23 @@ def main(argv=None) -> int:
 
 
 def run(args, tracks, cache: Path) -> None:
-    timings = args.out / "timings.csv"
-    closed_path = args.out / "closed_loop.csv"
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(args.jobs, mp_context=context, initializer=_init_worker,
-                             initargs=(str(cache),)) as pool:
-        for variant in args.variants:
-            _, _, methods = VARIANTS[variant]
-            params = resolved_params(variant)
-            for seed, width in tracks:
-                demos = track_demos(seed, width, cache)
-                start = time.perf_counter()
-                config = EvaluationConfig(
-                    env_id=ENV_ID, env_kwargs={"track": seed, "track_width": width},
-                    methods=methods, sessions=args.sessions, max_demos=args.max_demos,
-                    seed=args.seed, method_params={m: params for m in methods},
-                    rollout=False, demos_label=f"ablation-track{seed}-w{width:g}")
-                failures = run_protocol(config, demos, args.out / "leaderboard.csv",
-                                        jobs=args.jobs, progress=False)
-                for failure in failures:
-                    print(f"warning: {variant} track {seed}: {failure}", file=sys.stderr)
-                open_time = time.perf_counter() - start
-                start = time.perf_counter()
-                text = json.dumps(params, sort_keys=True, separators=(",", ":"))
-                done = leaderboard.existing_keys(closed_path, CLOSED_KEYS)
-                todo = []
-                for session in range(args.sessions):
-                    for n in range(1, min(args.max_demos, len(demos)) + 1):
-                        pending = tuple(m for m in methods if leaderboard.row_key(
-                            {"track": seed, "track_width": width, "method": m,
-                             "params": text, "n_demos": n, "session": session,
-                             "seed": args.seed}, CLOSED_KEYS) not in done)
-                        if pending:
-                            todo.append(pool.submit(closed_loop_unit, seed, width, session,
-                                                    n, params, pending, args.seed))
-                for future in todo:
-                    leaderboard.append_rows(closed_path, future.result(), CLOSED_COLUMNS)
-                closed_time = time.perf_counter() - start
-                leaderboard.append_rows(timings, [{
-                    "variant": variant, "track": seed, "track_width": width,
-                    "sessions": args.sessions, "max_demos": args.max_demos,
-                    "methods": " ".join(methods), "jobs": args.jobs,
-                    "open_loop_s": round(open_time, 1), "closed_loop_s": round(closed_time, 1),
-                }], ["variant", "track", "track_width", "sessions", "max_demos", "methods",
-                     "jobs", "open_loop_s", "closed_loop_s"])
-                print(f"{variant:20s} track {seed:3d}: protocol (reference) {open_time:6.1f} s, "
-                      f"closed loop {closed_time:6.1f} s ({len(todo)} units)", flush=True)
+    timings = []
+    for variant in args.variants:
+        for track in tracks:
+            demos = track_demos(*track, cache)
+            config = variant_config(variant, track, args.sessions, args.max_demos, args.seed)
+            start = time.perf_counter()
+            failures = run_protocol(config, demos, args.out / "leaderboard.csv",
+                                    jobs=args.jobs, progress=False)
+            for failure in failures:
+                print(f"warning: {variant} track {track[0]}: {failure}", file=sys.stderr)
+            seconds = time.perf_counter() - start
+            timings.append({"variant": variant, "track": track[0], "track_width": track[1],
+                            "sessions": args.sessions, "max_demos": args.max_demos,
+                            "methods": " ".join(config.methods), "jobs": args.jobs,
+                            "seconds": round(seconds, 1)})
+            print(f"{variant:24s} track {track[0]:3d}: {seconds:6.1f} s", flush=True)
+    write_csv(args.out / "timings.csv", timings, list(timings[0]) if timings else [])
 
 
 if __name__ == "__main__":

@@ -80,7 +80,9 @@ def test_eq3_modes_reach_the_reference_through_fit():
     good = Demonstration(poses=np.column_stack([x, 0 * x + 0.1]), penalties=np.zeros(200))
     bad_pen = ((x > 4) & (x < 6)).astype(float)
     bad = Demonstration(poses=np.column_stack([x, -0.1 + 2 * bad_pen]), penalties=bad_pen)
-    refs = {mode: lopal.fit([good, bad], "lp-gmr", eq3=mode).reference(M=200)
+    # K = 40 ("auto"): a component spans ~5 samples of each demo, one per demo and slot
+    refs = {mode: lopal.fit([good, bad], "lp-gmr", eq3=mode, n_components="auto"
+                            ).reference(M=200)
             for mode in ("paper", "clip", "widen")}
     assert {lopal.fit([good], "lp-gmr", eq3=m).eq3 for m in refs} == set(refs)
     # In the middle of the bad demo's penalized detour (y = 1.9) the good demo is at
@@ -253,8 +255,9 @@ def test_n_samples_median_keeps_the_demo_resolution():
     demos = [straight(n=90), straight(n=90, offset=0.1)]
     # "auto": median 90 clipped up to 100 samples -> K = 100 // 5 = 20;
     # "median": 90 samples -> K = 18.
-    assert lopal.fit(demos, "gmr").gmm.n_components == 20
-    assert lopal.fit(demos, "gmr", n_samples="median").gmm.n_components == 18
+    assert lopal.fit(demos, "gmr", n_components="auto").gmm.n_components == 20
+    assert lopal.fit(demos, "gmr", n_components="auto",
+                     n_samples="median").gmm.n_components == 18
     with pytest.raises(ValueError, match="n_samples"):
         lopal.fit(demos, "gmr", n_samples="all")
 
@@ -284,7 +287,7 @@ def test_too_short_demo_names_its_file(tmp_path):
 
 
 def test_motionless_demo_is_an_error_naming_its_file(tmp_path):
-    path = Demonstration(poses=np.ones((500, 2)), penalties=np.zeros(500)).save(
+    Demonstration(poses=np.ones((500, 2)), penalties=np.zeros(500)).save(
         tmp_path / "still.npz")
     for method in ("gmr", "lp-gmr+i"):
         with pytest.raises(DemonstrationError, match=r"still\.npz.*zero path length"):

@@ -41,8 +41,13 @@ def test_a_person_teaches_in_gravity_compensation_through_lopal_teach(xserver, t
     assert trial.meta["demonstrator"] == "human (mouse)" and trial.meta["mode"] == "gc"
     assert trial.truncated and 0 < len(trial) < 400  # ended by the person's Enter
     row = next(r for r in rows if r["trial"] == "1")
-    assert int(row["n_demos"]) == 2 and int(row["trial_steps"]) == len(trial)
+    assert int(row["trial_steps"]) == len(trial)
     assert float(row["user_peak_force"]) == 0.0  # nobody touched the handle
+    # the FR3's friction held the untouched arm still: nothing to learn from, so the
+    # trial is kept on disk but left out of the dataset, and the person is told why
+    assert int(row["trial_rejected"]) == 1 and int(row["n_demos"]) == 1
+    assert "zero path length" in trial.meta["rejected"]
+    assert "trial 1 was not added to the dataset" in stderr
 
 
 def test_a_person_needs_a_display_and_this_process(tmp_path, capsys, monkeypatch):

@@ -107,3 +107,25 @@ def test_bad_inputs_are_reported():
               completed=[segment_demo([]), segment_demo([])])
     with pytest.raises(TypeError, match="initial demonstration 0"):
         teach([np.zeros((3, 2))], correcting_user, best_segments_fit)
+
+
+def test_a_trial_the_learner_refuses_is_recorded_but_left_out():
+    """A trial in which the robot never moved (zero path length) cannot be learnt from:
+    the real fit refuses it, the loop keeps the previous model and dataset, goes on."""
+    import lopal
+
+    moving = Demonstration(poses=np.column_stack([np.linspace(0, 1, 60),
+                                                  np.sin(np.linspace(0, 3, 60))]),
+                           penalties=np.zeros(60))
+    still = Demonstration(poses=np.full((40, 2), 0.5), penalties=np.zeros(40))
+    trials = iter([still, moving])
+
+    def fit(demos):
+        return lopal.fit(demos, "gmr", n_components=2, n_samples=30)
+
+    result = teach([moving], lambda model: next(trials), fit, n_trials=2)
+    first, second = result.trials
+    assert "zero path length" in first.rejected
+    assert first.n_demos == 1 and first.model is result.initial_model
+    assert second.rejected is None and second.n_demos == 2
+    assert len(result.demos) == 2 and all(d is moving for d in result.demos)

@@ -150,7 +150,10 @@ declare("rollout_time_s", "s", "wall time of the closed-loop episode", LFD, timi
 
 # ------------------------------------------------------------ the teaching study (Sec. V)
 TEACHING = "teaching"
-declare("n_demos", "", "demonstrations the model was fitted on (1 + trial)", TEACHING)
+declare("n_demos", "", "demonstrations the model was fitted on (1 + accepted trials)",
+        TEACHING)
+declare("trial_rejected", "", "1 if the learner refused the trial (e.g. the robot never "
+        "moved: zero path length) and it was left out of the dataset, else 0", TEACHING)
 declare("performance", "%", "the model's autonomous execution (no user): pipe traced "
         "without penalty (the paper's Fig. 9 measure)", TEACHING)
 declare("auto_penalty_fraction", "", "penalised fraction of the autonomous execution's "

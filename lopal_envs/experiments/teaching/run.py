@@ -20,6 +20,7 @@ Units are independent and seeded: they run in any order, on any backend.
 from __future__ import annotations
 
 import math
+import sys
 import time
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -166,6 +167,7 @@ def _initial_metrics(demo: Demonstration) -> dict:
         "trial_duration": len(demo) * demo.dt if demo.dt else math.nan,
         "trial_penalty_fraction": float(demo.penalties.mean()),
         "trial_mean_compliance": 0.0, "trial_led_time": 0.0, "trial_time_s": 0.0,
+        "trial_rejected": 0,
     }
 
 
@@ -297,8 +299,14 @@ class TeachingStudy:
             return demo
 
         def on_trial(trial):
+            if trial.rejected is not None:
+                trial.demonstration.meta["rejected"] = trial.rejected
+                if human:  # the person is watching: say why the trial did not count
+                    print(f"trial {trial.index} was not added to the dataset: "
+                          f"{trial.rejected}", file=sys.stderr)
             values = {**trial.demonstration.meta["metrics"],
-                      **_autonomous(config, auto_env, trial.model), "fit_time_s": fit_time[0]}
+                      **_autonomous(config, auto_env, trial.model), "fit_time_s": fit_time[0],
+                      "trial_rejected": int(trial.rejected is not None)}
             rows.append(self._row(mode, participant, trial.index, trial.n_demos, values))
 
         try:
