@@ -67,7 +67,7 @@ def main(argv=None):
 
     demos = lopal_envs.default_demos("lopal/CarTrack-v0")
     n_samples = default_n_samples([len(d) for d in demos])
-    k = default_n_components(n_samples)
+    k = min(default_n_components(n_samples, demos[0].poses.shape[1]), len(demos) * n_samples)
     aligned = align_demonstrations(demos, n_samples)
     d, n, _ = aligned.poses.shape
     data = np.concatenate([np.broadcast_to(aligned.phase, (d, n))[..., None],

@@ -4,8 +4,8 @@ EM is scikit-learn's :class:`~sklearn.mixture.GaussianMixture`; it runs on stand
 data (``reg_covar`` is then relative to each dimension's spread, not in data units) and
 the result is mapped back to data units. GMR (Sec. II-B) is written here, vectorized
 over all queries and components: the ``gmr`` package's batched ``predict`` returns no
-conditional covariance, which eq. 2 needs, and its per-query ``condition`` is about 100x
-slower than one batched evaluation.
+conditional covariance, which eq. 2 needs, and its per-query ``condition`` is far slower
+than one batched evaluation (the factor: ``benchmarks/bench_methods.py``, docs/method.md).
 """
 
 from __future__ import annotations

@@ -63,16 +63,25 @@ def default_n_samples(lengths) -> int:
     return int(np.clip(np.median(lengths), 100, 200))
 
 
-def default_n_components(n_samples: int) -> int:
-    """K (``n_components="auto"``): one component per 5 aligned samples of a demo,
-    clipped to [4, 40].
+#: Table I's K, the component count of ``n_components="auto"`` for planar poses
+TABLE_I_K = 95
 
-    K follows the resolution along the path, not the number of demos: components are
-    spread along the phase, and where demos disagree (a good and a bad pass) EM splits
-    a phase slot between them. Not the default: Table I's K = 95 (``n_components=95``)
-    drove better on held-out tracks (``docs/fidelity.md``); "auto" stays an option for
-    fits that must be fast.
+
+def default_n_components(n_samples: int, pose_dim: int) -> int:
+    """K of ``n_components="auto"``: Table I's K = 95 for poses of up to 3 numbers (the
+    car's ``[x, y]``), ``clip(n_samples // 5, 4, 40)`` for 6-D poses (the pipe).
+
+    An empirical rule, measured (``docs/fidelity.md``), not the paper's: on five held-out
+    car tracks K = 95 drove LP-GMR+I's closed-loop laps with a quarter of the penalised
+    path of K = 40 (one demo), while in the pipe's teaching study (6-D poses, a few
+    trials guided against the FR3's joint friction) LOPAL's autonomous performance fell
+    from trial to trial with K = 95 (76.6 -> 60.1 %) and grew with the clipped rule
+    (65.1 -> 77.0 %). The clipped rule is one component per 5 aligned
+    samples of a demo: components spread along the phase, and where demos disagree EM
+    splits a phase slot between them. ``n_components=95`` is Table I for any pose.
     """
+    if pose_dim <= 3:
+        return TABLE_I_K
     return int(np.clip(n_samples // 5, 4, 40))
 
 
@@ -274,9 +283,9 @@ def fit_trajectory_model(demos, method: str, *, preset: str | None = None,
         Samples per demo after alignment; "auto" is :func:`default_n_samples`,
         "median" the median demo length.
     n_components : int or "auto"
-        K (default 95, Table I); "auto" is :func:`default_n_components`. Either is
-        reduced to the number of samples left when that is smaller (one demo of few
-        samples, or P-GMR's pruning).
+        K; "auto" (the default) is :func:`default_n_components`: Table I's 95 for
+        planar poses, fewer for 6-D ones. Either is reduced to the number of samples
+        left when that is smaller (one demo of few samples, or P-GMR's pruning).
     q : int
         Half-window of eq. 1 (on the original samples); every demo needs at least
         ``2 q + 1`` samples.
@@ -355,7 +364,7 @@ def fit_trajectory_model(demos, method: str, *, preset: str | None = None,
             data = data[keep]
     n_components = p["n_components"]
     if n_components == "auto":
-        n_components = default_n_components(n_samples)
+        n_components = default_n_components(n_samples, pose_dim)
     n_components = min(int(n_components), data.shape[0])
     gmm = fit_gmm(data, n_components, reg_covar=p["reg_covar"],
                   random_state=p["random_state"], n_init=p["n_init"])

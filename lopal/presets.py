@@ -31,9 +31,9 @@ PARAMETERS = {
     "n_samples": ("fit", "auto", "median",
                   "samples per demo after alignment; 'auto': median demo length clipped to "
                   "[100, 200]; 'median': the median demo length (no down-sampling)"),
-    "n_components": ("fit", 95, 95,
-                     "K (Table I: 95; at most the samples left); 'auto': clip(n_samples "
-                     "// 5, 4, 40), faster, worse on held-out tracks"),
+    "n_components": ("fit", "auto", 95,
+                     "K (Table I: 95; at most the samples left); 'auto': 95 for poses of "
+                     "<= 3 numbers (car), clip(n_samples // 5, 4, 40) for 6-D poses (pipe)"),
     "q": ("fit", 3, 3, "half-window of eq. 1 (Table I)"),
     "reg_covar": ("fit", 1e-4, 1e-4, "EM covariance floor, standardized units (paper: not "
                   "stated)"),

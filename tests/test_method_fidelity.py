@@ -80,8 +80,8 @@ def test_eq3_modes_reach_the_reference_through_fit():
     good = Demonstration(poses=np.column_stack([x, 0 * x + 0.1]), penalties=np.zeros(200))
     bad_pen = ((x > 4) & (x < 6)).astype(float)
     bad = Demonstration(poses=np.column_stack([x, -0.1 + 2 * bad_pen]), penalties=bad_pen)
-    # K = 40 ("auto"): a component spans ~5 samples of each demo, one per demo and slot
-    refs = {mode: lopal.fit([good, bad], "lp-gmr", eq3=mode, n_components="auto"
+    # K = 40: a component spans ~5 samples of each demo, one per demo and slot
+    refs = {mode: lopal.fit([good, bad], "lp-gmr", eq3=mode, n_components=40
                             ).reference(M=200)
             for mode in ("paper", "clip", "widen")}
     assert {lopal.fit([good], "lp-gmr", eq3=m).eq3 for m in refs} == set(refs)
@@ -255,9 +255,14 @@ def test_n_samples_median_keeps_the_demo_resolution():
     demos = [straight(n=90), straight(n=90, offset=0.1)]
     # "auto": median 90 clipped up to 100 samples -> K = 100 // 5 = 20;
     # "median": 90 samples -> K = 18.
-    assert lopal.fit(demos, "gmr", n_components="auto").gmm.n_components == 20
-    assert lopal.fit(demos, "gmr", n_components="auto",
-                     n_samples="median").gmm.n_components == 18
+    # 6-D poses: "auto" is clip(n_samples // 5, 4, 40)
+    six = [Demonstration(poses=np.column_stack([d.poses, np.zeros((len(d), 4))]),
+                         penalties=d.penalties) for d in demos]
+    assert lopal.fit(six, "gmr").gmm.n_components == 20
+    assert lopal.fit(six, "gmr", n_samples="median").gmm.n_components == 18
+    # planar poses: Table I's 95, at most the 2 x 100 aligned samples
+    assert lopal.fit(demos, "gmr").gmm.n_components == 95
+    assert lopal.fit(demos[:1], "gmr", n_samples=60).gmm.n_components == 60
     with pytest.raises(ValueError, match="n_samples"):
         lopal.fit(demos, "gmr", n_samples="all")
 

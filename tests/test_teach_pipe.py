@@ -160,6 +160,11 @@ def test_teaching_run_grows_the_dataset_writes_rows_and_resumes(tmp_path):
             assert 0.0 <= float(row["performance"]) <= 100.0
             assert float(row["user_energy"]) >= 0.0
             assert int(row["trial_steps"]) == 120
+            # cut after 120 steps (1.2 s): part of the way along the pipe, at least as
+            # far as the trial's recorded observations got (progress is the last entry)
+            observed = Demonstration.load(tmp_path / "demos" / mode / "P2"
+                                          / f"trial_{t}.npz").observations[:, -1]
+            assert observed.max() - 1e-6 <= float(row["trial_progress"]) < 0.9
     # the initial model is the same in every mode that learns with the same method
     assert by["gc", 0]["performance"] == by["lopal", 0]["performance"]
     # gc: the robot is passive all along; lopal: it holds stiffness unless pushed

@@ -185,9 +185,10 @@ class EvaluationConfig:
         """The key columns of one leaderboard row."""
         params = {"fit": self.method_params.get(method, {}),
                   "policy": self.policy_params.get(method, {})}
+        # the version: a release that changes a default computes its own rows
         settings = {"ref_points": self.ref_points, "rollout": self.rollout,
                     "rollout_max_steps": self.rollout_max_steps,
-                    "dataset_size": self.dataset_size}
+                    "dataset_size": self.dataset_size, "lopal": lopal.__version__}
         return {
             "env": self.env_id,
             "env_kwargs": leaderboard.format_value(dict(self.env_kwargs)),

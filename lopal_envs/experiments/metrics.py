@@ -184,6 +184,8 @@ declare("trial_steps", "", "steps of the teaching trial", TEACHING)
 declare("trial_duration", "s", "duration of the teaching trial", TEACHING)
 declare("trial_performance", "%", "pipe traced without penalty during the trial itself",
         TEACHING)
+declare("trial_progress", "", "progress along the pipe (0-1) at the end of the trial "
+        "(did the participant get to the end?)", TEACHING)
 declare("trial_penalty_fraction", "", "penalised fraction of the trial's steps", TEACHING)
 declare("trial_mean_compliance", "", "mean of 1 - alpha_h over the trial", TEACHING)
 declare("trial_led_time", "s", "time the red LED was on (speed scale below the LED "

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+import lopal
 from lopal.autonomy import TABLE_I, Arbitration
 from lopal_envs.experiments import leaderboard
 
@@ -167,9 +168,10 @@ class TeachingConfig:
         """The key columns of one leaderboard row (``demos``, ``demo_set``: the initial
         demonstration's label and content hash)."""
         method = self.learner(mode)
+        # the version: a release that changes a default computes its own rows
         params = {"fit": self.method_params.get(method, {}),
                   "arbitration": self.arbitration_params(), "max_steps": self.max_steps,
-                  "stall_time": self.stall_time}
+                  "stall_time": self.stall_time, "lopal": lopal.__version__}
         return {
             "env": ENV_ID, "env_kwargs": leaderboard.format_value(dict(self.env_kwargs)),
             "demos": demos, "demo_set": demo_set, "mode": mode, "method": method,

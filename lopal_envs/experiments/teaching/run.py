@@ -153,6 +153,7 @@ def _trial_metrics(demo: Demonstration, recorder: _Recorder, led_threshold: floa
         "trial_steps": len(demo),
         "trial_duration": len(demo) * dt,
         "trial_performance": traced_without_penalty(recorder.progress, demo.penalties),
+        "trial_progress": float(recorder.progress[-1]),
         "trial_penalty_fraction": float(demo.penalties.mean()),
         "trial_mean_compliance": float(np.mean(recorder.compliance)),
         "trial_led_time": float(np.sum(np.array(recorder.speed_scale) < led_threshold) * dt),
