@@ -19,6 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from _timing import best_of
 from threadpoolctl import threadpool_limits
 
 import lopal
@@ -30,15 +31,6 @@ from lopal_envs.experiments.runner import InProcessBackend, run_study
 ENV = "lopal/CarTrack-v0"
 
 
-def _best(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--demos", type=int, default=5, help="training-set size")
@@ -48,9 +40,9 @@ def main() -> None:
     demos = all_demos[:args.demos]
 
     fit = lambda: lopal.fit(demos, "lp-gmr")  # noqa: E731
-    default = _best(fit, args.repeats)
+    default = best_of(fit, args.repeats)
     with threadpool_limits(1):
-        single = _best(fit, args.repeats)
+        single = best_of(fit, args.repeats)
     print(f"lp-gmr fit on {len(demos)} demos: default BLAS threads {default:.2f} s, "
           f"1 thread {single:.2f} s -> ratio {default / single:.2f}x")
 

@@ -25,6 +25,7 @@ import warnings
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from _timing import best_of  # noqa: E402
 from scipy.spatial import cKDTree  # noqa: E402
 from sklearn.mixture import GaussianMixture  # noqa: E402
 
@@ -32,15 +33,6 @@ import lopal  # noqa: E402
 from lopal.alignment import align_demonstrations  # noqa: E402
 from lopal.gmm import condition  # noqa: E402
 from lopal.methods import METHODS, default_n_components, default_n_samples  # noqa: E402
-
-
-def best_of(fn, repeats):
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
 
 
 def step_latencies(policy, poses):

@@ -21,11 +21,11 @@ from __future__ import annotations
 
 import argparse
 import tempfile
-import time
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+from _timing import best_of
 from threadpoolctl import threadpool_limits
 
 import lopal_envs
@@ -35,15 +35,6 @@ ENVS = {"car": "lopal/CarTrack-v0", "pipe": "lopal/PipeTrace-v0"}
 # (fps, playback speed): real time, record_policy_video's default, lopal-evaluate's default
 SETTINGS = {"car": [(25, 1.0), (20, 4.0), (10, 8.0)],
             "pipe": [(25, 1.0), (20, 4.0), (10, 8.0)]}
-
-
-def _best(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
 
 
 def _steps(env_id: str, steps: int, render_mode, render: bool):
@@ -68,8 +59,8 @@ def frame_rates(name: str, steps: int, repeats: int) -> None:
     plain_env, plain = _steps(env_id, steps, None, False)
     idle_env, idle = _steps(env_id, steps, "rgb_array", False)
     frames_env, frames = _steps(env_id, steps // 10 or 1, "rgb_array", True)
-    t_plain, t_idle = _best(plain, repeats), _best(idle, repeats)
-    t_frames = _best(frames, repeats)
+    t_plain, t_idle = best_of(plain, repeats), best_of(idle, repeats)
+    t_frames = best_of(frames, repeats)
     step_rate, idle_rate = steps / t_plain, steps / t_idle
     fps = (steps // 10 or 1) / t_frames
     print(f"{env_id}: steps/s without rendering {step_rate:,.0f}; rgb_array env never "
@@ -87,8 +78,8 @@ def video_cost(name: str, n_demos: int, repeats: int) -> None:
         for fps, speed in SETTINGS[name]:
             study = LfDStudy(EvaluationConfig(env_id=env_id, sessions=1, video_fps=fps,
                                               video_speed=speed), demos)
-            off = _best(lambda s=study: evaluate_unit(s, 0, n_demos, envs=envs), repeats)
-            on = _best(lambda s=study: evaluate_unit(s, 0, n_demos, envs=envs,
+            off = best_of(lambda s=study: evaluate_unit(s, 0, n_demos, envs=envs), repeats)
+            on = best_of(lambda s=study: evaluate_unit(s, 0, n_demos, envs=envs,
                                                      video_dir=Path(tmp)), repeats)
             sizes = [p.stat().st_size for p in Path(tmp).glob("*.mp4")]
             print(f"{env_id}: unit (n_demos {n_demos}, 4 methods) {off:.2f} s without videos, "

@@ -24,23 +24,8 @@ import gymnasium as gym
 import numpy as np
 
 import lopal_envs  # noqa: F401
-from lopal_envs.car.demonstrator import HumanLikeDriver
+from lopal_envs.car.demonstrator import HumanLikeDriver, centerline_controller
 from lopal_envs.rollout import rollout
-
-
-def centerline_lap(env, speed=14.0, preview=8.0, lateral_accel=7.0):
-    track = env.unwrapped.track
-
-    def controller(obs, info):
-        s = info["progress"] * track.length
-        direction = track.point_at(s + preview) - info["pose"]
-        direction /= np.linalg.norm(direction)
-        i = np.searchsorted(track.s_vertex, s % track.length, side="right") - 1
-        bend = np.max(np.abs(track.curvature_ahead[i]))
-        return env.unwrapped.twist_to_action(
-            direction * min(speed, math.sqrt(lateral_accel / max(bend, 1e-6))))
-
-    return controller
 
 
 def rollouts(track: int, reward: str, driver: str, driver_seed: int):
@@ -49,7 +34,7 @@ def rollouts(track: int, reward: str, driver: str, driver_seed: int):
     heading = velocity.unwrapped.track.heading[0]
     outward = 15.0 * np.array([math.sin(heading), -math.cos(heading)])
     return {
-        "clean lap": rollout(velocity, centerline_lap(velocity), seed=0),
+        "clean lap": rollout(velocity, centerline_controller(velocity), seed=0),
         f"imperfect lap ({driver} driver)": rollout(
             raw, HumanLikeDriver(raw, driver, driver_seed), seed=driver_seed),
         "standing still": rollout(raw, lambda obs, info: np.zeros(3, dtype=np.float32), seed=0),

@@ -10,6 +10,7 @@ from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env
 
 import lopal_envs  # noqa: F401
+from lopal_envs.car.demonstrator import centerline_controller
 from lopal_envs.car.env import DEFAULT_TRACK, CarTrackEnv
 from lopal_envs.rollout import rollout
 
@@ -24,22 +25,6 @@ def quiet_env(**kw):
     kw.setdefault("start_offset_noise", 0.0)
     kw.setdefault("start_heading_noise", 0.0)
     return CarTrackEnv(**kw)
-
-
-def follow_centerline(env, speed=14.0, preview=8.0, lateral_accel=7.0):
-    """A velocity-mode controller: head for the centerline point `preview` m ahead."""
-    track = env.unwrapped.track
-
-    def controller(obs, info):
-        s = info["progress"] * track.length
-        direction = track.point_at(s + preview) - info["pose"]
-        direction /= np.linalg.norm(direction)
-        i = np.searchsorted(track.s_vertex, s % track.length, side="right") - 1
-        bend = np.max(np.abs(track.curvature_ahead[i]))
-        v = min(speed, math.sqrt(lateral_accel / max(bend, 1e-6)))
-        return env.unwrapped.twist_to_action(direction * v)
-
-    return controller
 
 
 @pytest.mark.parametrize("action_mode", ["raw", "velocity"])
@@ -107,7 +92,7 @@ def test_info_keys_types_and_observation_bounds():
 
 def test_velocity_controller_laps_without_penalty_and_progress_is_monotone():
     env = gym.make("lopal/CarTrack-v0", action_mode="velocity")
-    demo = rollout(env, follow_centerline(env), seed=0)
+    demo = rollout(env, centerline_controller(env), seed=0)
     progress = demo.observations[:, -1]
     assert demo.terminated and not demo.truncated
     assert progress[-1] == pytest.approx(1.0)
@@ -121,7 +106,7 @@ def test_velocity_controller_laps_without_penalty_and_progress_is_monotone():
     assert np.array_equal(env.unwrapped.pose_penalties(demo.poses), demo.penalties)
     # the legacy reward: 100 per lap minus 0.02 a step, the last step's overshoot paid
     legacy = rollout(gym.make("lopal/CarTrack-v0", action_mode="velocity", reward="legacy"),
-                     follow_centerline(env), seed=0)
+                     centerline_controller(env), seed=0)
     n = len(legacy)
     assert np.array_equal(legacy.poses, demo.poses)
     overshoot = 100 * 0.6 / env.unwrapped.track.length

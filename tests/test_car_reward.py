@@ -11,7 +11,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import lopal_envs
-from lopal_envs.car.demonstrator import HumanLikeDriver
+from lopal_envs.car.demonstrator import HumanLikeDriver, centerline_controller
 from lopal_envs.car.env import LAP_REWARD, RANDOM_SEED_MIN, CarTrackEnv
 from lopal_envs.rollout import rollout
 
@@ -37,22 +37,6 @@ def road_follower(env, speed=10.0, preview=8.0):
         state["segment"], s, _ = track.project(state["segment"], x, y)
         direction = track.point_at(s + preview) - info["pose"]
         return env.unwrapped.twist_to_action(direction / np.linalg.norm(direction) * speed)
-
-    return controller
-
-
-def centerline_lap(env, speed=14.0, preview=8.0, lateral_accel=7.0):
-    """Velocity mode: a clean, fast lap (slows down for bends)."""
-    track = env.unwrapped.track
-
-    def controller(obs, info):
-        s = info["progress"] * track.length
-        direction = track.point_at(s + preview) - info["pose"]
-        direction /= np.linalg.norm(direction)
-        i = np.searchsorted(track.s_vertex, s % track.length, side="right") - 1
-        bend = np.max(np.abs(track.curvature_ahead[i]))
-        return env.unwrapped.twist_to_action(
-            direction * min(speed, math.sqrt(lateral_accel / max(bend, 1e-6))))
 
     return controller
 
@@ -218,7 +202,7 @@ def test_return_ordering_clean_imperfect_still_leaving(track):
     """clean lap > imperfect lap > standing still > leaving the playfield."""
     velocity = gym.make("lopal/CarTrack-v0", track=track, action_mode="velocity")
     raw = gym.make("lopal/CarTrack-v0", track=track)
-    clean = rollout(velocity, centerline_lap(velocity), seed=0)
+    clean = rollout(velocity, centerline_controller(velocity), seed=0)
     imperfect = rollout(raw, HumanLikeDriver(raw, "sloppy", 1), seed=1)
     still = rollout(raw, lambda obs, info: np.zeros(3, dtype=np.float32), seed=0)
     heading = velocity.unwrapped.track.heading[0]
@@ -236,7 +220,7 @@ def test_return_ordering_clean_imperfect_still_leaving(track):
 def test_is_success_only_when_the_lap_is_complete():
     env = gym.make("lopal/CarTrack-v0", action_mode="velocity")
     flags = []
-    demo = rollout(env, centerline_lap(env), seed=0,
+    demo = rollout(env, centerline_controller(env), seed=0,
                    on_step=lambda *args: flags.append(args[-1]["is_success"]))
     assert env.reset(seed=0)[1]["is_success"] is False
     assert flags[-1] is True and not any(flags[:-1]) and demo.terminated

@@ -27,7 +27,8 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-__all__ = ["DEFAULT_DEMOS", "DRIVERS", "DriverProfile", "HumanLikeDriver", "make_default_demo",
+__all__ = ["DEFAULT_DEMOS", "DRIVERS", "DriverProfile", "HumanLikeDriver", "centerline_controller",
+           "make_default_demo",
            "planned_speeds", "record_demo", "with_changes"]
 
 STEER_KEYS = (-1.0, 0.0, 1.0)
@@ -332,3 +333,24 @@ def with_changes(profile: DriverProfile | str, **changes) -> DriverProfile:
     """A copy of a profile (or of ``DRIVERS[name]``) with some parameters changed."""
     base = DRIVERS[profile] if isinstance(profile, str) else profile
     return replace(base, **changes)
+
+
+def centerline_controller(env, speed: float = 14.0, preview: float = 8.0,
+                          lateral_accel: float = 7.0):
+    """A clean driver for ``action_mode="velocity"``: heads for the centerline point
+    ``preview`` m ahead at ``speed`` m/s, slower where the bend ahead would need more
+    than ``lateral_accel`` m/s^2. No human-like errors: a reference lap for tests and
+    reward tables. Returns ``controller(obs, info) -> action``.
+    """
+    track = env.unwrapped.track
+
+    def controller(obs, info):
+        s = info["progress"] * track.length
+        direction = track.point_at(s + preview) - info["pose"]
+        direction /= np.linalg.norm(direction)
+        i = np.searchsorted(track.s_vertex, s % track.length, side="right") - 1
+        bend = np.max(np.abs(track.curvature_ahead[i]))
+        return env.unwrapped.twist_to_action(
+            direction * min(speed, math.sqrt(lateral_accel / max(bend, 1e-6))))
+
+    return controller
