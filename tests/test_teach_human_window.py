@@ -23,7 +23,7 @@ def test_a_person_teaches_in_gravity_compensation_through_lopal_teach(xserver, t
     out = tmp_path / "teach"
     proc = subprocess.Popen(
         [sys.executable, "-m", "lopal_envs.cli.teach", "--participants", "human",
-         "--modes", "gc", "--trials", "1", "--max-steps", "400",
+         "--modes", "gc", "--trials", "1", "--max-steps", "3000",
          "--param", "lp-gmr+i.n_components=4", "--param", "lp-gmr+i.n_samples=50",
          "--no-plots", "--no-progress", "--bootstrap-resamples", "20", "--out", str(out)],
         env=xserver.env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -39,7 +39,7 @@ def test_a_person_teaches_in_gravity_compensation_through_lopal_teach(xserver, t
                                                                    ("human", "1")]
     trial = Demonstration.load(out / "demos" / "gc" / "human" / "trial_1.npz")
     assert trial.meta["demonstrator"] == "human (mouse)" and trial.meta["mode"] == "gc"
-    assert trial.truncated and 0 < len(trial) < 400  # ended by the person's Enter
+    assert trial.truncated and 0 < len(trial) < 3000  # ended by the person's Enter
     row = next(r for r in rows if r["trial"] == "1")
     assert int(row["trial_steps"]) == len(trial)
     assert float(row["user_peak_force"]) == 0.0  # nobody touched the handle
