@@ -100,11 +100,11 @@ def test_closed_loop_starts_at_the_beginning_not_the_end():
     assert indices.max() == 499 and np.all(np.diff(indices) >= 0)
 
 
-def test_figure_eight_crossing_keeps_monotonic_progress():
+def test_figure_eight_crossing_keeps_monotonic_progress_with_a_search_window():
     t = np.linspace(0, 2 * np.pi, 800)
     lemniscate = np.column_stack([np.sin(t), np.sin(t) * np.cos(t)])  # crosses at (0, 0)
     ref = make_reference(lemniscate, duration=8.0)
-    policy = DSPolicy(ref, k_ds_translation=10.0)
+    policy = DSPolicy(ref, k_ds_translation=10.0, search_window="auto")
     _, indices, _ = integrate(policy, lemniscate[0], dt=0.005, steps=1700)
     assert np.all(np.diff(indices) >= 0)
     assert indices.max() == 799
