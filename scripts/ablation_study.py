@@ -51,7 +51,8 @@ HELD_OUT = ((101, 8.0), (102, 9.0), (103, 11.0), (104, 12.0), (105, 8.5), (106, 
 ALL = ("gmr", "p-gmr", "lp-gmr", "lp-gmr+i")
 LP = ("lp-gmr", "lp-gmr+i")
 #: The project defaults before this study: stage 1 varies one factor at a time from them.
-STUDY_START = {"n_samples": "auto", "n_components": "auto", "q": 3, "eq3": "widen",
+#: (K 40 is what n_components="auto" gave the car then: clip(200 // 5, 4, 40).)
+STUDY_START = {"n_samples": "auto", "n_components": 40, "q": 3, "eq3": "widen",
                "performance_bandwidth": 0.3, "lowpass": "zero-phase", "cutoff_hz": 2.0,
                "search_window": "auto"}
 #: name: (parameters, the methods they change)
