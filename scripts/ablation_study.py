@@ -147,9 +147,11 @@ ENV_DS_DEFAULTS = frozenset(gym.make(ENV_ID).unwrapped.ds_policy_defaults)
 
 
 def variant_config(variant: str, track: tuple, sessions: int, max_demos: int,
-                   seed: int) -> EvaluationConfig:
-    """The protocol run of one variant on one track (``track``: (seed, road width))."""
-    _, _, methods = VARIANTS[variant]
+                   seed: int, methods: tuple | None = None) -> EvaluationConfig:
+    """The protocol run of one variant on one track (``track``: (seed, road width)):
+    of the methods it changes, or of ``methods`` (those it leaves alone share the
+    rows of the variant's base: their parameters are the same)."""
+    methods = VARIANTS[variant][2] if methods is None else methods
     fit_params, policy_params = {}, {}
     for method in methods:
         params = method_params(variant, method)
@@ -176,7 +178,7 @@ def summarize(out: Path, variants, tracks, sessions: int, max_demos: int,
     table = defaultdict(list)  # (variant, split, method, n) -> [(unit, ref, closed, done)]
     for variant in variants:
         for track in tracks:
-            config = variant_config(variant, track, sessions, max_demos, seed)
+            config = variant_config(variant, track, sessions, max_demos, seed, methods=ALL)
             split = "default" if track == DEFAULT_TRACK else "held-out"
             for method in ALL:
                 for n in range(1, max_demos + 1):
