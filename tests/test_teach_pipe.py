@@ -287,3 +287,15 @@ def test_stall_truncation_ends_episodes_that_stopped_progressing():
     assert truncated == [False, False, False, False, False, True]
     env.reset()
     assert not env.step(np.zeros(1))[3]
+
+
+def test_the_episode_limit_stays_20_s_at_the_papers_1_khz_rate():
+    from lopal_envs.experiments.teaching.run import make_env
+
+    for n_substeps, steps in ((10, 2000), (1, 20000), (5, 4000)):
+        env = make_env(TeachingConfig(env_kwargs={"n_substeps": n_substeps}))
+        try:
+            assert env.spec.max_episode_steps == steps
+            assert steps * env.unwrapped.dt == pytest.approx(20.0)
+        finally:
+            env.close()

@@ -97,6 +97,8 @@ OBS_NAMES = (
 PROGRESS_RADIUS = 0.03  # progress only counts while the tip is this close to the axis
 END_TOLERANCE = 0.01
 START_GAP = 0.001  # the probe starts 1 mm above the pipe's start (in contact)
+#: 1 kHz steps per env step by default; the registered episode limit counts these env steps
+DEFAULT_N_SUBSTEPS = 10
 
 
 class PipeTraceEnv(gym.Env):
@@ -147,7 +149,7 @@ class PipeTraceEnv(gym.Env):
     ds_policy_defaults: dict = {}
 
     def __init__(self, pipe=0, user=None, render_mode: str | None = None,
-                 n_substeps: int = 10, max_speed: float = 0.1,
+                 n_substeps: int = DEFAULT_N_SUBSTEPS, max_speed: float = 0.1,
                  max_angular_speed: float = 0.5, supports=(1 / 3, 2 / 3),
                  support_sides=None, contact_tolerance: float = CONTACT_TOLERANCE,
                  led_threshold: float = 0.7, leash: float = 0.02,
