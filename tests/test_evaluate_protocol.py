@@ -369,3 +369,19 @@ def test_killed_run_resumes_without_lost_or_duplicate_rows(tmp_path, demo_dir, d
     clean = tmp_path / "clean.csv"
     run_protocol(config, demos, clean, progress=False)
     assert _comparable(rows) == _comparable(leaderboard.read_rows(clean))
+
+
+def test_a_release_that_changes_defaults_keys_its_rows_apart(monkeypatch):
+    import lopal
+    from lopal_envs.experiments.lfd import EvaluationConfig
+    from lopal_envs.experiments.teaching.config import TeachingConfig
+
+    lfd, teaching = EvaluationConfig(), TeachingConfig()
+    before = (lfd.key("gmr", 1, 0, "set"), teaching.key("lopal", "P1", 1, "d", "set"))
+    assert f'"lopal":"{lopal.__version__}"' in before[0]["settings"]
+    monkeypatch.setattr(lopal, "__version__", "99.0.0")
+    after = (lfd.key("gmr", 1, 0, "set"), teaching.key("lopal", "P1", 1, "d", "set"))
+    assert after[0]["settings"] != before[0]["settings"]
+    assert after[1]["params"] != before[1]["params"]
+    assert {k: v for k, v in after[0].items() if k != "settings"} == \
+        {k: v for k, v in before[0].items() if k != "settings"}
