@@ -76,13 +76,13 @@ class DSPolicy:
     ``twist_d = K_DS [x_ref,j - x ; e_rot(gamma_ref,j, gamma)] + s twist_ref,j`` with
     ``s`` from eq. 6 and ``j`` the reference sample nearest to the current pose.
 
-    Nearest-sample search. By default every :meth:`act` searches the whole reference with
-    a k-d tree (built once), the paper's rule; where several samples are about as near
+    Nearest-sample search. The first :meth:`act` after :meth:`reset` searches the whole
+    reference with a k-d tree (built once); where several samples are about as near
     (a closed loop's start and end, a path crossing itself) the earliest one is taken.
-    With an int ``search_window`` only the first :meth:`act` after :meth:`reset` does;
-    afterwards the search covers ``search_window`` samples starting at the last index,
-    so progress is monotonic and never jumps back to an earlier pass nor ahead to a
-    later one. For 6-D poses the distance is ``sqrt(|dx|^2 +
+    Afterwards the search covers only ``search_window`` samples starting at the last
+    index, so progress is monotonic and never jumps back to an earlier pass nor ahead to
+    a later one; ``search_window=None`` searches the whole tree every step instead
+    (the paper's plain rule). For 6-D poses the distance is ``sqrt(|dx|^2 +
     (rotation_length * d_rot)^2)`` with the current rotation vector moved onto the
     reference's branch first.
 
@@ -101,12 +101,14 @@ class DSPolicy:
     use_speed_scale : bool
         False fixes ``s = 1``.
     search_window : int, "auto" or None
-        None (the default): the nearest sample of the whole reference every step (k-d
-        tree), eq. 5 and Algorithm 2 as the paper writes them; a pose pushed onto
-        another part of the path (a correction, a closed loop's end near its start)
-        then jumps there. An int: samples searched ahead of the last index ("auto" is
-        ``max(10, M // 20)``), so progress is monotonic (a deviation from eq. 5; on
-        held-out car tracks it drove no better, docs/fidelity.md).
+        Samples searched ahead of the last index; "auto" (the default) is
+        ``max(10, M // 20)``, a deviation from eq. 5 that keeps progress monotonic.
+        None: the nearest sample of the whole reference every step (k-d tree), eq. 5
+        and Algorithm 2 as the paper writes them; a pose pushed onto another part of
+        the path (a correction, a closed loop's end near its start) then jumps there.
+        Measured (docs/fidelity.md): None drives held-out car tracks a little better
+        with one demo, but in the pipe's teaching study P-GMR's autonomous execution
+        falls from 85 % to 52 % of the pipe with it.
     rotation_length : float
         Metres per radian in the nearest-sample distance (6-D poses).
 
@@ -128,7 +130,7 @@ class DSPolicy:
     def __init__(self, reference: Reference, k_ds_translation: float = K_DS_TRANSLATION,
                  k_ds_rotation: float = K_DS_ROTATION, delta: int = DELTA,
                  s_min: float = S_MIN, use_speed_scale: bool = True,
-                 search_window=None, rotation_length: float = DEFAULT_ROTATION_LENGTH):
+                 search_window="auto", rotation_length: float = DEFAULT_ROTATION_LENGTH):
         if not isinstance(reference, Reference):
             raise TypeError(f"DSPolicy: reference must be a Reference, got "
                             f"{type(reference).__name__}")

@@ -59,7 +59,7 @@ PARAMETERS = {
                      "sampling rate (Hz) the low-pass assumes; 'reference': (M - 1) / "
                      "duration, the rate at which the reference is timed"),
     # ---- eq. 5-6: the DS policy (Sec. III-B)
-    "search_window": ("policy", None, None,
+    "search_window": ("policy", "auto", None,
                       "eq. 5's nearest sample: None searches the whole reference (k-d tree) "
                       "every step, as the paper; an int (or 'auto' = max(10, M // 20)) "
                       "searches that many samples forward from the last index"),
