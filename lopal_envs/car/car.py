@@ -27,14 +27,20 @@ import math
 from dataclasses import dataclass
 
 import pymunk
+from pymunk._chipmunk import lib as _chipmunk
 
 __all__ = ["Car", "CarParams", "track_velocity"]
 
 GRAVITY = 9.81
-# pymunk bodies route `body.force = ...` through a Python __setattr__ hook; calling the
-# property setters directly does the same at half the cost, which matters per substep.
-_SET_FORCE = pymunk.Body.force.fset
-_SET_TORQUE = pymunk.Body.torque.fset
+# The substep loop calls Chipmunk's body accessors (pymunk's own C binding, the calls
+# pymunk's Body properties make) directly: the properties add a __setattr__ hook and a
+# Vec2d per read, two thirds of the env's Python time per substep. Same calls, same
+# results, bit for bit.
+_GET_VELOCITY = _chipmunk.cpBodyGetVelocity
+_GET_ANGLE = _chipmunk.cpBodyGetAngle
+_GET_ANGULAR_VELOCITY = _chipmunk.cpBodyGetAngularVelocity
+_SET_FORCE = _chipmunk.cpBodySetForce
+_SET_TORQUE = _chipmunk.cpBodySetTorque
 
 
 @dataclass(frozen=True)
@@ -145,16 +151,19 @@ class Car:
             drive_max = traction
         power = throttle * engine_power
         resist_base = brake * brake_force + rolling
-        body = self.body
+        body = self.body._body  # Chipmunk's cpBody
         space_step = sim.space.step
         set_force, set_torque = _SET_FORCE, _SET_TORQUE
+        get_velocity, get_angle, get_yaw_rate = (_GET_VELOCITY, _GET_ANGLE,
+                                                 _GET_ANGULAR_VELOCITY)
         atan2, sqrt, cos, sin = math.atan2, math.sqrt, math.cos, math.sin
         grip_f = cos_d * a  # lever arm of the front lateral force
         for _ in range(sim.substeps):
-            angle = body.angle
+            angle = get_angle(body)
             c, s = cos(angle), sin(angle)
-            vx, vy = body.velocity
-            yaw_rate = body.angular_velocity
+            velocity = get_velocity(body)
+            vx, vy = velocity.x, velocity.y
+            yaw_rate = get_yaw_rate(body)
             u = c * vx + s * vy  # forward speed
             v = c * vy - s * vx  # lateral speed (left > 0)
             abs_u = u if u >= 0.0 else -u
