@@ -26,7 +26,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import pymunk
 from pymunk._chipmunk import lib as _chipmunk
 
 __all__ = ["Car", "CarParams", "track_velocity"]
