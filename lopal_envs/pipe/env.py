@@ -101,6 +101,14 @@ START_GAP = 0.001  # the probe starts 1 mm above the pipe's start (in contact)
 DEFAULT_N_SUBSTEPS = 10
 
 
+def episode_steps(n_substeps: int = DEFAULT_N_SUBSTEPS) -> int:
+    """``max_episode_steps`` that keeps the registered episode's duration (2000 steps of
+    10 ms: 20 s) at ``n_substeps`` ms a step (at ``n_substeps=1``, 2000 steps are 2 s)."""
+    import gymnasium as gym
+
+    return gym.spec("lopal/PipeTrace-v0").max_episode_steps * DEFAULT_N_SUBSTEPS // n_substeps
+
+
 class PipeTraceEnv(gym.Env):
     """FR3 pipe tracing with a Cartesian variable impedance controller and an energy tank.
 

@@ -188,8 +188,12 @@ def human_env(**env_kwargs):
     for key in ("user", "render_mode"):
         if key in env_kwargs:
             raise ValueError(f"human_env sets {key!r} itself")
+    from lopal_envs.pipe.env import DEFAULT_N_SUBSTEPS, episode_steps
+
     user = MouseUser()
-    env = gym.make(ENV_ID, user=user, render_mode="human", **env_kwargs)
+    limit = episode_steps(env_kwargs.get("n_substeps", DEFAULT_N_SUBSTEPS))  # 20 s
+    env = gym.make(ENV_ID, user=user, render_mode="human", max_episode_steps=limit,
+                   **env_kwargs)
     user.attach(env.unwrapped.sim.viewer)
     return env, user
 

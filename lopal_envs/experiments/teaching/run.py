@@ -80,12 +80,9 @@ class StallTruncation(gym.Wrapper):
 def make_env(config: TeachingConfig, user=None):
     """The pipe env of a run (with the stall truncation), for one user or none."""
     import lopal_envs  # noqa: F401  (registers the env ids)
-    from lopal_envs.pipe.env import DEFAULT_N_SUBSTEPS
+    from lopal_envs.pipe.env import DEFAULT_N_SUBSTEPS, episode_steps
 
-    # The registered limit (2000 steps) is 20 s at the default 100 Hz: keep 20 s when
-    # n_substeps changes the env's rate (at n_substeps=1, 2000 steps would be 2 s).
-    n_substeps = config.env_kwargs.get("n_substeps", DEFAULT_N_SUBSTEPS)
-    limit = gym.spec(ENV_ID).max_episode_steps * DEFAULT_N_SUBSTEPS // n_substeps
+    limit = episode_steps(config.env_kwargs.get("n_substeps", DEFAULT_N_SUBSTEPS))
     env = gym.make(ENV_ID, user=user, max_episode_steps=limit, **config.env_kwargs)
     return env if config.stall_time is None else StallTruncation(env, config.stall_time)
 
