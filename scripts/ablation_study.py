@@ -40,6 +40,7 @@ import lopal_envs  # noqa: E402
 from lopal.atomic import atomic_write  # noqa: E402
 from lopal.presets import POLICY_PARAMETERS, resolve_preset  # noqa: E402
 from lopal_envs.car.demonstrator import DEFAULT_DEMOS, record_demo  # noqa: E402
+from lopal_envs.car.env import CarTrackEnv  # noqa: E402
 from lopal_envs.experiments.leaderboard import read_rows, write_csv  # noqa: E402
 from lopal_envs.experiments.lfd import EvaluationConfig, run_protocol  # noqa: E402
 from lopal_envs.experiments.statistics import paired_test  # noqa: E402
@@ -143,7 +144,7 @@ def describe_demos(label: str, demos) -> str:
 
 # ------------------------------------------------------------------ the runs
 #: the env's own DS gains win over a preset's (Table I's are an arm's), as in lopal-evaluate
-ENV_DS_DEFAULTS = frozenset(gym.make(ENV_ID).unwrapped.ds_policy_defaults)
+ENV_DS_DEFAULTS = frozenset(CarTrackEnv.ds_policy_defaults)
 
 
 def variant_config(variant: str, track: tuple, sessions: int, max_demos: int,
