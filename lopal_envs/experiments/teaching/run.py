@@ -277,6 +277,7 @@ class TeachingStudy:
         rows, artifacts, fit_time = [], {}, [math.nan]
 
         def fit_fn(demos):
+            fit_time[0] = math.nan  # a refused trial's row must not show the last fit's time
             model, fit_time[0] = self._fit(method, demos)
             return model
 
