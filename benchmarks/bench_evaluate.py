@@ -6,7 +6,10 @@ Prints, each as a ratio against a baseline measured in the same run:
 2. the share of fit / reference / rollout in one unit on the shipped car demos;
 3. the runner's overhead: the same units through :func:`run_study` (claims, key index,
    locked and fsynced appends, progress bar) vs calling ``evaluate_unit`` directly;
-4. a locked, fsynced, exactly-once leaderboard append vs a plain ``csv`` append.
+4. a locked, fsynced, exactly-once leaderboard append vs a plain ``csv`` append;
+5. the compute time (the rows' fit + reference + rollout columns) of pipe units in a
+   pool worker vs in this process: a worker must not be slower (a thread of the
+   process that wakes up slows PyBullet's steps).
 
 Usage: ``python benchmarks/bench_evaluate.py [--demos 5] [--repeats 3]``
 """
@@ -24,11 +27,21 @@ from threadpoolctl import threadpool_limits
 
 import lopal
 import lopal_envs
-from lopal_envs.experiments.leaderboard import Leaderboard
+from lopal_envs.experiments.leaderboard import Leaderboard, read_rows
 from lopal_envs.experiments.lfd import SCHEMA, EnvCache, EvaluationConfig, LfDStudy, evaluate_unit
-from lopal_envs.experiments.runner import InProcessBackend, run_study
+from lopal_envs.experiments.runner import InProcessBackend, ProcessPoolBackend, run_study
 
 ENV = "lopal/CarTrack-v0"
+PIPE = "lopal/PipeTrace-v0"
+COMPUTE = ("fit_time_s", "reference_time_s", "rollout_time_s")
+
+
+def _compute_seconds(study, backend) -> float:
+    """Fit + reference + rollout seconds of every unit of ``study`` run on ``backend``."""
+    with tempfile.TemporaryDirectory() as tmp:
+        run_study(study, Path(tmp) / "leaderboard.csv", backend=backend, progress=False)
+        return sum(float(r[c]) for r in read_rows(Path(tmp) / "leaderboard.csv")
+                   for c in COMPUTE if r[c] not in ("", "nan"))
 
 
 def main() -> None:
@@ -92,6 +105,14 @@ def main() -> None:
     print(f"leaderboard append: locked + exactly-once + fsync {t_locked * 1e3:.2f} ms/row, "
           f"plain csv {t_plain * 1e3:.3f} ms/row -> ratio {t_locked / t_plain:.1f}x "
           f"({t_locked / unit:.2%} of a unit)")
+
+    pipe = LfDStudy(EvaluationConfig(env_id=PIPE, sessions=1, max_demos=2),
+                    tuple(lopal_envs.default_demos(PIPE)))
+    with threadpool_limits(1):  # as the workers
+        local = min(_compute_seconds(pipe, InProcessBackend()) for _ in range(args.repeats))
+    pooled = min(_compute_seconds(pipe, ProcessPoolBackend(1)) for _ in range(args.repeats))
+    print(f"pipe units (n_demos 1-2, 4 methods): compute {local:.2f} s in this process, "
+          f"{pooled:.2f} s in a pool worker -> ratio {pooled / local:.3f} (goal ~1)")
 
 
 if __name__ == "__main__":

@@ -31,6 +31,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import multiprocessing
+import multiprocessing.connection
 import os
 import signal
 import sys
@@ -198,10 +199,20 @@ _WORKER: dict = {}
 
 
 def _watch_parent(parent_pid: int) -> None:
-    """Exit this worker as soon as its driver is gone (SIGKILL leaves no one to stop it)."""
+    """Exit this worker as soon as its driver is gone (SIGKILL leaves no one to stop it).
+
+    The thread blocks on multiprocessing's parent sentinel (readable once the parent
+    has exited) and never wakes before. It polled every 0.2 s before: a thread of the
+    process that wakes up slows PyBullet's steps (a pipe rollout by ~4 % at that rate,
+    measured in alternation in one process; within the +-3 % noise of a pool worker's
+    units), one that stays blocked costs nothing.
+    """
+    parent = multiprocessing.parent_process()
+    if parent is None or parent.pid != parent_pid:  # not a child of the driver's pool
+        return
+
     def watch():
-        while os.getppid() == parent_pid:
-            time.sleep(0.2)
+        multiprocessing.connection.wait([parent.sentinel])
         os._exit(1)
 
     threading.Thread(target=watch, name="lopal-parent-watch", daemon=True).start()
