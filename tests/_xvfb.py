@@ -35,6 +35,12 @@ class XServer:
             self.proc.kill()
             pytest.skip("Xvfb did not start")
         self.display = f":{number}"
+        # -displayfd reports the number once Xvfb listens; a client connecting at once
+        # was still refused once on a loaded machine (SDL: "x11 not available"), so wait
+        # until one gets in
+        end = time.monotonic() + 20.0
+        while self.run("xwininfo", "-root", check=False) == "" and time.monotonic() < end:
+            time.sleep(0.1)
 
     def env(self, **extra) -> dict:
         """Environment for a child process drawing on this display."""
