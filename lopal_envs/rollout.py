@@ -13,7 +13,8 @@ __all__ = ["rollout", "shared_autonomy_controller", "twist_controller"]
 
 def rollout(env, controller: Callable[[np.ndarray, dict], np.ndarray], *, seed=None,
             max_steps: int | None = None, options: dict | None = None,
-            meta: dict | None = None, on_step: Callable | None = None) -> Demonstration:
+            meta: dict | None = None, on_reset: Callable | None = None,
+            on_step: Callable | None = None) -> Demonstration:
     """Run one episode of ``controller(observation, info) -> action`` in ``env``.
 
     Parameters
@@ -26,6 +27,8 @@ def rollout(env, controller: Callable[[np.ndarray, dict], np.ndarray], *, seed=N
         Passed to ``env.reset``.
     max_steps : int, optional
         Stop (truncate) after this many steps even if the env's limit is larger.
+    on_reset : callable, optional
+        ``on_reset(observation, info)`` after the reset, before the first step.
     on_step : callable, optional
         ``on_step(observation, reward, terminated, truncated, info)`` after every step
         (progress bars, live plots).
@@ -37,6 +40,8 @@ def rollout(env, controller: Callable[[np.ndarray, dict], np.ndarray], *, seed=N
         action; ``observations (N + 1, o)`` include the initial one.
     """
     obs, info = env.reset(seed=seed, options=options)
+    if on_reset is not None:
+        on_reset(obs, info)
     observations = [np.asarray(obs, dtype=np.float64)]
     poses, penalties, actions, rewards = [], [], [], []
     terminated = truncated = False

@@ -3,8 +3,8 @@ recorded demonstrations replayed, in ``lopal/CarTrack-v0`` and ``lopal/PipeTrace
 
 Every frame shows the scene, the reference (if any) in yellow, the driven path in blue,
 every penalised stretch of either in red, and a caption (time, progress, penalised
-share). Needs ``pip install "lopal[video]"`` (imageio, imageio-ffmpeg, Pillow; pygame
-for the car).
+share). Needs ``pip install "lopal[video]"`` (imageio-ffmpeg, Pillow; pygame for the
+car).
 
 Recording never changes an episode: frames are drawn from the env's state between
 steps, so :func:`record_policy_video` returns the same demonstration (bit for bit) as
@@ -16,113 +16,176 @@ from __future__ import annotations
 
 import math
 import os
-import queue
+import subprocess
 import tempfile
-import threading
+from fractions import Fraction
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 from gymnasium.error import DependencyNotInstalled
 
-__all__ = ["VideoWriter", "episode_painter", "frame_stride", "record_policy_video",
-           "replay_video", "save_png"]
+try:
+    import fcntl
+except ImportError:  # Windows: the pipe keeps its size
+    fcntl = None
+
+__all__ = ["VideoWriter", "episode_painter", "frame_stride", "paint_frame",
+           "record_policy_video", "replay_video", "save_png"]
 
 ENVS = ("lopal/CarTrack-v0", "lopal/PipeTrace-v0")
 
 
 class VideoWriter:
-    """An mp4 file written frame by frame, atomically, encoded beside the caller.
+    """An mp4 file written frame by frame, atomically.
 
     Frames go to a temporary file beside ``path``, renamed over it by :meth:`close`; on
     an error (:meth:`abort`, or an exception in a ``with`` block) the temporary file is
     removed and ``path`` is left as it was. (``lopal.atomic.atomic_write`` hands out a
-    file object; ffmpeg needs a path, hence this.) A thread hands the frames to
-    ffmpeg, so the caller goes on simulating while ffmpeg encodes (a write to ffmpeg
-    waits until it has taken the whole frame).
+    file object; ffmpeg needs a path, hence this.)
+
+    Frames are piped to the ffmpeg of imageio-ffmpeg, which encodes beside the caller.
+    The process is started here rather than through ``imageio_ffmpeg.write_frames``
+    because the pipe must hold a whole frame: with Linux's default 64 kB pipe each
+    480 x 480 frame waited ~1.6 ms for ffmpeg to read it in chunks, with a 1 MB pipe
+    the write is a copy (measured on car units). Frames are written from the caller's
+    thread: with a feeding thread filming a pipe unit cost +31 % of the unit, written
+    inline +20 % (before the other savings); a thread of the process that wakes up
+    slows PyBullet's steps (a rollout ~10 % with one waking every 60 ms, measured in
+    alternation), an ffmpeg process working beside them does not.
 
     Parameters
     ----------
     path : path-like
         ``.mp4`` file to write.
     fps : float
-    quality : float
-        imageio's 0-10 scale (libx264).
+    crf : int
+        libx264's constant rate factor, 0 (lossless) - 51; 20 looks like the frames.
+    shape : tuple of int, optional
+        ``(H, W, C)`` of every frame: ffmpeg is started at once, while the caller
+        prepares its first frame, rather than with it (~10 ms the caller would wait).
     """
 
-    def __init__(self, path, fps: float = 25.0, quality: float = 6.0):
+    PIPE_BYTES = 1 << 20  # Linux's limit for an unprivileged process (pipe-max-size)
+
+    def __init__(self, path, fps: float = 25.0, crf: int = 20, shape=None):
         try:
-            import imageio.v2 as imageio
-            import imageio_ffmpeg  # noqa: F401  (imageio's ffmpeg plugin needs it)
+            import imageio_ffmpeg
         except ImportError as exc:
             raise DependencyNotInstalled(
-                'writing videos needs imageio and imageio-ffmpeg: pip install "lopal[video]"'
-            ) from exc
+                'writing videos needs imageio-ffmpeg: pip install "lopal[video]"') from exc
         self.path = Path(path)
         if self.path.suffix.lower() != ".mp4":
             raise ValueError(f"video path must end in .mp4, got {self.path}")
         if not (math.isfinite(fps) and fps > 0):
             raise ValueError(f"fps must be a positive number, got {fps}")
+        if int(crf) != crf or not 0 <= crf <= 51:
+            raise ValueError(f"crf must be an integer in [0, 51], got {crf}")
+        if shape is not None:
+            shape = tuple(int(n) for n in shape)
+            if len(shape) != 3 or shape[2] not in (3, 4) or min(shape) < 1:
+                raise ValueError(f"shape must be (H, W, 3) or (H, W, 4), got {shape}")
+        self._ffmpeg = imageio_ffmpeg.get_ffmpeg_exe()
+        self.fps, self.crf = fps, int(crf)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.",
                                    suffix=".mp4")
         os.close(fd)
         self._tmp = Path(tmp)
-        # yuv420p plays everywhere; "ultrafast": ~0.7x the encoding time of "veryfast"
-        # (measured on car frames), files ~2.5x larger (~0.4 MB a minute)
-        self._writer = imageio.get_writer(
-            self._tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264", quality=quality,
-            macro_block_size=16, pixelformat="yuv420p",
-            ffmpeg_params=["-preset", "ultrafast"], ffmpeg_log_level="error")
+        self._proc = None
+        self._log = None
+        self.shape = shape
         self.frames = 0
-        self._queue = queue.Queue(maxsize=16)
-        self._error = None
-        self._thread = threading.Thread(target=self._feed, name="lopal-video", daemon=True)
-        self._thread.start()
+        if shape is not None:
+            self._start()
 
-    def _feed(self) -> None:
-        while (frame := self._queue.get()) is not None:
-            if self._error is None:
-                try:
-                    self._writer.append_data(frame)
-                except BaseException as exc:  # reported by append / close
-                    self._error = exc
+    def _start(self) -> None:
+        height, width, channels = self.shape
+        fps = Fraction(self.fps).limit_denominator(1001)
+        command = [
+            self._ffmpeg, "-nostdin", "-loglevel", "error", "-y",
+            "-f", "rawvideo", "-pix_fmt", "rgb24" if channels == 3 else "rgb0",
+            "-s", f"{width}x{height}", "-r", str(fps), "-i", "pipe:0", "-an",
+            # yuv420p (plays everywhere) needs even sides: odd ones get a black edge
+            "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2",
+            # "ultrafast": ~0.7x the encoding time of "veryfast", files ~2.5x larger
+            # (~0.4 MB a minute of car video); one thread, no look-ahead: ~0.75x the CPU
+            # time of x264's default threads (measured on car frames)
+            "-c:v", "libx264", "-pix_fmt", "yuv420p", "-crf", str(self.crf),
+            "-preset", "ultrafast", "-tune", "zerolatency", "-threads", "1",
+            "-f", "mp4", str(self._tmp)]
+        self._log = tempfile.TemporaryFile()
+        self._proc = subprocess.Popen(command, stdin=subprocess.PIPE,
+                                      stdout=subprocess.DEVNULL, stderr=self._log)
+        if hasattr(fcntl, "F_SETPIPE_SZ"):  # Linux; elsewhere the default pipe
+            try:
+                fcntl.fcntl(self._proc.stdin.fileno(), fcntl.F_SETPIPE_SZ, self.PIPE_BYTES)
+            except OSError:  # a lower pipe-max-size: the default pipe works, slower
+                pass
+
+    def _ffmpeg_said(self, status) -> str:
+        self._log.seek(0)
+        text = self._log.read().decode(errors="replace").strip()
+        return text.splitlines()[-1] if text else f"exit status {status}"
 
     def append(self, frame: np.ndarray) -> None:
-        """Add one (H, W, 3) uint8 frame (the array must not change afterwards)."""
-        if self._error is not None:
-            raise RuntimeError(f"{self.path}: writing the video failed") from self._error
-        self._queue.put(frame)
+        """Add one frame: (H, W, 3) RGB or (H, W, 4) RGBX uint8, all of one shape.
+
+        RGBX (the 4th byte, padding or alpha, is ignored) is what pygame's surfaces and
+        PyBullet's images hold: handing it on as it is saves a conversion per frame.
+        """
+        frame = np.asarray(frame)
+        if self.shape is None:
+            if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] not in (3, 4):
+                raise ValueError(f"{self.path}: a frame must be an (H, W, 3) or (H, W, 4) "
+                                 f"uint8 array, got {frame.dtype} {frame.shape}")
+            self.shape = frame.shape
+        elif frame.shape != self.shape or frame.dtype != np.uint8:
+            raise ValueError(f"{self.path}: frame {self.frames} is {frame.dtype} "
+                             f"{frame.shape}, the video's are uint8 {self.shape}")
+        if self._proc is None:
+            self._start()
+        try:
+            self._proc.stdin.write(np.ascontiguousarray(frame).data)
+        except OSError as exc:  # ffmpeg quit
+            said = self._ffmpeg_said(self._proc.wait())
+            raise RuntimeError(f"{self.path}: ffmpeg stopped: {said}") from exc
         self.frames += 1
 
-    def _finish(self) -> None:
-        if self._thread.is_alive():
-            self._queue.put(None)
-            self._thread.join()
-        self._writer.close()
+    def _finish(self, kill: bool = False) -> None:
+        """Wait for ffmpeg to write the file (or stop it); raises if it failed."""
+        if self._proc is None:
+            return
+        proc, self._proc = self._proc, None
+        try:
+            if kill:
+                proc.kill()
+            try:
+                proc.stdin.close()
+            except OSError:  # ffmpeg quit already
+                pass
+            status = proc.wait()
+            if status != 0 and not kill:
+                raise RuntimeError(f"{self.path}: ffmpeg failed: {self._ffmpeg_said(status)}")
+        finally:
+            self._log.close()
 
     def close(self) -> Path:
         """Finish the file and move it to ``path``."""
-        try:
-            self._finish()
-            if self._error is not None:
-                raise RuntimeError(f"{self.path}: writing the video failed") from self._error
-        except BaseException:
-            self.abort()
-            raise
         if self.frames == 0:
             self.abort()
             raise ValueError(f"{self.path}: no frames to write")
+        try:
+            self._finish()
+        except BaseException:
+            self.abort()
+            raise
         os.replace(self._tmp, self.path)
         return self.path
 
     def abort(self) -> None:
         """Drop the file being written (``path`` keeps what it had)."""
-        self._error = self._error or RuntimeError("aborted")  # the thread drops frames
-        try:
-            self._finish()
-        except Exception:  # noqa: BLE001  (ffmpeg may already be gone)
-            pass
+        self._finish(kill=True)
         self._tmp.unlink(missing_ok=True)
 
     def __enter__(self):
@@ -136,13 +199,13 @@ class VideoWriter:
 
 
 def save_png(path, frame: np.ndarray) -> Path:
-    """Write one frame as PNG, atomically."""
-    import imageio.v2 as imageio
+    """Write one (H, W, 3) or (H, W, 4) uint8 frame as an RGB PNG, atomically."""
+    from PIL import Image
 
     from lopal.atomic import atomic_write
 
     with atomic_write(path) as fh:
-        imageio.imwrite(fh, frame, format="png")
+        Image.fromarray(np.asarray(frame)[..., :3]).save(fh, format="PNG")
     return Path(path)
 
 
@@ -153,8 +216,13 @@ def frame_stride(dt: float, fps: float, speed: float = 1.0) -> int:
     return max(1, int(round(speed / (fps * dt))))
 
 
-def episode_painter(env, reference=None):
-    """The frame painter of ``env`` (car or pipe), with ``reference`` poses drawn."""
+def episode_painter(env, reference=None, detail: str = "fast"):
+    """The frame painter of ``env`` (car or pipe), with ``reference`` poses drawn.
+
+    ``detail`` (the pipe's, :data:`lopal_envs.pipe.render.DETAILS`): ``"fast"`` draws
+    the robot with its collision meshes over a scene drawn once, ``"full"`` the env's
+    own scene every frame (~8x the cost). The car has one detail.
+    """
     from lopal_envs.car.env import CarTrackEnv
     from lopal_envs.pipe.env import PipeTraceEnv
 
@@ -168,7 +236,7 @@ def episode_painter(env, reference=None):
     if isinstance(unwrapped, PipeTraceEnv):
         from lopal_envs.pipe.render import PipePainter
 
-        return PipePainter(unwrapped, reference)
+        return PipePainter(unwrapped, reference, detail=detail)
     raise ValueError(f"videos are drawn for {', '.join(ENVS)}; got "
                      f"{type(unwrapped).__name__}")
 
@@ -181,7 +249,8 @@ def _caption(title, step: int, dt: float, progress: float, penalised: int) -> li
     return lines
 
 
-def _paint(painter, caption) -> np.ndarray:
+def paint_frame(painter, caption=()) -> np.ndarray:
+    """A frame of ``painter``'s env as it stands now (car or pipe), with ``caption``."""
     if hasattr(painter, "env_pose"):  # the car: drawn from its pose
         pose, steer = painter.env_pose()
         return painter.frame(pose, steer, caption)
@@ -190,8 +259,9 @@ def _paint(painter, caption) -> np.ndarray:
 
 def record_policy_video(env, policy, path, *, reference=None, seed=None,
                         max_steps: int | None = None, options: dict | None = None,
-                        meta: dict | None = None, on_step: Callable | None = None,
-                        fps: float = 20.0, speed: float = 4.0, title: str | None = None):
+                        meta: dict | None = None, on_reset: Callable | None = None,
+                        on_step: Callable | None = None, fps: float = 20.0, speed: float = 4.0, title: str | None = None,
+                        detail: str = "fast"):
     """Run one closed-loop episode of ``policy`` and write it to ``path`` (mp4).
 
     The episode is :func:`lopal_envs.rollout.rollout` with
@@ -210,13 +280,15 @@ def record_policy_video(env, policy, path, *, reference=None, seed=None,
         ``.mp4`` to write (atomically).
     reference : lopal.Reference or array_like (M, d), optional
         Drawn over the scene, its penalised stretches in red.
-    seed, max_steps, options, meta, on_step
+    seed, max_steps, options, meta, on_reset, on_step
         As for :func:`~lopal_envs.rollout.rollout`.
     fps, speed : float
         Frame rate, and playback speed relative to real time. The defaults (20 fps, 4x:
         a 60 s car lap in 15 s) keep the cost down (``benchmarks/bench_render.py``).
     title : str, optional
         First caption line (e.g. the method and the unit).
+    detail : {"fast", "full"}
+        The pipe's frames (see :func:`episode_painter`).
 
     Returns
     -------
@@ -229,17 +301,16 @@ def record_policy_video(env, policy, path, *, reference=None, seed=None,
         raise ValueError("record_policy_video: use an env without render_mode='human'")
     dt = float(env.unwrapped.dt)
     stride = frame_stride(dt, fps, speed)
-    painter = episode_painter(env, reference)
+    painter = episode_painter(env, reference, detail)
     controller = twist_controller(env, policy)
-    state = {"step": 0, "penalised": 0, "started": False}
-    writer = VideoWriter(path, fps)
+    state = {"step": 0, "penalised": 0}
+    writer = VideoWriter(path, fps, shape=painter.frame_shape)
 
-    def control(obs, info):
-        if not state["started"]:  # the first frame: the state after reset
-            state["started"] = True
-            painter.add(info["pose"], 0.0)
-            writer.append(_paint(painter, _caption(title, 0, dt, info["progress"], 0)))
-        return controller(obs, info)
+    def start(obs, info):  # the first frame: the state after reset
+        painter.add(info["pose"], 0.0)
+        writer.append(paint_frame(painter, _caption(title, 0, dt, info["progress"], 0)))
+        if on_reset is not None:
+            on_reset(obs, info)
 
     def step(obs, reward, terminated, truncated, info):
         state["step"] += 1
@@ -248,14 +319,14 @@ def record_policy_video(env, policy, path, *, reference=None, seed=None,
         last = terminated or truncated or (max_steps is not None
                                            and state["step"] >= max_steps)
         if state["step"] % stride == 0 or last:
-            writer.append(_paint(painter, _caption(title, state["step"], dt,
+            writer.append(paint_frame(painter, _caption(title, state["step"], dt,
                                                    info["progress"], state["penalised"])))
         if on_step is not None:
             on_step(obs, reward, terminated, truncated, info)
 
     with writer:
-        episode = rollout(env, control, seed=seed, max_steps=max_steps, options=options,
-                          meta=meta, on_step=step)
+        episode = rollout(env, controller, seed=seed, max_steps=max_steps, options=options,
+                          meta=meta, on_reset=start, on_step=step)
     return episode
 
 
@@ -308,7 +379,7 @@ def _pipe_joints(env, demo) -> np.ndarray:
 
 
 def replay_video(demos, path, *, env_kwargs: dict | None = None, fps: float = 25.0,
-                 speed: float = 1.0, titles=None, still=None) -> int:
+                 speed: float = 1.0, titles=None, still=None, detail: str = "fast") -> int:
     """Write recorded demonstrations one after the other to ``path`` (mp4).
 
     No physics is run: each frame shows the recorded pose (car: position, heading and
@@ -327,6 +398,8 @@ def replay_video(demos, path, *, env_kwargs: dict | None = None, fps: float = 25
         First caption line per demonstration (e.g. its file name).
     still : path-like, optional
         Also save the last frame of the first demonstration as PNG here.
+    detail : {"fast", "full"}
+        The pipe's frames (see :func:`episode_painter`).
 
     Returns
     -------
@@ -348,7 +421,7 @@ def replay_video(demos, path, *, env_kwargs: dict | None = None, fps: float = 25
         env.reset(seed=0)  # builds the scene
         dt = float(demos[0].dt or env.unwrapped.dt)
         stride = frame_stride(dt, fps, speed)
-        painter = episode_painter(env)
+        painter = episode_painter(env, detail=detail)
         car = hasattr(painter, "env_pose")
         for k, demo in enumerate(demos):
             painter.reset()
@@ -367,8 +440,7 @@ def replay_video(demos, path, *, env_kwargs: dict | None = None, fps: float = 25
                     x, y = demo.poses[i][:2]
                     frame = painter.frame((x, y, states[0][i]), states[1][i], caption)
                 else:
-                    painter.set_joints(states[0][i])
-                    frame = painter.frame(caption)
+                    frame = painter.frame(caption, joints=states[0][i])
                 if writer is not None:
                     writer.append(frame)
                 frames += 1

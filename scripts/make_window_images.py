@@ -13,7 +13,8 @@
   :func:`lopal_envs.video.record_policy_video` of LP-GMR+I fitted on shipped
   demonstrations (car: 3, pipe: 2), the reference drawn over the scene.
 
-Needs Xvfb, xdotool, x11-utils and ImageMagick (as the window tests).
+Needs Xvfb, xdotool, x11-utils and ImageMagick (as the window tests); ``--stills-only``
+makes the last four without them.
 """
 
 from __future__ import annotations
@@ -123,15 +124,18 @@ def stills(out: Path, tmp: Path) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "images")
+    parser.add_argument("--stills-only", action="store_true",
+                        help="only the replay and video stills (no X server needed)")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
-        xserver = XServer()
-        try:
-            car_window(xserver, args.out, Path(tmp))
-            pipe_window(xserver, args.out, Path(tmp))
-        finally:
-            xserver.close()
+        if not args.stills_only:
+            xserver = XServer()
+            try:
+                car_window(xserver, args.out, Path(tmp))
+                pipe_window(xserver, args.out, Path(tmp))
+            finally:
+                xserver.close()
         stills(args.out, Path(tmp))
 
 

@@ -63,3 +63,17 @@ def test_render_without_pygame_raises_dependency_not_installed(monkeypatch):
 def test_metadata():
     assert CarTrackEnv.metadata["render_fps"] == 50
     assert set(CarTrackEnv.metadata["render_modes"]) == {"human", "rgb_array"}
+
+
+def test_the_video_frame_layout_holds_the_same_pixels():
+    import pygame
+
+    from lopal_envs.car.render import surface_to_array
+
+    surface = pygame.Surface((5, 3))
+    surface.fill((10, 20, 30))
+    surface.set_at((4, 2), (250, 0, 7))
+    rgb, rgbx = surface_to_array(surface), surface_to_array(surface, rgbx=True)
+    assert rgb.shape == (3, 5, 3) and rgbx.shape == (3, 5, 4)
+    assert np.array_equal(rgbx[..., :3], rgb)
+    assert tuple(rgb[2, 4]) == (250, 0, 7) and tuple(rgb[0, 0]) == (10, 20, 30)

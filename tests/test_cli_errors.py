@@ -73,6 +73,7 @@ CASES = [
     (_evaluate, ["--plot-metric", "bogus"], "is not a leaderboard column"),
     (_evaluate, ["--videos", "1", "--no-rollout"], "videos film the closed-loop episodes"),
     (_evaluate, ["--videos", "-1"], "--videos: expected an integer >= 0"),
+    (_evaluate, ["--video-detail", "pretty"], "--video-detail: invalid choice: 'pretty'"),
     (_teach, ["--pipe", "-1"], "--pipe: expected an integer >= 0, got -1"),
     (_teach, ["--gc-method", "foo"], "unknown gc_method 'foo'"),
     (_teach, ["--r-plus", "2"], "'r_plus' must lie in (0, 1], got 2.0"),

@@ -299,3 +299,27 @@ def test_the_episode_limit_stays_20_s_at_the_papers_1_khz_rate():
             assert steps * env.unwrapped.dt == pytest.approx(20.0)
         finally:
             env.close()
+
+
+def test_the_lfd_protocol_gets_the_same_20_s_episodes_as_the_teaching_study():
+    import gymnasium as gym
+
+    from lopal_envs.experiments.contract import make_study_env
+    from lopal_envs.experiments.lfd import EnvCache
+
+    for n_substeps, steps in ((10, 2000), (1, 20000)):
+        envs = EnvCache("lopal/PipeTrace-v0", {"n_substeps": n_substeps})
+        try:
+            assert envs.get().spec.max_episode_steps == steps
+        finally:
+            envs.close()
+    explicit = make_study_env("lopal/PipeTrace-v0", {"n_substeps": 1}, max_episode_steps=7)
+    car = make_study_env("lopal/CarTrack-v0", {"track": 3})
+    other = make_study_env("CartPole-v1")  # no episode_steps_for: the registered limit
+    try:
+        assert explicit.spec.max_episode_steps == 7
+        assert car.spec.max_episode_steps == gym.spec("lopal/CarTrack-v0").max_episode_steps
+        assert other.spec.max_episode_steps == 500
+    finally:
+        for env in (explicit, car, other):
+            env.close()

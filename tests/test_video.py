@@ -8,6 +8,7 @@ import lopal
 import lopal_envs
 from lopal import Demonstration, Reference
 from lopal.ds import DSPolicy
+from lopal_envs.pipe.render import project
 from lopal_envs.rollout import rollout, twist_controller
 from lopal_envs.video import (
     VideoWriter,
@@ -29,7 +30,9 @@ def _frames(path):
 
 
 def _colour(frames, colour, tol=40):
-    return max(int((np.abs(f.astype(int) - colour).max(axis=-1) < tol).sum()) for f in frames)
+    """Most pixels of one frame (RGB, or RGBX as the painters draw) near ``colour``."""
+    return max(int((np.abs(f[..., :3].astype(int) - colour).max(axis=-1) < tol).sum())
+               for f in frames)
 
 
 def _head(demo, n):
@@ -107,9 +110,10 @@ def test_the_video_writer_is_atomic(tmp_path):
         writer.append(np.zeros((32, 32, 3), np.uint8))
         raise RuntimeError("killed half-way")
     assert path.read_bytes() == b"old" and sorted(tmp_path.iterdir()) == [path]
-    writer = VideoWriter(path, fps=10)
-    with pytest.raises(ValueError, match="no frames"):
-        writer.close()
+    for shape in (None, (8, 8, 3)):  # ffmpeg started ahead or not
+        writer = VideoWriter(path, fps=10, shape=shape)
+        with pytest.raises(ValueError, match="no frames"):
+            writer.close()
     assert path.read_bytes() == b"old" and sorted(tmp_path.iterdir()) == [path]
     with pytest.raises(ValueError, match=".mp4"):
         VideoWriter(tmp_path / "v.avi")
@@ -173,3 +177,98 @@ def test_lopal_fit_models_record_through_their_policy(tmp_path):
                                   reference=model.reference(300), seed=0, max_steps=60,
                                   fps=10, speed=2)
     assert len(episode) == 60 and len(_frames(tmp_path / "gmr.mp4")) == 1 + 60 // 10
+
+
+def test_rgbx_frames_encode_as_their_rgb_and_bad_frames_are_named(tmp_path):
+    rgb = np.zeros((64, 48, 3), np.uint8)
+    rgb[:, :24] = (200, 40, 40)
+    rgb[:, 24:] = (30, 160, 220)
+    rgbx = np.concatenate([rgb, np.full((64, 48, 1), 7, np.uint8)], axis=2)  # padding
+    decoded = {}
+    for name, frame in (("rgb", rgb), ("rgbx", rgbx)):
+        with VideoWriter(tmp_path / f"{name}.mp4", fps=10, shape=frame.shape) as writer:
+            for _ in range(3):
+                writer.append(frame)
+        decoded[name] = _frames(tmp_path / f"{name}.mp4")[-1].astype(int)
+    assert decoded["rgb"].shape == (64, 48, 3)
+    assert np.abs(decoded["rgbx"] - decoded["rgb"]).max() <= 2  # the 4th byte is ignored
+    assert np.abs(decoded["rgb"][32, 10] - (200, 40, 40)).max() < 20  # colours survive
+    assert np.abs(decoded["rgb"][32, 40] - (30, 160, 220)).max() < 20
+    with VideoWriter(tmp_path / "odd.mp4", fps=10) as writer:  # odd sides are padded
+        writer.append(np.full((33, 21, 3), 120, np.uint8))
+    assert _frames(tmp_path / "odd.mp4")[0].shape == (34, 22, 3)
+
+    writer = VideoWriter(tmp_path / "bad.mp4", fps=10)
+    with pytest.raises(ValueError, match=r"\(H, W, 3\) or \(H, W, 4\) uint8"):
+        writer.append(np.zeros((8, 8), np.uint8))
+    writer.append(np.zeros((8, 8, 3), np.uint8))
+    with pytest.raises(ValueError, match=r"frame 1 is uint8 \(8, 10, 3\)"):
+        writer.append(np.zeros((8, 10, 3), np.uint8))
+    writer.abort()
+    with pytest.raises(ValueError, match="shape"):
+        VideoWriter(tmp_path / "s.mp4", shape=(8, 8, 2))
+    with pytest.raises(ValueError, match="crf"):
+        VideoWriter(tmp_path / "c.mp4", crf=60)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["odd.mp4", "rgb.mp4", "rgbx.mp4"]
+
+
+def test_a_dying_ffmpeg_is_reported_and_leaves_nothing(tmp_path):
+    writer = VideoWriter(tmp_path / "v.mp4", fps=10, shape=(16, 16, 3))
+    writer.append(np.zeros((16, 16, 3), np.uint8))
+    writer._proc.kill()  # ffmpeg killed half-way (out of memory, a person)
+    writer._proc.wait()
+    with pytest.raises(RuntimeError, match=r"v\.mp4: ffmpeg"):
+        for _ in range(100):  # the pipe takes a few frames before it reports the death
+            writer.append(np.zeros((16, 16, 3), np.uint8))
+        writer.close()
+    writer.abort()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_fast_pipe_frames_match_the_full_scene_and_follow_robot_and_led():
+    import gymnasium as gym
+
+    env = gym.make(PIPE)
+    env.reset(seed=0)
+    unwrapped = env.unwrapped
+    fast = episode_painter(env, detail="fast")
+    full = episode_painter(env, detail="full")
+    home = unwrapped.robot.joint_state()[0]
+    moved = home + np.array([0.5, 0.3, 0.0, 0.4, 0.0, -0.3, 0.0])
+    frames = {(d, k): p.frame(joints=q)[..., :3].astype(int)
+              for d, p in (("fast", fast), ("full", full))
+              for k, q in (("home", home), ("moved", moved))}
+    full.frame(joints=home)  # the full detail moved the env's robot: put it back
+    for k in ("home", "moved"):
+        # the same scene: only the robot's coarser meshes and half resolution differ
+        same = np.abs(frames["fast", k] - frames["full", k]).max(axis=-1) < 40
+        assert same.mean() > 0.9, k
+    moved_px = np.abs(frames["fast", "home"] - frames["fast", "moved"]).max(axis=-1) > 40
+    assert moved_px.mean() > 0.05  # the robot is drawn where its joints put it
+    assert np.array_equal(fast.frame(), fast.frame(joints=home))  # default: the env's
+
+    led = project(unwrapped.sim.led_position, fast.camera)[0].round().astype(int)
+    patch = (slice(led[1] - 2, led[1] + 3), slice(led[0] - 2, led[0] + 3))
+    for state in ("red", "green"):
+        unwrapped.sim.set_led(state)
+        rgb = fast.frame()[patch][..., :3].astype(int).mean(axis=(0, 1))
+        channel = 0 if state == "red" else 1
+        assert rgb[channel] > 120 and rgb[channel] > 3 * rgb[1 - channel], (state, rgb)
+    # one mirror scene per env and camera: the next video does not rebuild it
+    assert episode_painter(env)._mirror is fast._mirror
+    with pytest.raises(ValueError, match="detail"):
+        episode_painter(env, detail="pretty")
+    env.close()
+    assert fast._mirror.client is None  # closed with the env
+
+
+def test_rollout_calls_on_reset_once_with_the_reset_state():
+    import gymnasium as gym
+
+    env = gym.make(CAR)
+    seen = []
+    demo = rollout(env, lambda obs, info: np.zeros(3, np.float32), seed=3, max_steps=5,
+                   on_reset=lambda obs, info: seen.append((obs.copy(), info["progress"])))
+    assert len(seen) == 1
+    assert np.array_equal(seen[0][0], demo.observations[0])
+    assert seen[0][1] == env.reset(seed=3)[1]["progress"]

@@ -39,14 +39,19 @@ def _import_pygame():
     return pygame
 
 
-def surface_to_array(surface) -> np.ndarray:
-    """An (H, W, 3) uint8 copy of a pygame surface.
+def surface_to_array(surface, rgbx: bool = False) -> np.ndarray:
+    """An (H, W, 3) uint8 copy of a pygame surface; with ``rgbx``, (H, W, 4) RGBX (the
+    4th byte is padding).
 
     ``pygame.image.tobytes`` writes rows in order, ~5x faster than ``surfarray.array3d``
-    followed by the transpose to (H, W).
+    followed by the transpose to (H, W); its RGBX layout is a plain copy of a 32-bit
+    surface, another ~10x faster than the RGB repacking (what videos take).
     """
     pygame = _import_pygame()
     width, height = surface.get_size()
+    if rgbx:  # a new bytes object: the array needs no copy of its own
+        return np.frombuffer(pygame.image.tobytes(surface, "RGBX"),
+                             dtype=np.uint8).reshape(height, width, 4)
     data = pygame.image.tobytes(surface, "RGB")
     return np.frombuffer(data, dtype=np.uint8).reshape(height, width, 3).copy()
 
@@ -273,6 +278,7 @@ class CarPainter:
         self.view = TrackRenderer(env.track, env.car.params, "rgb_array",
                                   env.metadata["render_fps"], size=size)
         self.pygame = self.view.pygame
+        self.frame_shape = (size, size, 4)  # what frame() returns
         self.base = self.view.background.copy()
         if reference is not None:
             reference = np.asarray(reference, dtype=np.float64)[:, :2]
@@ -309,7 +315,11 @@ class CarPainter:
         self._penalties.append(float(penalty))
 
     def frame(self, car_pose, steer_angle: float = 0.0, caption=()) -> np.ndarray:
-        """One (H, W, 3) uint8 frame with the car at ``(x, y, heading)``."""
+        """One (H, W, 4) RGBX uint8 frame with the car at ``(x, y, heading)``.
+
+        RGBX (the 4th byte is padding), not RGB: the surface's own layout, copied as it
+        is, which :class:`~lopal_envs.video.VideoWriter` takes.
+        """
         if len(self._points) >= 2:
             for surface in (self.trail, self.canvas):
                 self.view.draw_path(surface, self._points, self._penalties)
@@ -321,7 +331,7 @@ class CarPainter:
         self._dirty = [self.view.draw_car(self.canvas, car_pose, steer_angle),
                        self.view.draw_text(self.canvas, list(caption), size=18)]
         self._dirty = [r for r in self._dirty if r is not None]
-        return surface_to_array(self.canvas)
+        return surface_to_array(self.canvas, rgbx=True)
 
     def env_pose(self) -> tuple[tuple, float]:
         """The env's car pose ``(x, y, heading)`` and wheel angle now."""

@@ -137,6 +137,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="frame rate of the videos")
     g.add_argument("--video-speed", type=float, default=8.0, metavar="X",
                    help="playback speed of the videos (x real time)")
+    g.add_argument("--video-detail", choices=("fast", "full"), default="fast",
+                   help="the pipe's frames: 'fast' draws the robot's collision meshes over a "
+                        "scene drawn once, 'full' the visual meshes every frame (~6x the "
+                        "cost; the car has one detail)")
     g.add_argument("--plot-metric", default=PRIMARY_METRIC,
                    help="leaderboard column of the first penalties-vs-demos figure and the "
                         f"printed tables (the others plotted: {', '.join(_metrics('plot'))})")
@@ -315,7 +319,8 @@ def _validate(args, parser) -> tuple[LfDStudy, list[str]]:
             ref_points=args.ref_points, rollout=not args.no_rollout,
             rollout_max_steps=args.rollout_max_steps, demos_label=label,
             dataset_size=args.dataset_size, videos=args.videos, video_fps=args.video_fps,
-            video_speed=args.video_speed, plugins=tuple(args.plugin))
+            video_speed=args.video_speed, video_detail=args.video_detail,
+            plugins=tuple(args.plugin))
         study = LfDStudy(config, tuple(demos))
     except ValueError as exc:
         parser.error(one_line(exc))

@@ -39,6 +39,10 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--fps", type=float, default=25.0, help="video frame rate")
     parser.add_argument("--speed", type=float, default=1.0,
                         help="playback speed (1: real time)")
+    parser.add_argument("--detail", choices=("fast", "full"), default="fast",
+                        help="the pipe's frames: 'fast' draws the robot's collision meshes "
+                             "over a scene drawn once, 'full' its visual meshes every frame "
+                             "(~6x the cost; the car has one detail)")
     parser.add_argument("--env-kwarg", type=key_value, action="append", default=[],
                         metavar="KEY=VALUE",
                         help="env kwarg overriding the file's meta (e.g. track=7, pipe=0)")
@@ -93,7 +97,7 @@ def main(argv=None) -> int:
     try:
         frames = replay_video(demos, args.video, env_kwargs=dict(args.env_kwarg),
                               fps=args.fps, speed=args.speed, titles=[p.name for p in paths],
-                              still=args.still)
+                              still=args.still, detail=args.detail)
     except (ValueError, TypeError, DependencyNotInstalled) as exc:
         print(f"lopal-replay: error: {exc}", file=sys.stderr)
         return 1

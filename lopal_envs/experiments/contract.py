@@ -12,7 +12,10 @@ these members on ``env.unwrapped`` (both ``lopal/`` envs do; a test checks them)
 - ``pose_penalties(poses (M, d)) -> (M,)``: the penalty each pose would get, to score a
   generated reference without executing it;
 - ``twist_to_action(twist (d,), speed_scale=1.0, **kw) -> action``;
-- every ``info`` (reset and step) carries :data:`INFO_KEYS`.
+- every ``info`` (reset and step) carries :data:`INFO_KEYS`;
+- optional, on the env class: ``episode_steps_for(env_kwargs) -> int``, the episode
+  limit for those kwargs where the registered one would not keep the episode's
+  duration (the pipe's ``n_substeps``); :func:`make_study_env` applies it.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from typing import Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["INFO_KEYS", "LfDEnv", "check_contract", "check_info"]
+__all__ = ["INFO_KEYS", "LfDEnv", "check_contract", "check_info", "make_study_env"]
 
 #: Keys of every ``info`` from ``reset`` and ``step`` (the public contract).
 INFO_KEYS = ("penalty", "pose", "progress")
@@ -59,6 +62,29 @@ def check_contract(env) -> LfDEnv:
     name = spec.id if spec is not None else type(unwrapped).__name__
     raise TypeError(f"env {name} lacks what the LOPAL studies need: {', '.join(members)} "
                     "(see lopal_envs.experiments.contract.LfDEnv)")
+
+
+def make_study_env(env_id: str, env_kwargs: Mapping | None = None, **overrides):
+    """``gym.make(env_id, **env_kwargs, **overrides)`` with the episode limit of the
+    studies: the env class's ``episode_steps_for(kwargs)`` where it has one, else the
+    registered limit; a ``max_episode_steps`` given wins.
+
+    Every study makes its envs here, so that ``--env-kwarg n_substeps=1`` (the pipe at
+    1 kHz) runs 20 s episodes in the LfD protocol as in the teaching study, not the
+    registered 2000 steps (2 s).
+    """
+    import gymnasium as gym
+    from gymnasium.envs.registration import load_env_creator
+
+    kwargs = {**(env_kwargs or {}), **overrides}
+    if "max_episode_steps" not in kwargs:
+        spec = gym.spec(env_id)
+        creator = (load_env_creator(spec.entry_point) if isinstance(spec.entry_point, str)
+                   else spec.entry_point)
+        limit_for = getattr(creator, "episode_steps_for", None)
+        if limit_for is not None:
+            kwargs["max_episode_steps"] = int(limit_for({**spec.kwargs, **kwargs}))
+    return gym.make(env_id, **kwargs)
 
 
 def check_info(info: Mapping, where: str = "info") -> None:

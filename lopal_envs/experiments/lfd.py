@@ -37,7 +37,7 @@ import numpy as np
 
 import lopal
 from lopal_envs.experiments import leaderboard
-from lopal_envs.experiments.contract import check_contract
+from lopal_envs.experiments.contract import check_contract, make_study_env
 from lopal_envs.experiments.metrics import demo_set_metrics, penalty_metrics, rollout_metrics
 from lopal_envs.experiments.provenance import demo_set_hash
 from lopal_envs.experiments.runner import Unit, UnitFailure, UnitResult, run_study
@@ -116,6 +116,8 @@ class EvaluationConfig:
         order) to ``videos/<method>_session<s>_n<n>.mp4``; results do not change.
     video_fps, video_speed : float
         Frame rate and playback speed (x real time) of the videos.
+    video_detail : {"fast", "full"}
+        The pipe's frames (:func:`lopal_envs.video.episode_painter`).
     plugins : tuple of str
         Modules imported before fitting, in this process and in every worker: they
         register extra methods or envs (``lopal.register_method``, ``gym.register``).
@@ -137,6 +139,7 @@ class EvaluationConfig:
     videos: int = 0
     video_fps: float = 10.0
     video_speed: float = 8.0
+    video_detail: str = "fast"
     plugins: tuple = ()
 
     def __post_init__(self):
@@ -156,6 +159,8 @@ class EvaluationConfig:
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"{name} must be a positive number, got "
                                  f"{getattr(self, name)}")
+        if self.video_detail not in ("fast", "full"):
+            raise ValueError(f"video_detail must be 'fast' or 'full', got {self.video_detail!r}")
         if not self.methods:
             raise ValueError("no method to evaluate")
         if len(set(self.methods)) != len(self.methods):
@@ -227,18 +232,16 @@ class EnvCache:
         self._envs: dict = {}
 
     def get(self, twist: bool = False):
-        import gymnasium as gym
-
         import lopal_envs  # noqa: F401  (registers the env ids)
 
         if False not in self._envs:
-            self._envs[False] = gym.make(self.env_id, **self.env_kwargs)
+            self._envs[False] = make_study_env(self.env_id, self.env_kwargs)
         if not twist:
             return self._envs[False]
         if True not in self._envs:
             extra = dict(check_contract(self._envs[False]).twist_action_kwargs)
             self._envs[True] = (self._envs[False] if not extra else
-                                gym.make(self.env_id, **{**self.env_kwargs, **extra}))
+                                make_study_env(self.env_id, self.env_kwargs, **extra))
         return self._envs[True]
 
     def close(self):
@@ -254,7 +257,8 @@ def video_path(method: str, session: int, n_demos: int) -> str:
 
 def _closed_loop(model, policy_params: dict, envs: EnvCache, seed: int,
                  max_steps: int | None, video: dict | None = None) -> dict:
-    """Run (and, with ``video``: ``{"path", "title", "fps", "speed"}``, film) the episode."""
+    """Run (and, with ``video``: ``{"path", "title", "fps", "speed", "detail"}``, film)
+    the episode."""
     from lopal_envs.rollout import rollout, twist_controller
 
     # Trajectory models drive the env's twist interface with the DS gains it advertises
@@ -266,28 +270,25 @@ def _closed_loop(model, policy_params: dict, envs: EnvCache, seed: int,
     env = envs.get(twist=getattr(policy, "action_mode", "twist") == "twist")
     last, progress = {}, []
 
+    def start(obs, info):
+        progress.append(float(info["progress"]))
+
     def remember(obs, reward, terminated, truncated, info):
         last["info"] = info
         progress.append(float(info["progress"]))
 
-    def start_then_control(controller):
-        def control(obs, info):
-            if not progress:
-                progress.append(float(info["progress"]))
-            return controller(obs, info)
-        return control
-
     if video is None:
-        episode = rollout(env, start_then_control(twist_controller(env, policy)),
-                          seed=seed, max_steps=max_steps, on_step=remember)
+        episode = rollout(env, twist_controller(env, policy), seed=seed,
+                          max_steps=max_steps, on_reset=start, on_step=remember)
     else:
         from lopal_envs.video import record_policy_video
 
-        progress.append(float(env.reset(seed=seed)[1]["progress"]))  # the same reset again
         episode = record_policy_video(
-            env, policy, video["path"], seed=seed, max_steps=max_steps, on_step=remember,
+            env, policy, video["path"], seed=seed, max_steps=max_steps, on_reset=start,
+            on_step=remember,
             reference=model.reference() if hasattr(model, "reference") else None,
-            fps=video["fps"], speed=video["speed"], title=video["title"])
+            fps=video["fps"], speed=video["speed"], title=video["title"],
+            detail=video["detail"])
     info = last.get("info", {})
     if "is_success" in info:
         completed = bool(info["is_success"])
@@ -430,7 +431,8 @@ def evaluate_unit(study: LfDStudy, session: int, n_demos: int,
             video = None if video_dir is None else {
                 "path": f"{video_dir}/{method}_session{session}_n{n_demos}.mp4",
                 "title": f"{method}, session {session}, {n_demos} demo(s)",
-                "fps": config.video_fps, "speed": config.video_speed}
+                "fps": config.video_fps, "speed": config.video_speed,
+                "detail": config.video_detail}
             try:
                 metrics = _evaluate_method(config, subset, method, envs, seed, video)
             except Exception as exc:  # one failing method must not stop the others

@@ -300,6 +300,13 @@ class PipeTraceEnv(gym.Env):
                                  [2.0 * compliance - 1.0]])
         return np.clip(action, -1.0, 1.0).astype(np.float32)
 
+    @staticmethod
+    def episode_steps_for(env_kwargs) -> int:
+        """The ``max_episode_steps`` the studies give an env made with ``env_kwargs``
+        (:func:`lopal_envs.experiments.contract.make_study_env`): 20 s at any
+        ``n_substeps``."""
+        return episode_steps(env_kwargs.get("n_substeps", DEFAULT_N_SUBSTEPS))
+
     def pose_penalties(self, poses) -> np.ndarray:
         """Penalty (1.0: no probe-pipe contact) of arbitrary tip poses, shape (M,) from (M, 6)."""
         return self.pipe.penalties(poses)

@@ -1,9 +1,16 @@
 """Frames of the pipe env for videos, and the camera maths shared with its window.
 
-:class:`PipePainter` renders the scene with PyBullet's TinyRenderer (the env's
-``rgb_array`` camera) and draws over it, with Pillow, a reference's probe path (red
-where :meth:`~lopal_envs.pipe.env.PipeTraceEnv.pose_penalties` penalises it), the
-probe's driven path (red where the step was penalised) and a caption.
+:class:`PipePainter` renders the scene with PyBullet's TinyRenderer and draws over it,
+with Pillow, a reference's probe path (red where
+:meth:`~lopal_envs.pipe.env.PipeTraceEnv.pose_penalties` penalises it), the probe's
+driven path (red where the step was penalised) and a caption.
+
+TinyRenderer is a software rasteriser: a frame of the env's own scene costs ~40 ms at
+384 x 288 (the FR3's visual meshes, ~94k triangles, are two thirds of it, pixels the
+rest), which made a video cost more than the episode it films. The ``"fast"`` detail
+(:class:`MirrorScene`) draws the table, pipe and supports once, and per frame only
+the robot (its collision meshes as visuals, ~3k triangles, at half resolution) and the
+LED, composited over them by depth: ~5 ms a frame (``benchmarks/bench_render.py``).
 """
 
 from __future__ import annotations
@@ -11,12 +18,13 @@ from __future__ import annotations
 import numpy as np
 import pybullet
 
-__all__ = ["PATH", "PENALTY", "PipePainter", "REFERENCE", "pixel_ray", "project",
-           "world_to_pixel"]
+__all__ = ["DETAILS", "PATH", "PENALTY", "MirrorScene", "PipePainter", "REFERENCE",
+           "pixel_ray", "project", "world_to_pixel"]
 
 PATH = (40, 200, 255)
 PENALTY = (230, 25, 25)
 REFERENCE = (250, 215, 40)
+DETAILS = ("fast", "full")  # PipePainter's rendering (see the module docstring)
 
 
 def _matrices(camera: dict) -> np.ndarray:
@@ -60,26 +68,100 @@ def pixel_ray(x: float, y: float, camera: dict) -> tuple[np.ndarray, np.ndarray]
     return near, direction / np.linalg.norm(direction)
 
 
-def _polyline(draw, pixels: np.ndarray, red: np.ndarray, colour, width: int) -> None:
-    """Draw a path, segment ``k`` in red where ``red[k]``; one call per run of a colour."""
-    if len(pixels) < 2:
+def _polyline(draw, points: list, red: np.ndarray, colour, width: int) -> None:
+    """Draw a path of pixel tuples, segment ``k`` in red where ``red[k]``; one call per
+    run of a colour."""
+    if len(points) < 2:
         return
     changes = np.flatnonzero(np.diff(red.astype(np.int8))) + 1
-    points = [tuple(p) for p in pixels]
     for a, b in zip(np.r_[0, changes], np.r_[changes, len(red)], strict=True):
         draw.line(points[a:b + 1], fill=PENALTY if red[a] else colour,
                   width=width + 1 if red[a] else width)
 
 
-def _legend(draw, font, height: int, reference: bool) -> None:
-    """Colour key at the bottom left."""
+def _legend(font, width: int, reference: bool):
+    """The colour key, a transparent (width x 20) strip to paste at the bottom left."""
+    from PIL import Image, ImageDraw
+
+    strip = Image.new("RGBA", (width, 20), (0, 0, 0, 0))
+    draw = ImageDraw.Draw(strip)
     items = ([("reference", REFERENCE)] if reference else []) + [
         ("driven", PATH), ("penalised", PENALTY)]
-    x, y = 8, height - 20
+    x = 8
     for name, colour in items:
-        draw.line([(x, y + 8), (x + 18, y + 8)], fill=colour, width=3)
-        draw.text((x + 22, y), name, fill=(20, 20, 20), font=font)
+        draw.line([(x, 8), (x + 18, 8)], fill=colour, width=3)
+        draw.text((x + 22, 0), name, fill=(20, 20, 20), font=font)
         x += 30 + int(draw.textlength(name, font=font))
+    return strip
+
+
+def _tiny_render(client, camera: dict, width: int, height: int):
+    """TinyRenderer image (height, width, 4) uint8 and depth buffer (height, width)."""
+    _, _, rgba, depth, _ = client.getCameraImage(
+        width, height, viewMatrix=camera["view"], projectionMatrix=camera["projection"],
+        renderer=pybullet.ER_TINY_RENDERER, flags=pybullet.ER_NO_SEGMENTATION_MASK)
+    return (np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4),
+            np.asarray(depth, dtype=np.float32).reshape(height, width))
+
+
+class MirrorScene:
+    """A render-only copy of one pipe scene that draws only what moves per frame.
+
+    The static scene (table, pipe, supports) is rendered once, with its depth buffer;
+    a frame renders the robot (collision meshes as visuals) and the LED alone, in a
+    client of its own (nothing is simulated there), at ``1 / scale`` of the frame's
+    resolution, and puts each of its pixels that is nearer than the static scene over
+    it. Both renders use one camera (the projection depends on the aspect only), so
+    their depths compare directly.
+    """
+
+    def __init__(self, pipe, camera: dict, scale: int = 2):
+        from pybullet_utils.bullet_client import BulletClient
+
+        from lopal_envs.pipe.robot import resolved_urdf
+        from lopal_envs.pipe.sim import PipeSim
+
+        width, height = camera["width"], camera["height"]
+        self.scale = scale if width % scale == 0 and height % scale == 0 else 1
+        self.camera = camera
+        self.client = c = BulletClient(connection_mode=pybullet.DIRECT)
+        scene = PipeSim(client=c)
+        scene.build(pipe)
+        self.led_uid = scene.led_uid
+        c.changeVisualShape(self.led_uid, -1, rgbaColor=[0.0, 0.0, 0.0, 0.0])  # not drawn
+        self.background, self.depth = _tiny_render(c, camera, width, height)
+        for uid in scene.static_uids:
+            c.removeBody(uid)
+        self.robot_uid = c.loadURDF(resolved_urdf(coarse_visuals=True), useFixedBase=True)
+        self.led = None
+
+    def draw(self, joints, led: str) -> np.ndarray:
+        """The scene with the robot at ``joints`` (7,) and the LED ``led``: (H, W, 4)."""
+        from lopal_envs.pipe.robot import ARM_JOINTS
+        from lopal_envs.pipe.sim import LED_COLORS
+
+        c = self.client
+        for j, value in zip(ARM_JOINTS, joints, strict=True):
+            c.resetJointState(self.robot_uid, j, float(value))
+        if led != self.led:
+            c.changeVisualShape(self.led_uid, -1, rgbaColor=LED_COLORS[led])
+            self.led = led
+        k = self.scale
+        rgba, depth = _tiny_render(c, self.camera, self.camera["width"] // k,
+                                   self.camera["height"] // k)
+        if k > 1:
+            rgba = rgba.repeat(k, axis=0).repeat(k, axis=1)
+            depth = depth.repeat(k, axis=0).repeat(k, axis=1)
+        near = depth < self.depth
+        frame = self.background.copy()
+        frame[near] = rgba[near]
+        return frame
+
+    def close(self) -> None:
+        from lopal_envs.pipe.sim import disconnect
+
+        disconnect(self.client)
+        self.client = None
 
 
 class PipePainter:
@@ -88,7 +170,7 @@ class PipePainter:
     Parameters
     ----------
     env : PipeTraceEnv
-        The (unwrapped) env: its scene is rendered as it stands.
+        The (unwrapped) env: its robot and LED are drawn as they stand.
     reference : array_like, shape (M, 6), optional
         A method's reference poses; drawn in :data:`REFERENCE` colour, red where
         ``env.pose_penalties`` penalises them.
@@ -97,13 +179,22 @@ class PipePainter:
     camera : dict, optional
         ``computeViewMatrixFromYawPitchRoll`` keyword arguments; default: closer to
         the pipe than the env's ``rgb_array`` camera.
+    detail : {"fast", "full"}
+        ``"fast"``: the static scene drawn once and the robot, with its collision
+        meshes, at half resolution per frame (:class:`MirrorScene`, kept by the
+        env's ``sim.mirror_scene``; ~6x cheaper); ``"full"``: the env's own scene,
+        visual meshes, every frame at full resolution.
     """
 
-    def __init__(self, env, reference=None, size=(384, 288), camera=None):
+    def __init__(self, env, reference=None, size=(384, 288), camera=None,
+                 detail: str = "fast"):
         from PIL import ImageFont
 
+        if detail not in DETAILS:
+            raise ValueError(f"detail must be one of {DETAILS}, got {detail!r}")
         self.env = env
         self.size = (int(size[0]), int(size[1]))
+        self.frame_shape = (self.size[1], self.size[0], 4)  # what frame() returns
         client = env.sim.client
         pose = camera or {
             "cameraTargetPosition": (env.pipe.points.mean(axis=0) + [0.0, 0.0, 0.06]).tolist(),
@@ -113,17 +204,20 @@ class PipePainter:
             "view": list(client.computeViewMatrixFromYawPitchRoll(**pose)),
             "projection": list(client.computeProjectionMatrixFOV(
                 fov=45.0, aspect=self.size[0] / self.size[1], nearVal=0.05, farVal=5.0))}
+        self.detail = detail
+        self._mirror = env.sim.mirror_scene(env.pipe, self.camera) if detail == "fast" else None
         self.font = ImageFont.load_default(size=14)
         self.reference = None
         if reference is not None:
             reference = np.asarray(reference, dtype=np.float64)
-            self.reference = (project(reference[:, :3], self.camera),
+            self.reference = ([tuple(p) for p in project(reference[:, :3], self.camera)],
                               env.pose_penalties(reference)[1:] > 0)
+        self._legend = _legend(self.font, self.size[0], reference is not None)
         self.reset()
 
     def reset(self) -> None:
         """A new episode: the driven path starts again."""
-        self._pixels = np.zeros((0, 2))
+        self._points = []  # pixel tuples of the driven path
         self._red = []
         self._new = []  # positions not projected yet
 
@@ -135,37 +229,40 @@ class PipePainter:
         self._new.append(np.asarray(position, dtype=np.float64)[:3])
         self._red.append(penalty > 0)
 
-    def set_joints(self, q) -> None:
-        """Put the robot at joint positions ``q`` (7,) to draw a recorded state.
+    def _scene(self, joints) -> np.ndarray:
+        env = self.env
+        if self._mirror is not None:
+            q = env.robot.joint_state()[0] if joints is None else joints
+            return self._mirror.draw(q, env.sim.led)
+        if joints is not None:  # moves the env's simulated robot: replaying only
+            from lopal_envs.pipe.robot import ARM_JOINTS
 
-        This moves the env's simulated robot: only for replaying, never mid-episode.
+            for j, value in zip(ARM_JOINTS, joints, strict=True):
+                env.sim.client.resetJointState(env.robot.uid, j, float(value))
+        return _tiny_render(env.sim.client, self.camera, *self.size)[0]
+
+    def frame(self, caption=(), joints=None) -> np.ndarray:
+        """One (H, W, 4) RGBX uint8 frame (the 4th byte is padding) with the paths drawn.
+
+        Parameters
+        ----------
+        caption : sequence of str
+        joints : array_like, shape (7,), optional
+            Draw the robot at these joint positions (a recorded state) instead of the
+            env's. With ``detail="full"`` this moves the env's robot: only for replays,
+            never mid-episode.
         """
-        from lopal_envs.pipe.robot import ARM_JOINTS
-
-        client, uid = self.env.sim.client, self.env.robot.uid
-        for j, value in zip(ARM_JOINTS, q, strict=True):
-            client.resetJointState(uid, j, float(value))
-
-    def frame(self, caption=()) -> np.ndarray:
-        """One (H, W, 3) uint8 frame of the scene as it stands, with the paths drawn."""
         from PIL import Image, ImageDraw
 
-        width, height = self.size
-        rgba = self.env.sim.client.getCameraImage(
-            width, height, viewMatrix=self.camera["view"],
-            projectionMatrix=self.camera["projection"],
-            renderer=pybullet.ER_TINY_RENDERER)[2]
-        image = Image.fromarray(np.asarray(rgba, dtype=np.uint8).reshape(
-            height, width, 4)[:, :, :3])
+        image = Image.fromarray(self._scene(joints), "RGBA")
         draw = ImageDraw.Draw(image)
         if self._new:
-            self._pixels = np.concatenate([self._pixels, project(self._new, self.camera)])
+            self._points += [tuple(p) for p in project(self._new, self.camera)]
             self._new = []
-        if len(self._pixels) >= 2:
-            _polyline(draw, self._pixels, np.asarray(self._red[1:]), PATH, 3)
+        _polyline(draw, self._points, np.asarray(self._red[1:]), PATH, 3)
         if self.reference is not None:  # thin, over the driven path: both stay visible
             _polyline(draw, self.reference[0], self.reference[1], REFERENCE, 1)
-        _legend(draw, self.font, height, self.reference is not None)
+        image.alpha_composite(self._legend, (0, self.size[1] - 20))
         y = 4
         for line in caption:
             box = draw.textbbox((6, y), line, font=self.font)

@@ -182,17 +182,22 @@ def _with_rotor_inertia(text: str, rotor_inertia: np.ndarray) -> tuple[str, list
     return text, moments
 
 
-def resolved_urdf(rotor_inertia: np.ndarray | None = None) -> str | tuple[str, list]:
+def resolved_urdf(rotor_inertia: np.ndarray | None = None,
+                  coarse_visuals: bool = False) -> str | tuple[str, list]:
     """Path of the FR3 URDF with its mesh names pointing into the installed pybullet_data.
 
     PyBullet does not search its data path for meshes referenced by a URDF elsewhere, so
     the shipped file is written once, with absolute mesh paths, into the temp directory.
     With ``rotor_inertia`` (shape (7,), kg m^2) the variant holding the joints' rotor
     inertia is written, and ``(path, principal_moments)`` returned (see
-    :func:`_with_rotor_inertia`).
+    :func:`_with_rotor_inertia`). With ``coarse_visuals`` the links are drawn with their
+    collision meshes (~3k triangles instead of ~100k: what cheap video frames use).
     """
     mesh_dir = Path(pybullet_data.getDataPath()) / "franka_panda" / "meshes"
-    text = URDF.read_text().replace('filename="meshes/', f'filename="{mesh_dir.as_posix()}/')
+    text = URDF.read_text()
+    if coarse_visuals:
+        text = text.replace('filename="meshes/visual/', 'filename="meshes/collision/')
+    text = text.replace('filename="meshes/', f'filename="{mesh_dir.as_posix()}/')
     moments = None
     if rotor_inertia is not None:
         text, moments = _with_rotor_inertia(text, np.asarray(rotor_inertia, dtype=np.float64))
@@ -541,12 +546,10 @@ class FR3Probe:
 
     def close(self) -> None:
         """Disconnect the controller's model client (the robot's own client is the sim's)."""
-        if self.model is not None:
-            try:
-                self.model.disconnect()
-            except pybullet.error:
-                pass
-            self.model = None
+        from lopal_envs.pipe.sim import disconnect
+
+        disconnect(self.model)
+        self.model = None
 
     # ----------------------------------------------------------------- state
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:

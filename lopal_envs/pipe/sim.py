@@ -18,7 +18,7 @@ from pybullet_utils.bullet_client import BulletClient
 
 from lopal_envs.pipe.task import PIPE_RADIUS, SUPPORT_RADIUS, PipeGeometry
 
-__all__ = ["LED_COLORS", "PipeSim"]
+__all__ = ["LED_COLORS", "PipeSim", "disconnect"]
 
 LED_COLORS = {
     "off": (0.25, 0.25, 0.25, 1.0),
@@ -29,6 +29,15 @@ COPPER = (0.72, 0.45, 0.20, 1.0)
 SUPPORT_GREY = (0.55, 0.57, 0.6, 1.0)
 MAX_SHAPES = 16
 PIPE_SEGMENT = 0.02  # capsule length (m); chord error on a 0.3 m bend radius: 0.2 mm
+
+
+def disconnect(client) -> None:
+    """Disconnect a ``BulletClient`` (one already gone, or None, is fine)."""
+    if client is not None:
+        try:
+            client.disconnect()
+        except pybullet.error:
+            pass
 
 
 def _z_to(direction: np.ndarray) -> tuple:
@@ -65,6 +74,12 @@ class PipeSim:
         Body ids after :meth:`build` (``supports_uid`` is -1 without supports).
     """
 
+    @property
+    def static_uids(self) -> list[int]:
+        """Body ids of what never moves nor changes colour: table, pipe, supports."""
+        supports = [self.supports_uid] if self.supports_uid >= 0 else []
+        return [self.table_uid, *self.pipe_uids, *supports]
+
     def __init__(self, render_mode: str | None = None, physics_dt: float = 1e-3,
                  client=None):
         if (render_mode == "human" and sys.platform.startswith("linux")
@@ -78,6 +93,7 @@ class PipeSim:
         self.led = "off"
         self._camera = None
         self.viewer = None
+        self._mirror = None  # (pipe, camera key, MirrorScene) of mirror_scene
 
     def build(self, pipe: PipeGeometry) -> None:
         """Reset the world and build table, pipe, supports and status LED."""
@@ -156,6 +172,22 @@ class PipeSim:
 
             self.viewer = PipeViewer(pipe, np.zeros(7))
 
+    def mirror_scene(self, pipe: PipeGeometry, camera: dict):
+        """A render-only copy of the scene for cheap video frames, kept for the next one.
+
+        See :class:`lopal_envs.pipe.render.MirrorScene`; building one costs ~60 ms, so
+        every video of this env with this camera shares it (closed with the sim).
+        """
+        from lopal_envs.pipe.render import MirrorScene
+
+        key = (camera["width"], camera["height"], tuple(camera["view"]),
+               tuple(camera["projection"]))
+        if self._mirror is None or self._mirror[0] is not pipe or self._mirror[1] != key:
+            if self._mirror is not None:
+                self._mirror[2].close()
+            self._mirror = (pipe, key, MirrorScene(pipe, camera))
+        return self._mirror[2]
+
     def show(self, q) -> None:
         """Draw joint positions ``q`` (7,) and the LED in the window (``"human"`` only)."""
         if self.viewer is not None:
@@ -189,12 +221,11 @@ class PipeSim:
         return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
 
     def close(self) -> None:
+        if self._mirror is not None:
+            self._mirror[2].close()
+            self._mirror = None
         if self.viewer is not None:
             self.viewer.close()
             self.viewer = None
-        if self.client is not None:
-            try:
-                self.client.disconnect()
-            except pybullet.error:
-                pass
-            self.client = None
+        disconnect(self.client)
+        self.client = None

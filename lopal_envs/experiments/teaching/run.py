@@ -34,6 +34,7 @@ from lopal import Demonstration
 from lopal.shared_autonomy import SharedAutonomyPolicy
 from lopal.teaching import teach
 from lopal_envs.experiments import leaderboard
+from lopal_envs.experiments.contract import make_study_env
 from lopal_envs.experiments.metrics import study_metrics, traced_without_penalty
 from lopal_envs.experiments.provenance import demo_hash
 from lopal_envs.experiments.runner import Unit, UnitResult, run_study, study_rows
@@ -80,10 +81,8 @@ class StallTruncation(gym.Wrapper):
 def make_env(config: TeachingConfig, user=None):
     """The pipe env of a run (with the stall truncation), for one user or none."""
     import lopal_envs  # noqa: F401  (registers the env ids)
-    from lopal_envs.pipe.env import DEFAULT_N_SUBSTEPS, episode_steps
 
-    limit = episode_steps(config.env_kwargs.get("n_substeps", DEFAULT_N_SUBSTEPS))
-    env = gym.make(ENV_ID, user=user, max_episode_steps=limit, **config.env_kwargs)
+    env = make_study_env(ENV_ID, config.env_kwargs, user=user)  # 20 s at any n_substeps
     return env if config.stall_time is None else StallTruncation(env, config.stall_time)
 
 
@@ -120,13 +119,6 @@ class _Recorder:
         self.compliance, self.speed_scale, self.gap = [], [], []
         self.last = {}
 
-    def controller(self, controller):
-        def control(obs, info):
-            if not self.progress:
-                self.progress.append(float(info["progress"]))
-            return controller(obs, info)
-        return control
-
     def __call__(self, obs, reward, terminated, truncated, info):
         self.progress.append(float(info["progress"]))
         self.compliance.append(float(info["compliance"]))
@@ -137,8 +129,8 @@ class _Recorder:
 
 def _episode(env, controller, seed, max_steps, meta=None):
     recorder = _Recorder()
-    demo = rollout(env, recorder.controller(controller), seed=seed, max_steps=max_steps,
-                   meta=meta, on_step=recorder)
+    demo = rollout(env, controller, seed=seed, max_steps=max_steps, meta=meta,
+                   on_reset=recorder.reset, on_step=recorder)
     return demo, recorder
 
 
