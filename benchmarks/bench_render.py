@@ -34,7 +34,7 @@ from threadpoolctl import threadpool_limits
 
 import lopal_envs
 from lopal_envs.experiments.lfd import EnvCache, EvaluationConfig, LfDStudy, evaluate_unit
-from lopal_envs.video import episode_painter, paint_frame
+from lopal_envs.video import DETAILS, episode_painter, paint_frame
 
 ENVS = {"car": "lopal/CarTrack-v0", "pipe": "lopal/PipeTrace-v0"}
 # (fps, playback speed, pipe frame detail): real time, record_policy_video's default,
@@ -77,7 +77,7 @@ def frame_rates(name: str, steps: int, repeats: int) -> None:
         env.close()
     env = gym.make(env_id)
     env.reset(seed=0)
-    for detail in ("fast", "full") if name == "pipe" else ("fast",):
+    for detail in DETAILS if name == "pipe" else ("fast",):
         painter = episode_painter(env, detail=detail)
         paint_frame(painter, ["a caption"])  # the first builds what later frames reuse
         n = 200 if name == "car" else 40

@@ -30,10 +30,12 @@ try:
 except ImportError:  # Windows: the pipe keeps its size
     fcntl = None
 
-__all__ = ["VideoWriter", "episode_painter", "frame_stride", "paint_frame",
+__all__ = ["DETAILS", "VideoWriter", "episode_painter", "frame_stride", "paint_frame",
            "record_policy_video", "replay_video", "save_png"]
 
 ENVS = ("lopal/CarTrack-v0", "lopal/PipeTrace-v0")
+#: the pipe's frame details (:class:`lopal_envs.pipe.render.PipePainter`); the car has one
+DETAILS = ("fast", "full")
 
 
 class VideoWriter:
@@ -219,7 +221,7 @@ def frame_stride(dt: float, fps: float, speed: float = 1.0) -> int:
 def episode_painter(env, reference=None, detail: str = "fast"):
     """The frame painter of ``env`` (car or pipe), with ``reference`` poses drawn.
 
-    ``detail`` (the pipe's, :data:`lopal_envs.pipe.render.DETAILS`): ``"fast"`` draws
+    ``detail`` (the pipe's, :data:`DETAILS`): ``"fast"`` draws
     the robot with its collision meshes over a scene drawn once, ``"full"`` the env's
     own scene every frame (~8x the cost). The car has one detail.
     """

@@ -48,6 +48,7 @@ from lopal_envs.experiments.lfd import (
     session_order,
 )
 from lopal_envs.experiments.metrics import demo_metric_for, study_metrics
+from lopal_envs.video import DETAILS
 
 __all__ = ["build_parser", "main"]
 
@@ -137,7 +138,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="frame rate of the videos")
     g.add_argument("--video-speed", type=float, default=8.0, metavar="X",
                    help="playback speed of the videos (x real time)")
-    g.add_argument("--video-detail", choices=("fast", "full"), default="fast",
+    g.add_argument("--video-detail", choices=DETAILS, default="fast",
                    help="the pipe's frames: 'fast' draws the robot's collision meshes over a "
                         "scene drawn once, 'full' the visual meshes every frame (~6x the "
                         "cost; the car has one detail)")

@@ -23,6 +23,7 @@ __all__ = ["main"]
 
 def _parser() -> argparse.ArgumentParser:
     from lopal_envs.cli.arguments import OneLineParser, key_value
+    from lopal_envs.video import DETAILS
 
     parser = OneLineParser(
         prog="lopal-replay",
@@ -39,7 +40,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--fps", type=float, default=25.0, help="video frame rate")
     parser.add_argument("--speed", type=float, default=1.0,
                         help="playback speed (1: real time)")
-    parser.add_argument("--detail", choices=("fast", "full"), default="fast",
+    parser.add_argument("--detail", choices=DETAILS, default="fast",
                         help="the pipe's frames: 'fast' draws the robot's collision meshes "
                              "over a scene drawn once, 'full' its visual meshes every frame "
                              "(~6x the cost; the car has one detail)")

@@ -159,8 +159,11 @@ class EvaluationConfig:
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"{name} must be a positive number, got "
                                  f"{getattr(self, name)}")
-        if self.video_detail not in ("fast", "full"):
-            raise ValueError(f"video_detail must be 'fast' or 'full', got {self.video_detail!r}")
+        from lopal_envs.video import DETAILS
+
+        if self.video_detail not in DETAILS:
+            raise ValueError(f"video_detail must be one of {DETAILS}, got "
+                             f"{self.video_detail!r}")
         if not self.methods:
             raise ValueError("no method to evaluate")
         if len(set(self.methods)) != len(self.methods):

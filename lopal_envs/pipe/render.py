@@ -18,13 +18,12 @@ from __future__ import annotations
 import numpy as np
 import pybullet
 
-__all__ = ["DETAILS", "PATH", "PENALTY", "MirrorScene", "PipePainter", "REFERENCE",
+__all__ = ["PATH", "PENALTY", "MirrorScene", "PipePainter", "REFERENCE",
            "pixel_ray", "project", "world_to_pixel"]
 
 PATH = (40, 200, 255)
 PENALTY = (230, 25, 25)
 REFERENCE = (250, 215, 40)
-DETAILS = ("fast", "full")  # PipePainter's rendering (see the module docstring)
 
 
 def _matrices(camera: dict) -> np.ndarray:
@@ -189,6 +188,8 @@ class PipePainter:
     def __init__(self, env, reference=None, size=(384, 288), camera=None,
                  detail: str = "fast"):
         from PIL import ImageFont
+
+        from lopal_envs.video import DETAILS
 
         if detail not in DETAILS:
             raise ValueError(f"detail must be one of {DETAILS}, got {detail!r}")
