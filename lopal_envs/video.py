@@ -199,6 +199,14 @@ class VideoWriter:
         else:
             self.abort()
 
+    def __del__(self):
+        # dropped without close() or abort(): stop ffmpeg, leave no temporary file
+        if getattr(self, "_proc", None) is not None:
+            try:
+                self.abort()
+            except Exception:  # noqa: BLE001  (interpreter shutdown)
+                pass
+
 
 def save_png(path, frame: np.ndarray) -> Path:
     """Write one (H, W, 3) or (H, W, 4) uint8 frame as an RGB PNG, atomically."""

@@ -11,10 +11,12 @@
   demonstration 0 of each env;
 - ``evaluate_video_car.png``, ``evaluate_video_pipe.png``: the last frame of
   :func:`lopal_envs.video.record_policy_video` of LP-GMR+I fitted on shipped
-  demonstrations (car: 3, pipe: 2), the reference drawn over the scene.
+  demonstrations (car: 3, pipe: 2), the reference drawn over the scene;
+- ``evaluate_videos_flag.png``: a frame of ``lopal-evaluate --videos 1``'s LP-GMR+I video
+  of the car's first unit (session 0, one demonstration).
 
 Needs Xvfb, xdotool, x11-utils and ImageMagick (as the window tests); ``--stills-only``
-makes the last four without them.
+makes the last five without them.
 """
 
 from __future__ import annotations
@@ -92,6 +94,7 @@ def pipe_window(xserver, out: Path, tmp: Path) -> None:
 
 def stills(out: Path, tmp: Path) -> None:
     import gymnasium as gym
+    import imageio.v2 as imageio
 
     import lopal
     import lopal_envs
@@ -111,14 +114,24 @@ def stills(out: Path, tmp: Path) -> None:
         video = tmp / f"{name}.mp4"
         record_policy_video(env, policy, video, reference=model.reference(1000), seed=0,
                             title=f"lp-gmr+i, {len(demos)} demos, closed loop")
-        import imageio.v2 as imageio
-
         reader = imageio.get_reader(video)
         frames = [np.asarray(f) for f in reader]
         reader.close()
         save_png(out / f"evaluate_video_{name}.png", frames[-1])
         print(out / f"evaluate_video_{name}.png", f"({len(frames)} frames)")
         env.close()
+    # a frame of a real `lopal-evaluate --videos` output: the README main job's first unit
+    run = tmp / "evaluate"
+    subprocess.run([sys.executable, "-m", "lopal_envs.cli.evaluate", "--env",
+                    "lopal/CarTrack-v0", "--sessions", "1", "--max-demos", "1", "--videos",
+                    "1", "--methods", "lp-gmr+i", "--no-plots", "--no-progress", "--out",
+                    str(run)], check=True, stdout=subprocess.DEVNULL)
+    reader = imageio.get_reader(run / "videos" / "lp-gmr+i_session0_n1.mp4")
+    frames = [np.asarray(f) for f in reader]
+    reader.close()
+    frame = frames[int(round(35.0 * 10 / 8))]  # 35 s in: 10 fps at 8x real time
+    save_png(out / "evaluate_videos_flag.png", frame)
+    print(out / "evaluate_videos_flag.png", f"(frame of {len(frames)})")
 
 
 def main() -> None:

@@ -212,6 +212,17 @@ def test_rgbx_frames_encode_as_their_rgb_and_bad_frames_are_named(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["odd.mp4", "rgb.mp4", "rgbx.mp4"]
 
 
+def test_a_writer_dropped_unclosed_stops_ffmpeg_and_leaves_nothing(tmp_path):
+    import gc
+
+    writer = VideoWriter(tmp_path / "v.mp4", fps=10, shape=(16, 16, 3))
+    writer.append(np.zeros((16, 16, 3), np.uint8))
+    proc = writer._proc
+    del writer
+    gc.collect()
+    assert proc.poll() is not None and list(tmp_path.iterdir()) == []
+
+
 def test_a_dying_ffmpeg_is_reported_and_leaves_nothing(tmp_path):
     writer = VideoWriter(tmp_path / "v.mp4", fps=10, shape=(16, 16, 3))
     writer.append(np.zeros((16, 16, 3), np.uint8))
