@@ -54,3 +54,18 @@ def test_each_method_metric_names_its_demo_counterpart():
     assert demo_metric_for("rollout_penalty_fraction") == "demo_penalty_fraction"
     assert demo_metric_for("rollout_penalty_count") == "demo_penalty_count"
     assert demo_metric_for("rollout_steps") is None
+
+
+def test_the_docs_tool_rewrites_stale_tables_and_names_bad_input(tmp_path, capsys):
+    doc = tmp_path / "doc.md"
+    doc.write_text("intro\n<!-- metrics:rlpd -->\n| stale |\n<!-- /metrics -->\nend\n")
+    assert metrics.main(["--write", str(doc)]) == 0
+    assert doc.read_text() == (f"intro\n<!-- metrics:rlpd -->\n{markdown_table('rlpd')}\n"
+                               "<!-- /metrics -->\nend\n")
+    for argv, message in ((["bogus"], "unknown study bogus; studies: lfd"),
+                          (["--write", str(tmp_path / "missing.md")], "is not a file")):
+        with pytest.raises(SystemExit) as exit_info:
+            metrics.main(argv)
+        assert exit_info.value.code == 2 and message in capsys.readouterr().err
+    assert metrics.main(["teaching"]) == 0
+    assert capsys.readouterr().out.startswith("### teaching\n\n| column |")

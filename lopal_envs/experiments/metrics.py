@@ -399,13 +399,34 @@ def sync_markdown(text: str) -> str:
                   flags=re.S)
 
 
-if __name__ == "__main__":
-    if sys.argv[1:2] == ["--write"]:
-        from pathlib import Path
+def main(argv=None) -> int:
+    """``python -m lopal_envs.experiments.metrics``: print or refresh the docs' tables."""
+    import argparse
+    from pathlib import Path
 
-        for doc in sys.argv[2:]:
-            path = Path(doc)
+    parser = argparse.ArgumentParser(
+        prog="python -m lopal_envs.experiments.metrics",
+        description="Print the metric tables of the studies (markdown), or rewrite the "
+                    "tables inside docs files from the registry (a test checks they match).")
+    studies = list(dict.fromkeys(s for m in METRICS.values() for s in m.studies))
+    parser.add_argument("studies", nargs="*", metavar="STUDY",
+                        help=f"studies to print ({', '.join(studies)}); default: all")
+    parser.add_argument("--write", nargs="+", type=Path, metavar="DOC.md", default=None,
+                        help="rewrite the metric tables in these markdown files instead")
+    args = parser.parse_args(argv)
+    unknown = [name for name in args.studies if name not in studies]
+    if unknown:
+        parser.error(f"unknown study {', '.join(unknown)}; studies: {', '.join(studies)}")
+    if args.write:
+        for path in args.write:
+            if not path.is_file():
+                parser.error(f"--write: {path} is not a file")
             path.write_text(sync_markdown(path.read_text()))
-    else:
-        for name in sys.argv[1:] or ["lfd", "teaching", "rlpd"]:
-            print(f"### {name}\n\n{markdown_table(name)}\n")
+        return 0
+    for name in args.studies or studies:
+        print(f"### {name}\n\n{markdown_table(name)}\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
