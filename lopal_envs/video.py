@@ -229,9 +229,9 @@ def frame_stride(dt: float, fps: float, speed: float = 1.0) -> int:
 def episode_painter(env, reference=None, detail: str = "fast"):
     """The frame painter of ``env`` (car or pipe), with ``reference`` poses drawn.
 
-    ``detail`` (the pipe's, :data:`DETAILS`): ``"fast"`` draws
-    the robot with its collision meshes over a scene drawn once, ``"full"`` the env's
-    own scene every frame (~8x the cost). The car has one detail.
+    ``detail`` (the pipe's, :data:`DETAILS`): ``"fast"`` draws the robot with its
+    collision meshes over a scene drawn once, ``"full"`` the env's own scene every frame
+    (~7x a frame's cost: 42 against 5.9 ms). The car has one detail.
     """
     from lopal_envs.car.env import CarTrackEnv
     from lopal_envs.pipe.env import PipeTraceEnv
@@ -270,8 +270,8 @@ def paint_frame(painter, caption=()) -> np.ndarray:
 def record_policy_video(env, policy, path, *, reference=None, seed=None,
                         max_steps: int | None = None, options: dict | None = None,
                         meta: dict | None = None, on_reset: Callable | None = None,
-                        on_step: Callable | None = None, fps: float = 20.0, speed: float = 4.0, title: str | None = None,
-                        detail: str = "fast"):
+                        on_step: Callable | None = None, fps: float = 20.0,
+                        speed: float = 4.0, title: str | None = None, detail: str = "fast"):
     """Run one closed-loop episode of ``policy`` and write it to ``path`` (mp4).
 
     The episode is :func:`lopal_envs.rollout.rollout` with

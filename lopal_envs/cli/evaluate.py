@@ -140,8 +140,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="playback speed of the videos (x real time)")
     g.add_argument("--video-detail", choices=DETAILS, default="fast",
                    help="the pipe's frames: 'fast' draws the robot's collision meshes over a "
-                        "scene drawn once, 'full' the visual meshes every frame (~6x the "
-                        "cost; the car has one detail)")
+                        "scene drawn once, 'full' the visual meshes every frame (~7x a "
+                        "frame's cost; the car has one detail)")
     g.add_argument("--plot-metric", default=PRIMARY_METRIC,
                    help="leaderboard column of the first penalties-vs-demos figure and the "
                         f"printed tables (the others plotted: {', '.join(_metrics('plot'))})")

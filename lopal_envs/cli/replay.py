@@ -43,7 +43,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--detail", choices=DETAILS, default="fast",
                         help="the pipe's frames: 'fast' draws the robot's collision meshes "
                              "over a scene drawn once, 'full' its visual meshes every frame "
-                             "(~6x the cost; the car has one detail)")
+                             "(~7x a frame's cost; the car has one detail)")
     parser.add_argument("--env-kwarg", type=key_value, action="append", default=[],
                         metavar="KEY=VALUE",
                         help="env kwarg overriding the file's meta (e.g. track=7, pipe=0)")

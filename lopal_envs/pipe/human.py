@@ -188,10 +188,10 @@ def human_env(**env_kwargs):
     for key in ("user", "render_mode"):
         if key in env_kwargs:
             raise ValueError(f"human_env sets {key!r} itself")
-    from lopal_envs.pipe.env import DEFAULT_N_SUBSTEPS, episode_steps
+    from lopal_envs.pipe.env import PipeTraceEnv
 
     user = MouseUser()
-    limit = episode_steps(env_kwargs.get("n_substeps", DEFAULT_N_SUBSTEPS))  # 20 s
+    limit = PipeTraceEnv.episode_steps_for(env_kwargs)  # 20 s
     env = gym.make(ENV_ID, user=user, render_mode="human", max_episode_steps=limit,
                    **env_kwargs)
     user.attach(env.unwrapped.sim.viewer)

@@ -19,7 +19,7 @@ import numpy as np
 import pybullet
 
 __all__ = ["PATH", "PENALTY", "MirrorScene", "PipePainter", "REFERENCE",
-           "pixel_ray", "project", "world_to_pixel"]
+           "pixel_ray", "project", "tiny_render", "world_to_pixel"]
 
 PATH = (40, 200, 255)
 PENALTY = (230, 25, 25)
@@ -94,8 +94,9 @@ def _legend(font, width: int, reference: bool):
     return strip
 
 
-def _tiny_render(client, camera: dict, width: int, height: int):
-    """TinyRenderer image (height, width, 4) uint8 and depth buffer (height, width)."""
+def tiny_render(client, camera: dict, width: int, height: int):
+    """TinyRenderer image (height, width, 4) uint8 and depth buffer (height, width) of
+    ``camera`` (``{"view", "projection"}``, PyBullet's matrices); no segmentation mask."""
     _, _, rgba, depth, _ = client.getCameraImage(
         width, height, viewMatrix=camera["view"], projectionMatrix=camera["projection"],
         renderer=pybullet.ER_TINY_RENDERER, flags=pybullet.ER_NO_SEGMENTATION_MASK)
@@ -128,7 +129,7 @@ class MirrorScene:
         scene.build(pipe)
         self.led_uid = scene.led_uid
         c.changeVisualShape(self.led_uid, -1, rgbaColor=[0.0, 0.0, 0.0, 0.0])  # not drawn
-        self.background, self.depth = _tiny_render(c, camera, width, height)
+        self.background, self.depth = tiny_render(c, camera, width, height)
         for uid in scene.static_uids:
             c.removeBody(uid)
         self.robot_uid = c.loadURDF(resolved_urdf(coarse_visuals=True), useFixedBase=True)
@@ -146,7 +147,7 @@ class MirrorScene:
             c.changeVisualShape(self.led_uid, -1, rgbaColor=LED_COLORS[led])
             self.led = led
         k = self.scale
-        rgba, depth = _tiny_render(c, self.camera, self.camera["width"] // k,
+        rgba, depth = tiny_render(c, self.camera, self.camera["width"] // k,
                                    self.camera["height"] // k)
         if k > 1:
             rgba = rgba.repeat(k, axis=0).repeat(k, axis=1)
@@ -181,7 +182,7 @@ class PipePainter:
     detail : {"fast", "full"}
         ``"fast"``: the static scene drawn once and the robot, with its collision
         meshes, at half resolution per frame (:class:`MirrorScene`, kept by the
-        env's ``sim.mirror_scene``; ~6x cheaper); ``"full"``: the env's own scene,
+        env's ``sim.mirror_scene``; ~7x cheaper); ``"full"``: the env's own scene,
         visual meshes, every frame at full resolution.
     """
 
@@ -240,7 +241,7 @@ class PipePainter:
 
             for j, value in zip(ARM_JOINTS, joints, strict=True):
                 env.sim.client.resetJointState(env.robot.uid, j, float(value))
-        return _tiny_render(env.sim.client, self.camera, *self.size)[0]
+        return tiny_render(env.sim.client, self.camera, *self.size)[0]
 
     def frame(self, caption=(), joints=None) -> np.ndarray:
         """One (H, W, 4) RGBX uint8 frame (the 4th byte is padding) with the paths drawn.

@@ -212,13 +212,12 @@ class PipeSim:
 
     def render(self, width: int = 480, height: int = 360) -> np.ndarray:
         """An RGB image (height, width, 3) uint8 from TinyRenderer."""
-        c = self.client
-        proj = c.computeProjectionMatrixFOV(fov=45.0, aspect=width / height, nearVal=0.05,
-                                            farVal=5.0)
-        _, _, rgba, _, _ = c.getCameraImage(width, height, viewMatrix=self._camera,
-                                            projectionMatrix=proj,
-                                            renderer=pybullet.ER_TINY_RENDERER)
-        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
+        from lopal_envs.pipe.render import tiny_render
+
+        proj = self.client.computeProjectionMatrixFOV(fov=45.0, aspect=width / height,
+                                                      nearVal=0.05, farVal=5.0)
+        camera = {"view": self._camera, "projection": proj}
+        return tiny_render(self.client, camera, width, height)[0][:, :, :3].copy()
 
     def close(self) -> None:
         if self._mirror is not None:
