@@ -42,7 +42,7 @@ def _teach(argv):
 
 
 def _train(argv):
-    from lopal_baselines.rlpd.train import main
+    from lopal_baselines.rlpd.cli import main
     return main(argv)
 
 
@@ -123,7 +123,7 @@ def test_bad_argument_is_one_line_and_writes_nothing(tool, argv, message, files,
 
 
 def _tiny_rlpd(out, *extra):
-    return [sys.executable, "-m", "lopal_baselines.rlpd.train",
+    return [sys.executable, "-m", "lopal_baselines.rlpd.cli",
             "--env", "test_rlpd_envs:rlpd-test/Reach1D-v0", "--out", str(out),
             "--steps", "60", "--learning-starts", "20", "--checkpoint-every", "30",
             "--eval-every", "0", "--utd", "1", "--n-critics", "2", "--net-arch", "8",
@@ -183,7 +183,7 @@ def test_rlpd_removes_stale_temporaries_and_refuses_a_second_launch(rlpd_run, tm
 
     from filelock import FileLock
 
-    from lopal_baselines.rlpd.train import run_lock
+    from lopal_baselines.rlpd.run import run_lock
 
     run = _copy_run(rlpd_run, tmp_path)
     stale = run / "checkpoints" / ".tmp_step_000000045_99999"

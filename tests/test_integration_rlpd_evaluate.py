@@ -7,13 +7,13 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from lopal_baselines.rlpd import train  # noqa: E402
+from lopal_baselines.rlpd import cli  # noqa: E402
 from lopal_envs.cli import evaluate  # noqa: E402
 
 
 def test_rlpd_checkpoint_runs_through_the_evaluator(tmp_path):
     run = tmp_path / "run"
-    assert train.main([
+    assert cli.main([
         "--env", "lopal/CarTrack-v0", "--steps", "120", "--learning-starts", "100",
         "--utd", "1", "--n-critics", "2", "--net-arch", "16", "16", "--batch-size", "32",
         "--eval-every", "0", "--checkpoint-every", "120", "--out", str(run), "--quiet",

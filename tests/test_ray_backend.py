@@ -23,10 +23,12 @@ import test_evaluate_fakes as fakes  # noqa: E402
 
 import lopal  # noqa: E402
 from lopal_envs.experiments import leaderboard  # noqa: E402
+from lopal_envs.experiments.backends import make_backend  # noqa: E402
 from lopal_envs.experiments.lfd import SCHEMA  # noqa: E402
 from lopal_envs.experiments.metrics import METRICS  # noqa: E402
 from lopal_envs.experiments.ray_backend import RayBackend  # noqa: E402
-from lopal_envs.experiments.runner import Unit, UnitResult, make_backend, run_study  # noqa: E402
+from lopal_envs.experiments.runner import run_study  # noqa: E402
+from lopal_envs.experiments.units import Unit, UnitResult  # noqa: E402
 
 TESTS = Path(__file__).parent
 ROOT = TESTS.parent
@@ -450,8 +452,8 @@ def test_rlpd_seeds_on_ray_equal_the_local_backend(ray_instance, tmp_path):
     from test_rlpd_envs import record_demos
     from test_rlpd_seeds import SEEDS, same_run, seeds_args
 
-    from lopal_baselines.rlpd.train import SCHEMA as RLPD
-    from lopal_baselines.rlpd.train import main
+    from lopal_baselines.rlpd.cli import main
+    from lopal_baselines.rlpd.run import SCHEMA as RLPD
 
     demos = tmp_path / "demos"
     lopal.save_demos(record_demos(4, seed=0), demos)

@@ -15,8 +15,9 @@ from test_rlpd_envs import ENV_ID, record_demos
 
 from lopal import save_demos
 from lopal_baselines.rlpd.checkpoint import latest_checkpoint
+from lopal_baselines.rlpd.cli import main
+from lopal_baselines.rlpd.run import SCHEMA
 from lopal_baselines.rlpd.seeds import summarize_seeds
-from lopal_baselines.rlpd.train import SCHEMA, main
 from lopal_envs.experiments.leaderboard import read_rows
 
 TESTS = Path(__file__).parent
@@ -116,7 +117,7 @@ def test_summarize_seeds_by_hand():
 def test_a_killed_seeds_run_resumes_every_unfinished_seed_exactly(reference, demo_dir,
                                                                   tmp_path):
     out = tmp_path / "seeds"
-    cmd = [sys.executable, "-m", "lopal_baselines.rlpd.train",
+    cmd = [sys.executable, "-m", "lopal_baselines.rlpd.cli",
            *seeds_args(demo_dir, out, "--seeds", *SEEDS)]
     victim = subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL,
                               stderr=subprocess.PIPE)

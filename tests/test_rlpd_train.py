@@ -20,8 +20,9 @@ import lopal
 import lopal_envs
 from lopal import save_demos
 from lopal_baselines.rlpd.checkpoint import CheckpointError, latest_checkpoint
+from lopal_baselines.rlpd.cli import build_parser, main
+from lopal_baselines.rlpd.run import demo_buffer_kwargs, evaluate
 from lopal_baselines.rlpd.sac import RLPD
-from lopal_baselines.rlpd.train import build_parser, demo_buffer_kwargs, evaluate, main
 from lopal_envs.experiments.leaderboard import read_rows
 
 TESTS = Path(__file__).parent
@@ -37,7 +38,7 @@ def demo_dir(tmp_path_factory):
 
 
 def _cli(demo_dir, out, *extra):
-    return [sys.executable, "-m", "lopal_baselines.rlpd.train", "--env", CLI_ENV,
+    return [sys.executable, "-m", "lopal_baselines.rlpd.cli", "--env", CLI_ENV,
             "--demos", str(demo_dir), "--out", str(out), "--steps", str(STEPS),
             "--checkpoint-every", "100", "--eval-every", "200", "--eval-episodes", "2",
             "--utd", "2", "--learning-starts", "50", "--net-arch", "16", "16",
@@ -196,7 +197,7 @@ def _shipped_car_cli(tmp_path, *extra):
     demos = tmp_path / "car_demos"
     demos.mkdir()
     shutil.copy(sorted((lopal_envs.DATA_DIR / "car_default").glob("*.npz"))[0], demos)
-    return [sys.executable, "-m", "lopal_baselines.rlpd.train", "--demos", str(demos),
+    return [sys.executable, "-m", "lopal_baselines.rlpd.cli", "--demos", str(demos),
             "--out", str(tmp_path / "run"), "--steps", "10", "--quiet", *extra]
 
 

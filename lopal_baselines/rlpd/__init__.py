@@ -4,7 +4,8 @@
 - :class:`DemoReplayBuffer` (``buffer.py``): half of every batch from demonstrations.
 - :class:`RLPDPolicy`, :class:`EnsembleCritic` (``policies.py``).
 - ``demos.py``: demonstrations -> transitions, the local-performance reward term.
-- ``train.py``: the ``lopal-train-rlpd`` CLI; ``checkpoint.py``: exact resume.
+- ``run.py``: one training run; ``seeds.py``: one run per seed; ``cli.py``: the
+  ``lopal-train-rlpd`` command line; ``checkpoint.py``: exact resume.
 - ``method.py``: registers ``"rlpd"`` in :mod:`lopal.registry` (loads a trained policy).
 """
 

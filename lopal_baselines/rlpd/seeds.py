@@ -1,7 +1,7 @@
 """``lopal-train-rlpd --seeds``: one RLPD run per seed, on the experiments runner's backends.
 
 Each seed is one unit of a :class:`~lopal_envs.experiments.runner.Study`: a whole
-:func:`lopal_baselines.rlpd.train.train_run` in ``OUT/seed_<k>`` under that folder's
+:func:`lopal_baselines.rlpd.run.train_run` in ``OUT/seed_<k>`` under that folder's
 own run lock, with its checkpoints, logs and exact ``--resume`` exactly as a single
 run (``lopal-train-rlpd --seed k --out OUT/seed_<k>`` computes the same folder). The
 runner gives the rest: resume by key (a seed whose row is in the leaderboard is done),
@@ -33,22 +33,19 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from filelock import Timeout
-
-from lopal_baselines.rlpd.train import (
+from lopal_baselines.rlpd.checkpoint import CheckpointError
+from lopal_baselines.rlpd.run import (
     SCHEMA,
-    _check_resume,
+    check_resume,
     hold_run_lock,
     leaderboard_key,
-    run_lock,
     train_run,
 )
-from lopal_envs.cli.arguments import one_line
 from lopal_envs.experiments.leaderboard import Schema, write_csv
 from lopal_envs.experiments.runner import Unit, UnitResult
 
-__all__ = ["SUMMARY_COLUMNS", "SUMMARY_METRICS", "SeedsStudy", "seed_folder",
-           "summarize_seeds", "train_seeds"]
+__all__ = ["SUMMARY_COLUMNS", "SUMMARY_METRICS", "SeedsStudy", "check_seed_folders",
+           "seed_folder", "summarize_seeds", "train_seeds"]
 
 SUMMARY_METRICS = ("episodes_to_penalty_free", "steps_to_penalty_free")
 SUMMARY_COLUMNS = ["env", "env_kwargs", "seeds", "metric", "n", "mean", "std", "median",
@@ -101,12 +98,7 @@ class SeedsStudy:
         out = Path(args.out)
         # a seed that never started has nothing to resume
         args.resume = bool(self.args.resume) and (out / "config.json").exists()
-        lock = run_lock(out)
-        try:
-            lock.acquire(timeout=0)
-        except Timeout:
-            raise RuntimeError(f"{out}: another lopal-train-rlpd is running in it "
-                               f"(lock {lock.lock_file})") from None
+        lock = hold_run_lock(out, "seed folder")
         try:
             out.mkdir(parents=True, exist_ok=True)
             # the run's own messages and progress bar: OUT/seed_<k>/train.log
@@ -118,8 +110,14 @@ class SeedsStudy:
         return UnitResult(rows=[row] if self.schema.key(row) in todo else [])
 
 
-def _check_seed_folders(study: SeedsStudy, parser, board: Path) -> None:
-    """What a single run checks, per seed, before anything starts (one line each)."""
+def check_seed_folders(study: SeedsStudy, board: Path) -> None:
+    """What a single run checks, per seed, before anything starts.
+
+    Raises
+    ------
+    CheckpointError
+        One line naming the seed folder and what is wrong with it.
+    """
     from lopal_envs.experiments.leaderboard import Leaderboard
 
     args = study.args
@@ -128,15 +126,15 @@ def _check_seed_folders(study: SeedsStudy, parser, board: Path) -> None:
     for unit in study.plan():
         out = seed_folder(args.out, unit.spec)
         if out.exists() and not out.is_dir():
-            parser.error(f"--out {args.out}: {out} is a file, not a run folder")
+            raise CheckpointError(f"--out {args.out}: {out} is a file, not a run folder")
         if out.parent.is_dir():  # else no run can hold its lock (and OUT stays uncreated)
-            hold_run_lock(parser, out, "seed folder").release()
+            hold_run_lock(out, "seed folder").release()
         started |= (out / "config.json").exists() or unit.keys[0] in done
         if (out / "config.json").exists() or not args.resume:
-            _check_resume(study.seed_args(unit.spec), parser, out)
+            check_resume(study.seed_args(unit.spec), out)
     if args.resume and not started:
-        parser.error(f"--resume: {args.out} holds no run of seeds "
-                     f"{' '.join(map(str, args.seeds))}")
+        raise CheckpointError(f"--resume: {args.out} holds no run of seeds "
+                              f"{' '.join(map(str, args.seeds))}")
 
 
 def summarize_seeds(rows: list[dict]) -> list[dict]:
@@ -174,31 +172,26 @@ def _write_summary(rows: list[dict], out: Path) -> list[dict]:
     return summary
 
 
-def train_seeds(args, parser, demos: list) -> int:
-    """``lopal-train-rlpd --seeds ...`` after :func:`~lopal_baselines.rlpd.train._prepare`."""
-    from lopal_envs.cli.backend import backend_session, open_backend
-    from lopal_envs.experiments.leaderboard import LeaderboardError
+def train_seeds(study: SeedsStudy, board: Path, backend) -> int:
+    """Run ``study`` (checked by :func:`check_seed_folders`) on ``backend``, started
+    already; write and print the summary. Returns the exit status.
+
+    Raises
+    ------
+    LeaderboardError
+        If ``board`` cannot be read or written.
+    """
     from lopal_envs.experiments.runner import run_study, study_rows
     from lopal_envs.experiments.statistics import format_table
 
+    args = study.args
     out = Path(args.out)
-    board = Path(args.leaderboard) if args.leaderboard else out / "leaderboard.csv"
-    study = SeedsStudy(args, tuple(demos))
-    _check_seed_folders(study, parser, board)
-    backend = open_backend(parser, args.backend, jobs=args.jobs or 1, address=args.address,
-                           cpus_per_unit=args.threads)
-    try:
-        with backend_session(backend):
-            out.mkdir(parents=True, exist_ok=True)
-            print(f"lopal-train-rlpd: seeds {' '.join(map(str, args.seeds))} on --backend "
-                  f"{args.backend} ({backend.capacity} at once); each seed's log: "
-                  f"{out}/seed_<k>/train.log", flush=True)
-            failures = run_study(study, board, backend=backend, progress=not args.quiet,
-                                 out_dir=out)
-        rows = study_rows(study, board)
-    except LeaderboardError as exc:
-        print(f"lopal-train-rlpd: error: {one_line(exc)}", file=sys.stderr)
-        return 2
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"lopal-train-rlpd: seeds {' '.join(map(str, args.seeds))} on --backend "
+          f"{args.backend} ({backend.capacity} at once); each seed's log: "
+          f"{out}/seed_<k>/train.log", flush=True)
+    failures = run_study(study, board, backend=backend, progress=not args.quiet, out_dir=out)
+    rows = study_rows(study, board)
     if rows:
         summary = _write_summary(rows, out)
         print(f"first penalty-free complete episode over the seeds (n: seeds that reached "

@@ -1,28 +1,25 @@
-"""``lopal-train-rlpd``: train the RLPD baseline with checkpoints that resume exactly.
+"""The RLPD run library: one training run in a run folder, with exact resume.
 
-Writes into ``--out``: ``config.json``, ``episodes.csv`` (one row per training episode),
-``eval.csv`` (one row per evaluation), ``checkpoints/`` (see
+Writes into the run folder: ``config.json``, ``episodes.csv`` (one row per training
+episode), ``eval.csv`` (one row per evaluation), ``checkpoints/`` (see
 :mod:`lopal_baselines.rlpd.checkpoint`), ``tensorboard/`` if TensorBoard is installed,
 and one row in the leaderboard CSV when the run ends: the number of episodes and env
 steps until the first penalty-free complete training episode; ``training.png``, the
 learning curve (:func:`lopal_envs.experiments.plots.plot_training`). The CSVs are written
 through the experiments layer's leaderboard (file-locked, each row once, a ``seed``
-column), and the whole run holds an exclusive lock on ``--out`` (``.<out>.lock`` beside
-it): a second launch into the same folder is refused while the first one runs.
+column), and the whole run holds an exclusive lock on the folder (:func:`run_lock`).
 
-``--seeds K1 K2 ...`` trains one such run per seed, each in ``OUT/seed_<k>`` with its
-own lock, checkpoints and exact resume, on the runner's backends (``--backend local``
-with ``--jobs`` processes, or ``--backend ray [--address ...]``), and writes the
-summary over the seeds (:mod:`lopal_baselines.rlpd.seeds`).
+The command line is :mod:`lopal_baselines.rlpd.cli` (``lopal-train-rlpd``), several
+seeds :mod:`lopal_baselines.rlpd.seeds`; both call :func:`train_run`. Problems with a
+run folder raise :class:`~lopal_baselines.rlpd.checkpoint.CheckpointError`, which the
+CLI prints as one line.
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
 import importlib.util
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -36,8 +33,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from tqdm import tqdm
 
 import lopal
-import lopal_envs  # registers the lopal/ envs, which --env names without a module prefix
-from lopal import Demonstration, DemonstrationError
+import lopal_envs  # noqa: F401  (registers the lopal/ envs, which --env names)
+from lopal import Demonstration
 from lopal.atomic import atomic_write
 from lopal_baselines.rlpd.checkpoint import (
     CheckpointError,
@@ -53,15 +50,14 @@ from lopal_baselines.rlpd.demos import (
     observation_statistics,
     replay_rewards,
 )
-from lopal_baselines.rlpd.policies import DEFAULT_NET_ARCH, StandardizedObservation
+from lopal_baselines.rlpd.policies import StandardizedObservation
 from lopal_baselines.rlpd.sac import RLPD
-from lopal_envs.cli.arguments import OneLineParser, nonnegative_int, one_line, positive_int
-from lopal_envs.cli.backend import add_backend_options
 from lopal_envs.experiments.leaderboard import Leaderboard, Schema, format_value
 from lopal_envs.experiments.provenance import demo_set_hash
 
-__all__ = ["EPISODE_COLUMNS", "EVAL_COLUMNS", "SCHEMA", "build_parser",
-           "demo_buffer_kwargs", "leaderboard_key", "main", "run_lock", "train", "train_run"]
+__all__ = ["EPISODE_COLUMNS", "EVAL_COLUMNS", "RESUME_FIXED", "SCHEMA", "check_resume",
+           "config", "demo_buffer_kwargs", "evaluate", "hold_run_lock", "leaderboard_key",
+           "make_env", "replayed_demos", "run_lock", "train_run"]
 
 EPISODE_COLUMNS = ["seed", "episode", "timesteps", "return", "length", "penalty", "progress",
                    "complete"]
@@ -81,121 +77,18 @@ RESUME_FIXED = ["env", "env_kwargs", "demos", "seed", "utd", "n_critics", "n_tar
 _LEGACY_DEFAULTS = {"normalize_observations": False, "replay_demo_rewards": False}
 
 
-def _json_object(text: str) -> dict:
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise argparse.ArgumentTypeError(f"not valid JSON ({exc})") from exc
-    if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError("must be a JSON object, e.g. '{\"track\": 7}'")
-    return value
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineParser(
-        prog="lopal-train-rlpd",
-        description="Train RLPD (SAC + symmetric demo sampling, LayerNorm critic ensemble, "
-                    "high UTD) on a LOPAL env from its demonstrations; checkpoints atomically "
-                    "and resumes a killed run exactly (--resume).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-    )
-    parser.add_argument("--env", default="lopal/CarTrack-v0",
-                        help="Gymnasium env id (lopal envs register on import; "
-                             "'module:id' imports module first)")
-    parser.add_argument("--env-kwargs", default={}, type=_json_object,
-                        help="JSON dict of keyword arguments for gym.make, e.g. '{\"track\": 7}'")
-    parser.add_argument("--demos", default=None,
-                        help="folder of .npz demonstrations; None: the env's shipped set")
-    parser.add_argument("--steps", type=positive_int, default=200_000, help="total env steps")
-    parser.add_argument("--out", required=True, help="run folder (created)")
-    seeds = parser.add_mutually_exclusive_group()
-    seeds.add_argument("--seed", type=nonnegative_int, default=0,
-                       help="seed of everything random")
-    seeds.add_argument("--seeds", type=nonnegative_int, nargs="+", default=None,
-                       metavar="SEED",
-                       help="one run per seed, each in OUT/seed_<SEED> (own lock, "
-                            "checkpoints, --resume); the rows go to the leaderboard, the "
-                            "summary over the seeds to OUT/seeds_summary.csv and "
-                            "OUT/seeds.png")
-    parser.add_argument("--eval-every", type=nonnegative_int, default=10_000,
-                        help="env steps between evaluations (0: only at the end)")
-    parser.add_argument("--eval-episodes", type=positive_int, default=1,
-                        help="deterministic-policy episodes per evaluation")
-    parser.add_argument("--checkpoint-every", type=nonnegative_int, default=10_000,
-                        help="env steps between checkpoints (0: only at the end)")
-    parser.add_argument("--keep-checkpoints", type=positive_int, default=2,
-                        help="number of checkpoints kept")
-    parser.add_argument("--resume", action="store_true",
-                        help="continue the run in --out from its last checkpoint")
-    parser.add_argument("--utd", type=positive_int, default=20,
-                        help="critic updates per env step")
-    parser.add_argument("--n-critics", type=positive_int, default=10,
-                        help="critic ensemble size")
-    parser.add_argument("--n-target-critics", type=positive_int, default=2,
-                        help="random subset of target critics whose minimum is the TD target")
-    parser.add_argument("--net-arch", type=positive_int, nargs="+", default=DEFAULT_NET_ARCH,
-                        help="hidden layer sizes of actor and critics (official RLPD: 256 256)")
-    parser.add_argument("--batch-size", type=positive_int, default=256,
-                        help="batch size (half demonstrations, half online)")
-    parser.add_argument("--learning-starts", type=nonnegative_int, default=5000,
-                        help="uniformly random env steps before the first update")
-    parser.add_argument("--buffer-size", type=positive_int, default=1_000_000,
-                        help="online replay buffer capacity")
-    parser.add_argument("--gamma", type=float, default=0.99, help="discount")
-    parser.add_argument("--lp-weight", type=float, default=1.0,
-                        help="weight of the local-performance reward term w * (l_t - 1), "
-                             "added to demo and online rewards alike (0: the env's reward)")
-    parser.add_argument("--lp-window", type=nonnegative_int, default=0,
-                        help="half-window q of the trailing local performance l_t")
-    parser.add_argument("--replay-demo-rewards", action=argparse.BooleanOptionalAction,
-                        default=True,
-                        help="recompute the demos' rewards by replaying their actions in the "
-                             "training env (its reward function: --env-kwargs), written to "
-                             "OUT/demos/; off: the rewards recorded in the files")
-    parser.add_argument("--normalize-observations", action=argparse.BooleanOptionalAction,
-                        default=True,
-                        help="standardise the networks' inputs with the demonstrations' "
-                             "observation mean and std (fixed, saved with the policy)")
-    parser.add_argument("--success-progress", type=float, default=1.0,
-                        help="final info['progress'] at which a terminated episode counts "
-                             "as complete (envs that report info['is_success'] use that)")
-    parser.add_argument("--leaderboard", default=None,
-                        help="leaderboard CSV to append the result row to; None: "
-                             "OUT/leaderboard.csv")
-    parser.add_argument("--session", type=nonnegative_int, default=0,
-                        help="session label in the leaderboard")
-    parser.add_argument("--threads", type=positive_int, default=1,
-                        help="torch CPU threads (at 64x64 a second thread gains little; "
-                             "threads thrash when other jobs share the cores)")
-    parser.add_argument("--compile", action="store_true",
-                        help="run the critic update through torch.compile (needs a C++ "
-                             "compiler; ~1.3-1.5x faster on a CPU, falls back to eager)")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
-    g = parser.add_argument_group("several seeds (--seeds)")
-    add_backend_options(g, "seeds")
-    g.add_argument("--jobs", type=positive_int, default=None,
-                   help="seeds trained at once (each uses --threads CPUs); default 1, or "
-                        "with --address every CPU of the cluster")
-    return parser
-
-
 def _tensorboard_available() -> bool:
     return importlib.util.find_spec("tensorboard") is not None
 
 
-def _make_env(args, shaped: bool) -> gym.Env:
+def make_env(args, shaped: bool) -> gym.Env:
+    """The env of ``args.env`` / ``args.env_kwargs``; ``shaped``: with the run's
+    local-performance reward term."""
     env = gym.make(args.env, **args.env_kwargs)
     if shaped and args.lp_weight:
         env = LocalPerformanceReward(env, weight=args.lp_weight, q=args.lp_window)
     return env
 
-
-def _default_demos_dir(env_id: str) -> Path:
-    try:
-        return lopal_envs.default_demos_dir(env_id.split(":", 1)[-1])
-    except KeyError as exc:
-        raise SystemExit(f"lopal-train-rlpd: no shipped demonstrations for {env_id}; "
-                         "pass --demos DIR") from exc
 
 
 def _log(path: Path, columns: list[str], key_columns: list[str]) -> Leaderboard:
@@ -328,72 +221,16 @@ def demo_buffer_kwargs(args, demo_paths: list[str], env: gym.Env) -> dict:
             "terminal_penalties": bool(getattr(env.unwrapped, "terminate_on_penalty", False))}
 
 
-def _validate(args, parser) -> None:
-    if not 0.0 < args.gamma <= 1.0:
-        parser.error("--gamma must lie in (0, 1]")
-    if not args.n_target_critics <= args.n_critics:
-        parser.error("--n-target-critics must be <= --n-critics")
-    if not (math.isfinite(args.lp_weight) and args.lp_weight >= 0):
-        parser.error("--lp-weight must be a finite number >= 0")
-    if args.batch_size < 2:
-        parser.error("--batch-size must be >= 2 (half demonstrations, half online)")
-    if not math.isfinite(args.success_progress) or not 0 < args.success_progress <= 1:
-        parser.error("--success-progress must lie in (0, 1]")
-    if args.seeds is None:
-        given = [o for o, v in (("--backend", args.backend != "local"),
-                                ("--address", args.address is not None),
-                                ("--jobs", args.jobs is not None)) if v]
-        if given:
-            parser.error(f"{', '.join(given)}: only with --seeds (one run is one process)")
-    else:
-        if len(set(args.seeds)) != len(args.seeds):
-            parser.error(f"--seeds repeats a seed: {' '.join(map(str, args.seeds))}")
-        if args.address is not None and args.backend != "ray":
-            parser.error(f"--address {args.address}: only with --backend ray")
-
-
-def _config(args) -> dict:
+def config(args) -> dict:
+    """What ``config.json`` records of ``args``: every option that shapes the run."""
     # how fast a run goes, not what it computes: free to change on --resume
     return {k: v for k, v in vars(args).items()
             if k not in ("resume", "quiet", "threads", "compile", "demo_paths", "seeds",
                          "backend", "address", "jobs")}
 
 
-def _prepare(args, parser) -> list[Demonstration]:
-    """Every argument and file checked before anything is written (one line each)."""
-    _validate(args, parser)
-    # Absolute: the buffer stores these paths, and a resume may start from elsewhere.
-    args.demos = str(Path(args.demos or _default_demos_dir(args.env)).resolve())
-    demo_paths = sorted(str(p) for p in Path(args.demos).glob("*.npz")) \
-        if Path(args.demos).is_dir() else []
-    if not demo_paths:
-        parser.error(f"--demos {args.demos}: no .npz demonstrations there")
-    try:
-        demos = [Demonstration.load(p) for p in demo_paths]
-    except DemonstrationError as exc:
-        parser.error(f"--demos {args.demos}: {one_line(exc)}")
-    try:
-        _make_env(args, shaped=False).close()
-    except Exception as exc:  # unknown id / namespace, the env's own kwarg checks
-        parser.error(f"--env {args.env} --env-kwargs {json.dumps(args.env_kwargs)}: "
-                     f"{one_line(exc)}")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        parser.error(f"--out {out}: is a file, not a folder")
-    board = Path(args.leaderboard) if args.leaderboard else out / "leaderboard.csv"
-    if board.exists() and not board.is_file():
-        parser.error(f"--leaderboard {board}: is not a file")
-    args.demo_paths = demo_paths
-    if args.replay_demo_rewards:  # also on --resume: a seed may start afresh there
-        try:
-            demos = _replayed(args, demos, demo_paths)
-        except ValueError as exc:
-            parser.error(f"--demos {args.demos}: {one_line(exc)} (--no-replay-demo-rewards "
-                         "uses the recorded rewards)")
-    return demos
 
-
-def _replayed(args, demos: list[Demonstration], paths: list[str]) -> list[Demonstration]:
+def replayed_demos(args, demos: list[Demonstration], paths: list[str]) -> list[Demonstration]:
     """The demos with the training env's rewards (:func:`replay_rewards`), each replayed
     with the kwargs it was recorded with, overridden by ``--env-kwargs``, and no early
     termination (a replay must run to the demo's end)."""
@@ -416,38 +253,51 @@ def _replayed(args, demos: list[Demonstration], paths: list[str]) -> list[Demons
     return out
 
 
-def _check_resume(args, parser, out: Path) -> None:
-    """A --resume matches the run in ``out``; a fresh run does not overwrite one."""
+def check_resume(args, out: Path) -> None:
+    """A --resume matches the run in ``out``; a fresh run does not overwrite one.
+
+    Raises
+    ------
+    CheckpointError
+        One line naming the folder and what is wrong.
+    """
     config_path = out / "config.json"
     if args.resume:
         if not config_path.exists():
-            parser.error(f"--resume: {out} holds no run (no config.json)")
+            raise CheckpointError(f"--resume: {out} holds no run (no config.json)")
         try:
             saved = json.loads(config_path.read_text())
             if not isinstance(saved, dict):
                 raise ValueError("not a JSON object")
         except (OSError, ValueError) as exc:
-            parser.error(f"--resume: {config_path} is corrupt ({one_line(exc)})")
+            raise CheckpointError(f"--resume: {config_path} is corrupt "
+                                  f"({' '.join(str(exc).split())})") from exc
         saved = {**_LEGACY_DEFAULTS, **saved}
-        changed = [k for k in RESUME_FIXED if saved.get(k) != _config(args).get(k)]
+        changed = [k for k in RESUME_FIXED if saved.get(k) != config(args).get(k)]
         if changed:
-            parser.error(f"--resume: options differ from the run in {out}: "
-                         + ", ".join(f"{k} ({saved.get(k)!r} -> {_config(args).get(k)!r})"
-                                     for k in changed))
+            raise CheckpointError(
+                f"--resume: options differ from the run in {out}: "
+                + ", ".join(f"{k} ({saved.get(k)!r} -> {config(args).get(k)!r})"
+                            for k in changed))
     elif (out / "checkpoints" / "latest").exists():
-        parser.error(f"{out} already holds a run; pass --resume to continue it or use "
-                     "another --out")
+        raise CheckpointError(f"{out} already holds a run; pass --resume to continue it or "
+                              "use another --out")
 
 
-def hold_run_lock(parser, out: Path, what: str) -> FileLock:
-    """:func:`run_lock` of ``out``, taken (the caller releases it); one line if it is
-    held by another run."""
+def hold_run_lock(out: Path, what: str) -> FileLock:
+    """:func:`run_lock` of ``out``, taken (the caller releases it).
+
+    Raises
+    ------
+    CheckpointError
+        If another run holds it (``what`` names the folder's role in the message).
+    """
     lock = run_lock(out)
     try:
         lock.acquire(timeout=0)
     except Timeout:
-        parser.error(f"{what} {out}: another lopal-train-rlpd is running in it "
-                     f"(lock {lock.lock_file})")
+        raise CheckpointError(f"{what} {out}: another lopal-train-rlpd is running in it "
+                              f"(lock {lock.lock_file})") from None
     return lock
 
 
@@ -457,34 +307,6 @@ def run_lock(out: Path) -> FileLock:
     out = Path(out).resolve()
     out.parent.mkdir(parents=True, exist_ok=True)
     return FileLock(str(out.parent / f".{out.name}.lock"))
-
-
-def main(argv=None) -> int:
-    """Entry point of ``lopal-train-rlpd``; returns the exit status."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    demos = _prepare(args, parser)
-    if args.seeds is not None:
-        from lopal_baselines.rlpd.seeds import train_seeds
-
-        return train_seeds(args, parser, demos)
-    out = Path(args.out)
-    lock = hold_run_lock(parser, out, "--out")
-    try:
-        _check_resume(args, parser, out)  # under the lock: no other run can race it
-        return train(args, demos, out)
-    finally:
-        lock.release()
-
-
-def train(args, demos: list[Demonstration], out: Path) -> int:
-    """One run (the caller holds :func:`run_lock` of ``out``); returns the exit status."""
-    try:
-        train_run(args, demos, out)
-    except CheckpointError as exc:
-        print(f"lopal-train-rlpd: error: {one_line(exc)}", file=sys.stderr)
-        return 1
-    return 0
 
 
 def train_run(args, demos: list[Demonstration], out: Path) -> dict:
@@ -502,12 +324,12 @@ def train_run(args, demos: list[Demonstration], out: Path) -> dict:
     if removed:
         print(f"lopal-train-rlpd: removed {len(removed)} temporary checkpoint folder(s) of "
               "a killed run", file=sys.stderr)
-    (out / "config.json").write_text(json.dumps(_config(args), indent=2))
+    (out / "config.json").write_text(json.dumps(config(args), indent=2))
 
-    recorder = EpisodeRecorder(Monitor(_make_env(args, shaped=True)),
+    recorder = EpisodeRecorder(Monitor(make_env(args, shaped=True)),
                                success_progress=args.success_progress)
     vec_env = DummyVecEnv([lambda: recorder])
-    eval_env = _make_env(args, shaped=False)
+    eval_env = make_env(args, shaped=False)
     tensorboard = str(out / "tensorboard") if _tensorboard_available() else None
     demo_paths = args.demo_paths
     if args.replay_demo_rewards and ckpt is None:  # the buffer reads the replayed files
@@ -605,5 +427,3 @@ def _leaderboard_row(args, model, state: dict, demos: list[Demonstration]) -> di
     }
 
 
-if __name__ == "__main__":
-    sys.exit(main())
