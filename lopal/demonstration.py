@@ -190,16 +190,26 @@ class Demonstration:
         Raises
         ------
         DemonstrationError
-            If the file is unreadable, or a field is missing, of the wrong dtype or
-            shape, or not finite; the message names the file and the field.
+            If the file is unreadable (a dangling link, a ``.npy`` renamed), written by
+            another ``format_version``, or a field is missing, of the wrong dtype or
+            shape (``dt``, ``terminated``... must be single values), or not finite; the
+            message names the file and the field.
+        FileNotFoundError
+            If ``path`` does not exist.
         """
         where = str(path)
+        if Path(path).is_symlink() and not Path(path).exists():
+            raise DemonstrationError(f"{where}: a symbolic link to a missing file "
+                                     f"({os.readlink(path)})")
         try:
             archive = np.load(path, allow_pickle=False)
         except FileNotFoundError:
             raise
         except Exception as exc:
             raise DemonstrationError(f"{where}: not a readable .npz archive ({exc})") from exc
+        if not isinstance(archive, np.lib.npyio.NpzFile):  # a .npy under another name
+            raise DemonstrationError(f"{where}: a single array (.npy), not a .npz archive "
+                                     "of named fields")
         with archive:
             try:
                 files = set(archive.files)
@@ -222,22 +232,37 @@ class Demonstration:
                         f"{where}: field '{name}' is corrupt ({exc})"
                     ) from exc
 
-            meta_raw = get("meta")
+            def scalar(name, kind):
+                value = get(name)
+                if value is None:
+                    return None
+                if value.ndim != 0 or value.dtype.kind not in kind:
+                    raise DemonstrationError(
+                        f"{where}: field '{name}' must be a single value, got an array of "
+                        f"shape {value.shape} and dtype {value.dtype}")
+                return value[()]
+
+            version = scalar("format_version", "iu")
+            if version is not None and int(version) != FORMAT_VERSION:
+                raise DemonstrationError(
+                    f"{where}: format_version {int(version)}, this lopal reads version "
+                    f"{FORMAT_VERSION}")
+            meta_raw = scalar("meta", "U")
             meta = {}
             if meta_raw is not None:
                 try:
                     meta = json.loads(str(meta_raw))
                 except json.JSONDecodeError as exc:
                     raise DemonstrationError(f"{where}: field 'meta' is not JSON ({exc})") from exc
-            dt = get("dt")
-            env_id = get("env_id")
+            dt = scalar("dt", "fiu")
+            env_id = scalar("env_id", "U")
             demo = cls.__new__(cls)
             demo.poses = get("poses", required=True)
             demo.penalties = get("penalties", required=True)
             demo.actions = get("actions")
             demo.observations = get("observations")
             demo.rewards = get("rewards")
-            terminated, truncated = get("terminated"), get("truncated")
+            terminated, truncated = scalar("terminated", "biu"), scalar("truncated", "biu")
             demo.terminated = bool(terminated) if terminated is not None else False
             demo.truncated = bool(truncated) if truncated is not None else False
             demo.dt = float(dt) if dt is not None else None
