@@ -12,6 +12,8 @@ import json
 import math
 from pathlib import Path
 
+from lopal_envs._parser import OneLineParser
+
 __all__ = [
     "OneLineParser",
     "check_env",
@@ -26,18 +28,6 @@ __all__ = [
     "scalar",
     "unit_interval",
 ]
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """An ``ArgumentParser`` whose errors are one line on stderr (exit status 2).
-
-    argparse prints the whole usage before the message; with a dozen options that buries
-    what was wrong. ``--help`` still shows the usage.
-    """
-
-    def error(self, message: str):
-        self.exit(2, f"{self.prog}: error: {' '.join(str(message).split())} "
-                     f"(see {self.prog} --help)\n")
 
 
 def scalar(text: str):
