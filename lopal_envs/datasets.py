@@ -32,23 +32,12 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["DatasetExportError", "episode_env_kwargs", "export_minari", "json_env_kwargs",
+__all__ = ["DatasetExportError", "episode_env_kwargs", "export_minari",
            "make_episode_env"]
 
 
 class DatasetExportError(ValueError):
     """The demonstrations cannot be written as one Minari dataset (the message says why)."""
-
-
-def json_env_kwargs(env) -> dict | None:
-    """The ``gym.make`` kwargs of ``env`` (``{}`` for an env made without a spec) if they
-    survive a JSON round trip unchanged, else None (a custom centerline array, say)."""
-    spec = getattr(env, "spec", None)
-    kwargs = dict(spec.kwargs) if spec is not None else {}
-    try:
-        return kwargs if json.loads(json.dumps(kwargs)) == kwargs else None
-    except (TypeError, ValueError):
-        return None
 
 
 def _import_minari():

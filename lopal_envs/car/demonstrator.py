@@ -294,7 +294,7 @@ def record_demo(env, driver: DriverProfile | str = "average", seed: int = 0, *,
     -------
     lopal.Demonstration
     """
-    from lopal_envs.datasets import json_env_kwargs
+    from lopal_envs.env_kwargs import json_env_kwargs
     from lopal_envs.rollout import rollout
 
     controller = HumanLikeDriver(env, driver, seed)
