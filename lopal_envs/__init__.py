@@ -35,7 +35,7 @@ DATA_DIR = Path(__file__).parent / "data"
 
 _CAR = "lopal_envs.car.env:CarTrackEnv"
 # env id -> (entry point, max_episode_steps, reward_threshold, kwargs, shipped demo folder).
-# Car thresholds (reward="road", a lap of progress is worth 100): 90 is above every
+# Car thresholds (the default reward="timeout", a lap of progress is worth 100): 90 is above every
 # shipped demonstration (48-88); the strict variant reaches 100 only with a
 # penalty-free lap.
 _ENVS = {

@@ -25,6 +25,7 @@ from tqdm import tqdm
 import lopal_envs
 from lopal import load_demos, save_demos
 from lopal_envs.car.demonstrator import DEFAULT_DEMOS, make_default_demo
+from lopal_envs.car.env import DEFAULT_REWARD, REWARDS
 
 
 def main(argv=None) -> int:
@@ -34,12 +35,12 @@ def main(argv=None) -> int:
                         help="output folder (default: the shipped data folder)")
     parser.add_argument("--check", action="store_true",
                         help="do not write; fail if a regenerated demo differs from the files")
-    parser.add_argument("--reward", choices=["road", "legacy"], default="road",
+    parser.add_argument("--reward", choices=list(REWARDS), default=DEFAULT_REWARD,
                         help="reward scheme of the env the laps are recorded in")
     args = parser.parse_args(argv)
 
     env = gym.make("lopal/CarTrack-v0",
-                   **({} if args.reward == "road" else {"reward": args.reward}))
+                   **({} if args.reward == DEFAULT_REWARD else {"reward": args.reward}))
     demos = [make_default_demo(i, env)
              for i in tqdm(range(len(DEFAULT_DEMOS)), desc="car demos", unit="demo")]
     env.close()

@@ -1,9 +1,11 @@
 """lopal/CarTrack-v0: progress only along the road, the reward, the registered variants."""
 
 import copy
+import importlib.util
 import math
 import pickle
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -12,10 +14,17 @@ from gymnasium.utils.env_checker import check_env
 
 import lopal_envs
 from lopal_envs.car.demonstrator import HumanLikeDriver, centerline_controller
-from lopal_envs.car.env import LAP_REWARD, RANDOM_SEED_MIN, CarTrackEnv
+from lopal_envs.car.env import (
+    DEFAULT_REWARD,
+    LAP_REWARD,
+    OFF_ROAD_LIMIT,
+    RANDOM_SEED_MIN,
+    CarTrackEnv,
+)
 from lopal_envs.rollout import rollout
 
 RECTANGLE = np.array([[0.0, 0.0], [200.0, 0.0], [200.0, 60.0], [0.0, 60.0]])
+SCRIPTS = Path(__file__).parents[1] / "scripts"
 
 
 def quiet_env(**kw):
@@ -43,7 +52,7 @@ def road_follower(env, speed=10.0, preview=8.0):
 
 def test_the_issues_shortcut_neither_completes_the_lap_nor_pays():
     """Straight across the infield to the 50 % point, then along the road: no lap."""
-    env = quiet_env(action_mode="velocity")
+    env = quiet_env(action_mode="velocity", off_road_limit=0)  # the crossing takes > 5 s
     track = env.track
     obs, info = env.reset(seed=0)
     halfway = track.point_at(0.5 * track.length)
@@ -94,7 +103,8 @@ def test_the_legacy_env_keeps_paying_the_shortcut_as_before():
 
 
 def test_reverse_then_forward_pays_each_metre_once_and_completes_after_a_full_lap():
-    env = quiet_env(track=RECTANGLE, action_mode="velocity")
+    # (the rectangle's square corners take the follower off the road for > 5 s)
+    env = quiet_env(track=RECTANGLE, action_mode="velocity", off_road_limit=0)
     obs, info = env.reset(seed=0, options={"pose": (1.0, 0.0, math.pi), "speed": 8.0})
     for _ in range(100):  # reverse over the start line, 10+ m behind it
         obs, reward, terminated, _, info = env.step(env.twist_to_action((-8.0, 0.0)))
@@ -197,24 +207,110 @@ def test_legacy_reward_is_the_raw_projection_formula():
     np.testing.assert_allclose(demo.rewards, expected, rtol=0, atol=1e-9)
 
 
-@pytest.mark.parametrize("track", [lopal_envs.car.env.DEFAULT_TRACK, 3])
-def test_return_ordering_clean_imperfect_still_leaving(track):
-    """clean lap > imperfect lap > standing still > leaving the playfield."""
-    velocity = gym.make("lopal/CarTrack-v0", track=track, action_mode="velocity")
-    raw = gym.make("lopal/CarTrack-v0", track=track)
-    clean = rollout(velocity, centerline_controller(velocity), seed=0)
-    imperfect = rollout(raw, HumanLikeDriver(raw, "sloppy", 1), seed=1)
-    still = rollout(raw, lambda obs, info: np.zeros(3, dtype=np.float32), seed=0)
-    heading = velocity.unwrapped.track.heading[0]
-    outward = 15.0 * np.array([math.sin(heading), -math.cos(heading)])  # to the right
-    leaving = rollout(velocity, lambda obs, info: velocity.unwrapped.twist_to_action(outward),
-                      seed=0)
-    assert clean.terminated and clean.penalties.sum() == 0
-    assert imperfect.terminated and imperfect.penalties.sum() > 0
-    assert still.truncated and leaving.terminated and not leaving.truncated
-    returns = [d.rewards.sum() for d in (clean, imperfect, still, leaving)]
-    assert returns[0] > returns[1] > returns[2] > returns[3]
-    assert returns[0] == pytest.approx(100.0) and returns[2] == 0.0 and returns[3] < -100.0
+@pytest.fixture(scope="module")
+def reward_table():
+    spec = importlib.util.spec_from_file_location("car_reward_table",
+                                                  SCRIPTS / "car_reward_table.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def ordering_rows(reward_table):
+    return reward_table.ordering_rows()
+
+
+@pytest.mark.parametrize("track", [lopal_envs.car.env.DEFAULT_TRACK, 3, 12])
+def test_default_reward_orders_the_six_behaviours(reward_table, ordering_rows, track):
+    """clean lap > lap with penalties > part of a lap > standing still >= off the road
+    and staying there >= off the map, and each behaviour is what its name says."""
+    rows = {r["behaviour"]: r for r in ordering_rows if r["track"] == track}
+    assert list(rows) == list(reward_table.BEHAVIOURS)
+    clean, penalised, part, still, stay, leave = rows.values()
+    assert clean["lap"] == 1.0 and clean["penalised"] == 0
+    assert penalised["lap"] == 1.0 and penalised["penalised"] > 0
+    assert 0.4 < part["lap"] < 0.6 and part["penalised"] == OFF_ROAD_LIMIT  # cut short
+    assert still["steps"] == 5000 and still["lap"] < 1e-9  # the time limit
+    assert stay["penalised"] == OFF_ROAD_LIMIT and stay["lap"] < 0.02
+    assert leave["penalised"] < OFF_ROAD_LIMIT  # it left the map before the off-road limit
+    returns = [r[DEFAULT_REWARD] for r in rows.values()]
+    assert reward_table.is_ordered(returns)
+    assert returns[0] == pytest.approx(100.0) and returns[3] == 0.0 and returns[5] < -50.0
+    # the previous default let a lost car pay more than leaving the map (quitting paid)
+    assert rows["leaving the road and staying there"]["road"] < -400 < leave["road"]
+
+
+def test_is_ordered_needs_every_inequality(reward_table):
+    assert reward_table.is_ordered([100, 90, 20, 0, 0, -30])  # ties allowed where stated
+    for broken in ([100, 100, 20, 0, -1, -2], [100, 90, 0, 0, -1, -2],
+                   [100, 90, 20, 0, 1, -2], [100, 90, 20, 0, -3, -2]):
+        assert not reward_table.is_ordered(broken), broken
+
+
+def test_the_docs_ordering_table_is_the_generated_one(reward_table, ordering_rows):
+    documented = reward_table.doc_table(reward_table.DOC.read_text())
+    assert documented == reward_table.ordering_table(ordering_rows), (
+        "docs/car.md's return table is stale: python scripts/car_reward_table.py --write-docs")
+
+
+def test_off_road_limit_ends_the_episode_at_the_limit_th_consecutive_penalty():
+    for kwargs, limit in (({}, OFF_ROAD_LIMIT), ({"off_road_limit": 40}, 40)):
+        env = quiet_env(track=RECTANGLE, **kwargs)
+        # on the grass below the bottom straight, rolling slowly to a stop
+        env.reset(seed=0, options={"pose": (20.0, -20.0, 0.0), "speed": 2.0})
+        steps, terminated = 0, False
+        while not terminated:
+            _, reward, terminated, _, info = env.step(np.array([0, 0, 1], dtype=np.float32))
+            steps += 1
+            assert info["penalty"] == 1.0 and reward == pytest.approx(-0.1)
+        assert steps == limit and not info["is_success"]
+
+
+def test_back_on_the_road_restarts_the_off_road_count():
+    env = quiet_env(track=RECTANGLE, off_road_limit=150)
+    obs, info = env.reset(seed=0, options={"pose": (20.0, 0.0, 0.0), "speed": 8.0})
+    penalties, out = [], True
+    for _ in range(600):  # along the bottom straight, weaving over its right edge (y = -5)
+        out = info["lateral_offset"] > -2.0 or (out and info["lateral_offset"] > -6.5)
+        heading_error = math.atan2(obs[3], obs[2]) - (-0.3 if out else 0.3)
+        steer = float(np.clip(3.0 * heading_error, -1.0, 1.0))
+        obs, _, terminated, _, info = env.step(np.array([steer, 0.6, 0.0], dtype=np.float32))
+        penalties.append(info["penalty"])
+        assert not terminated
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], penalties, [0]])))
+    runs = edges[1::2] - edges[::2]
+    assert len(runs) >= 2 and sum(runs) > 150 > max(runs)  # off often, never 150 in a row
+
+
+@pytest.mark.parametrize("kwargs", [{"off_road_limit": 0}, {"reward": "road"},
+                                    {"reward": "legacy"}])
+def test_without_an_off_road_limit_a_lost_car_runs_to_the_time_limit(kwargs):
+    env = gym.make("lopal/CarTrack-v0", **kwargs)
+    env.reset(seed=0, options={"pose": (*env.unwrapped.track.centerline[0] + (0, 30.0), 0.0)})
+    for _ in range(OFF_ROAD_LIMIT + 50):
+        _, _, terminated, _, info = env.step(np.array([0, 0, 1], dtype=np.float32))
+        assert info["penalty"] == 1.0 and not terminated
+
+
+@pytest.mark.parametrize("value", [-1, 2.5, True, "250"])
+def test_off_road_limit_is_validated(value):
+    with pytest.raises(ValueError, match="off_road_limit"):
+        CarTrackEnv(off_road_limit=value)
+
+
+def test_timeout_and_road_give_the_shipped_demos_the_same_rewards():
+    """The demos' longest excursion (194 steps) is under the limit: their rewards
+    (recorded under the default) are the previous default's, step for step."""
+    env = gym.make("lopal/CarTrack-v0", reward="road")
+    for demo in lopal_envs.default_demos("lopal/CarTrack-v0")[13:]:
+        replayed = replay(env, demo)
+        np.testing.assert_array_equal(replayed, demo.rewards)
+
+
+def replay(env, demo) -> np.ndarray:
+    env.reset(seed=demo.meta["seed"])
+    return np.array([env.step(a)[1] for a in demo.actions])
 
 
 def test_is_success_only_when_the_lap_is_complete():
@@ -240,7 +336,7 @@ def test_registered_variants():
         assert lopal_envs.default_demos_dir(env_id) == lopal_envs.default_demos_dir(
             "lopal/CarTrack-v0")
     strict = gym.make("lopal/CarTrackStrict-v0")
-    assert strict.unwrapped.terminate_on_penalty and strict.unwrapped.reward_scheme == "road"
+    assert strict.unwrapped.terminate_on_penalty and strict.unwrapped.reward_scheme == "timeout"
     # every shipped demo stays below the default threshold; a clean lap is above both
     assert max(d.rewards.sum() for d in lopal_envs.default_demos("lopal/CarTrack-v0")) < 90.0
 

@@ -14,8 +14,8 @@ from lopal_envs.car.car import Car, CarParams, track_velocity
 from lopal_envs.car.sim import Simulation
 from lopal_envs.car.track import LOOKAHEAD, TrackError, make_track
 
-__all__ = ["DEFAULT_TRACK", "LAP_REWARD", "PROGRESS_WINDOW", "RANDOM_TRACK", "REWARDS",
-           "CarTrackEnv"]
+__all__ = ["DEFAULT_REWARD", "DEFAULT_TRACK", "LAP_REWARD", "OFF_ROAD_LIMIT", "PROGRESS_WINDOW",
+           "RANDOM_TRACK", "REWARDS", "CarTrackEnv"]
 
 # Seed of the default track (the one the shipped demonstrations drive).
 DEFAULT_TRACK = 7
@@ -35,11 +35,20 @@ LAP_REWARD = 100.0
 # completes only when the whole centerline has been driven in order. One step covers
 # <= 0.7 m (top speed ~31 m/s); the shipped demos skip <= 13.5 m with the 3 m margin.
 PROGRESS_WINDOW = 15.0
-# reward scheme -> default (penalty_weight, time_cost, exit_penalty)
+# Consecutive off-road steps (5 s) after which reward="timeout" ends the episode: a lost
+# car stops there instead of paying 0.1 a step until the time limit (up to -500, five
+# times what leaving the map costs, so quitting paid). The shipped demos' longest
+# excursion is 194 steps, so they are recorded the same under "timeout" and "road".
+OFF_ROAD_LIMIT = 250
+# reward scheme -> default (penalty_weight, time_cost, exit_penalty, off_road_limit);
+# 0 as off_road_limit: no limit. exit_penalty > penalty_weight * off_road_limit keeps
+# leaving the map worse than staying on the grass until the off-road limit.
 REWARDS = {
-    "road": (0.1, 0.0, LAP_REWARD),
-    "legacy": (1.0, 0.02, 100.0),
+    "timeout": (0.1, 0.0, LAP_REWARD, OFF_ROAD_LIMIT),
+    "road": (0.1, 0.0, LAP_REWARD, 0),
+    "legacy": (1.0, 0.02, 100.0, 0),
 }
+DEFAULT_REWARD = "timeout"
 
 _OBS_NAMES = (
     "x", "y", "cos_heading", "sin_heading", "forward_speed", "lateral_speed", "yaw_rate",
@@ -77,10 +86,13 @@ class CarTrackEnv(gym.Env):
                    :data:`PROGRESS_WINDOW` m a step: reversing, shortcuts and far
                    excursions do not advance it. (``reward="legacy"``: the raw
                    projection ``s / L`` clipped to [0, 1], as before.)
-    Reward         ``reward="road"`` (default): ``LAP_REWARD * df / L`` for the
-                   frontier's advance ``df`` on steps on the road (off it: 0)
-                   ``- penalty_weight * penalty - time_cost``; a lap of progress is
-                   worth 100 whatever the path. ``reward="legacy"``: the env before
+    Reward         ``reward="timeout"`` (default) and ``"road"``: ``LAP_REWARD * df /
+                   L`` for the frontier's advance ``df`` on steps on the road (off it:
+                   0) ``- penalty_weight * penalty - time_cost``; a lap of progress is
+                   worth 100 whatever the path. ``"timeout"`` also ends the episode
+                   after ``off_road_limit`` consecutive penalised steps (250, 5 s; as
+                   CarRacing ends it out of bounds): a lost car costs at most 25, less
+                   than leaving the map. ``reward="legacy"``: the env before
                    progress was restricted to the road, ``100 * ds / L - penalty_weight
                    * penalty - time_cost`` with ``ds`` the raw projection's advance
                    (negative backwards, paying shortcuts), bit-identical to it. Both:
@@ -89,8 +101,10 @@ class CarTrackEnv(gym.Env):
                    ``track_width / 2`` from the centerline, else 0.0.
     Termination    the lap is complete (the frontier reaches ``L``;
                    ``info["is_success"]``), or the car is more than
-                   ``playfield_margin`` m outside the track's bounding box, or (only
-                   with ``terminate_on_penalty=True``) the first penalised step.
+                   ``playfield_margin`` m outside the track's bounding box, or the
+                   ``off_road_limit``-th consecutive penalised step (default reward
+                   only), or (only with ``terminate_on_penalty=True``) the first
+                   penalised step.
                    Stepping on after termination raises ``ResetNeeded``.
     Truncation     ``max_episode_steps`` of the registration (TimeLimit).
     info           same keys at reset and every step: ``penalty``, ``pose``
@@ -119,15 +133,21 @@ class CarTrackEnv(gym.Env):
         ``self.np_random`` at reset.
     penalty_weight, time_cost, exit_penalty : float or None
         Reward terms (see the table); None: the reward scheme's default,
-        :data:`REWARDS` (road: 0.1, 0, 100; legacy: 1, 0.02, 100).
+        :data:`REWARDS` (timeout and road: 0.1, 0, 100; legacy: 1, 0.02, 100).
+    off_road_limit : int or None
+        Consecutive penalised steps that end the episode (0: never); None: the reward
+        scheme's default (timeout: :data:`OFF_ROAD_LIMIT` = 250; road, legacy: 0).
     playfield_margin : float
         Metres around the track's bounding box before the episode terminates.
     terminate_on_penalty : bool
         End the episode at the first step off the road (default False). For RL: an
         attempt that has failed stops there instead of wandering on the grass until the
         time limit, so episodes are attempts at a penalty-free lap.
-    reward : {"road", "legacy"}
-        Reward scheme (see the table); ``"legacy"`` also restores the previous progress
+    reward : {"timeout", "road", "legacy"}
+        Reward scheme (see the table; default :data:`DEFAULT_REWARD`, ``"timeout"``):
+        ``"road"`` is the previous default, ``"timeout"`` without the off-road limit
+        (a car lost on the grass pays until the time limit). ``"legacy"`` also
+        restores the previous progress
         and lap completion (the RLPD baseline's documented runs used it, with
         ``terminate_on_penalty=True``).
     progress_margin : float
@@ -151,8 +171,8 @@ class CarTrackEnv(gym.Env):
                  start_offset_noise: float = 0.5, start_heading_noise: float = 0.05,
                  penalty_weight: float | None = None, time_cost: float | None = None,
                  exit_penalty: float | None = None, playfield_margin: float = 30.0,
-                 terminate_on_penalty: bool = False, reward: str = "road",
-                 progress_margin: float = 3.0):
+                 terminate_on_penalty: bool = False, reward: str = DEFAULT_REWARD,
+                 progress_margin: float = 3.0, off_road_limit: int | None = None):
         check_choice("action_mode", action_mode, ("raw", "velocity"))
         check_choice("render_mode", render_mode, (*self.metadata["render_modes"], None))
         self.reward_scheme = check_choice("reward", reward, tuple(REWARDS))
@@ -164,12 +184,14 @@ class CarTrackEnv(gym.Env):
                                                low=0.0, high=half_width)
         self.start_heading_noise = check_number("start_heading_noise", start_heading_noise,
                                                 low=0.0, high=math.pi)
-        defaults = REWARDS[reward]
+        *defaults, default_limit = REWARDS[reward]
         self.penalty_weight, self.time_cost, self.exit_penalty = (
             default if value is None else check_number(name, value, low=0.0)
             for name, value, default in zip(("penalty_weight", "time_cost", "exit_penalty"),
                                             (penalty_weight, time_cost, exit_penalty),
                                             defaults, strict=True))
+        self.off_road_limit = (default_limit if off_road_limit is None
+                               else check_int("off_road_limit", off_road_limit, low=0))
         self.playfield_margin = check_number("playfield_margin", playfield_margin,
                                              low=half_width, high=1000.0)
         self.progress_margin = check_number("progress_margin", progress_margin,
@@ -234,6 +256,7 @@ class CarTrackEnv(gym.Env):
         self._was_near = True
         self._offset = 0.0
         self._off_road = False
+        self._off_road_run = 0
         self._steps = 0
         self._needs_reset = True
         self.penalty_points: list[tuple[float, float]] = []
@@ -305,6 +328,7 @@ class CarTrackEnv(gym.Env):
         self._frontier = min(max(self._s, 0.0), self._lap_length)
         self._was_near = abs(self._offset) <= self._progress_limit
         self._off_road = self._check_off_road(x, y)
+        self._off_road_run = 0
         self._steps = 0
         self._needs_reset = False
         self.penalty_points = []
@@ -392,15 +416,19 @@ class CarTrackEnv(gym.Env):
         if off_road:  # (the legacy reward's order of operations, bit for bit)
             self.penalty_points.append((x, y))
             reward = paid - self.penalty_weight - self.time_cost
+            self._off_road_run += 1
         else:
             reward = paid - self.time_cost
+            self._off_road_run = 0
         x_lo, y_lo, x_hi, y_hi = self._play_box
         outside = not (x_lo <= x <= x_hi and y_lo <= y <= y_hi)
         if outside:
             reward -= self.exit_penalty
         lap = self._s if self._legacy else self._frontier
+        run_limit = self.off_road_limit
         terminated = (outside or lap >= self._lap_length
-                      or (off_road and self.terminate_on_penalty))
+                      or (off_road and (self.terminate_on_penalty
+                                        or 0 < run_limit <= self._off_road_run)))
         self._needs_reset = terminated
         obs, info = self._observe(x, y)
         if self.render_mode == "human":
@@ -423,6 +451,15 @@ class CarTrackEnv(gym.Env):
         x, y = body.position
         return self._renderer.draw((x, y, body.angle), self.car.steer_angle,
                                    self.penalty_points)
+
+    def painter(self, reference=None, detail: str = "fast"):
+        """The frame painter of this env's videos (:class:`lopal_envs.car.render.CarPainter`).
+
+        ``reference``: positions (M, 2) to draw; the car has one ``detail``.
+        """
+        from lopal_envs.car.render import CarPainter
+
+        return CarPainter(self, reference)
 
     def close(self):
         if self._renderer is not None:
