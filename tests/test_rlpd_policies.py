@@ -12,6 +12,8 @@ from lopal_baselines.rlpd.policies import (
     EnsembleMLP,
     RLPDPolicy,
     StandardizedObservation,
+    load_policy,
+    save_policy,
 )
 
 OBS = spaces.Box(-1.0, 1.0, (5,), dtype=np.float32)
@@ -97,8 +99,8 @@ def test_critic_rejects_an_empty_ensemble():
 
 def test_policy_save_load_round_trip(tmp_path):
     policy = RLPDPolicy(OBS, ACT, lambda _: 3e-4, net_arch=[32, 16], n_critics=4)
-    policy.save(tmp_path / "policy.pt")
-    loaded = RLPDPolicy.load(tmp_path / "policy.pt")
+    save_policy(policy, tmp_path / "policy.pt")
+    loaded = load_policy(tmp_path / "policy.pt")
     obs, act = th.randn(3, 5), th.rand(3, 3)
     th.testing.assert_close(loaded.critic.ensemble_q(obs, act), policy.critic.ensemble_q(obs, act))
     assert loaded.critic.n_critics == 4
@@ -119,8 +121,8 @@ def test_standardized_observation_features_and_their_round_trip(tmp_path):
                             extractor(obs))
     th.testing.assert_close(policy.critic.extract_features(obs, policy.critic.features_extractor),
                             extractor(obs))
-    policy.save(tmp_path / "policy.pt")
-    loaded = RLPDPolicy.load(tmp_path / "policy.pt")  # the statistics travel with the weights
+    save_policy(policy, tmp_path / "policy.pt")
+    loaded = load_policy(tmp_path / "policy.pt")  # the statistics travel with the weights
     th.testing.assert_close(loaded.critic.ensemble_q(obs, th.zeros(1, 3)),
                             policy.critic.ensemble_q(obs, th.zeros(1, 3)))
     th.testing.assert_close(loaded.actor.features_extractor.scale, th.tensor(scale))
@@ -134,3 +136,26 @@ def test_standardized_observation_features_and_their_round_trip(tmp_path):
 def test_standardized_observation_rejects_bad_statistics(mean, scale, message):
     with pytest.raises(ValueError, match=message):
         StandardizedObservation(OBS, mean, scale)
+
+
+class _RunsCode:
+    """Unpickling this creates ``self.path``: a file from elsewhere running code."""
+
+    def __init__(self, path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (open, (self.path, "w"))
+
+
+@pytest.mark.parametrize("payload", ["pickled_policy", "code"])
+def test_a_policy_file_that_needs_unpickling_is_refused_without_running_it(tmp_path, payload):
+    policy = RLPDPolicy(OBS, ACT, lambda _: 3e-4, net_arch=[8], n_critics=2)
+    path, marker = tmp_path / "policy.pt", tmp_path / "ran"
+    if payload == "pickled_policy":
+        policy.save(path)  # SB3's format: pickles the spaces and classes
+    else:
+        th.save({"state_dict": policy.state_dict(), "data": _RunsCode(marker)}, path)
+    with pytest.raises(ValueError, match="weights-only"):
+        load_policy(path)
+    assert not marker.exists()

@@ -21,6 +21,7 @@ import lopal_envs
 from lopal import save_demos
 from lopal_baselines.rlpd.checkpoint import CheckpointError, latest_checkpoint
 from lopal_baselines.rlpd.cli import build_parser, main
+from lopal_baselines.rlpd.policies import load_policy
 from lopal_baselines.rlpd.run import demo_buffer_kwargs, evaluate
 from lopal_baselines.rlpd.sac import RLPD
 from lopal_envs.experiments.leaderboard import read_rows
@@ -131,7 +132,10 @@ def test_registry_method_loads_the_trained_actor(runs, demo_dir):
     policy = model.policy()
     assert policy.action_mode == "raw" and policy.speed_scale == 1.0
     policy.reset()
-    sb3 = RLPD.load(latest_checkpoint(runs["full"] / "checkpoints") / "model.zip", device="cpu")
+    # the training state's weights (weights.pt), not the policy.pt the method read
+    latest = latest_checkpoint(runs["full"] / "checkpoints")
+    sb3 = load_policy(latest / "policy.pt")
+    sb3.load_state_dict(th.load(latest / "weights.pt", weights_only=True)["policy"])
     env = gym.make(ENV_ID)
     obs, info = env.reset(seed=0)
     for _ in range(5):

@@ -7,13 +7,22 @@ both, so a resumed run rebuilds the env by replaying the current episode, and ch
 that it reaches the observation the model saw before the kill.
 
 Layout of one checkpoint folder (written under a temporary name, fsynced, then renamed,
-so a kill never leaves a half-written checkpoint; ``latest`` names the newest)::
+so a kill never leaves a half-written checkpoint; an exception or an interrupt while
+writing removes the temporary folder; ``latest`` names the newest)::
 
-    checkpoints/step_000010000/model.zip    SB3 save: weights, optimizers, counters
+    checkpoints/step_000010000/weights.pt   tensors only: policy, optimizers, temperature
     checkpoints/step_000010000/buffer.npz   online + demo transitions (plain arrays)
     checkpoints/step_000010000/policy.pt    the policy alone (for lopal.fit(..., "rlpd"))
-    checkpoints/step_000010000/state.json   RNG states, env replay, trainer counters
+    checkpoints/step_000010000/state.json   the model's counters, RNG states, env replay,
+                                            trainer counters
     checkpoints/latest                      "step_000010000"
+
+Nothing in it is unpickled: ``weights.pt`` and ``policy.pt`` load with
+``torch.load(weights_only=True)``, ``buffer.npz`` with ``allow_pickle=False``, the rest
+is JSON. The model itself is rebuilt from the run's options (``config.json``) and its
+state loaded into it, so SB3's ``model.zip`` (which pickles classes and schedules) is
+not used. A checkpoint from a file of unknown origin therefore runs no code; it can
+still hold any weights.
 """
 
 from __future__ import annotations
@@ -23,7 +32,7 @@ import json
 import os
 import random
 import shutil
-import zipfile
+from collections import deque
 from pathlib import Path
 
 import gymnasium as gym
@@ -44,11 +53,16 @@ __all__ = [
     "set_rng_state",
 ]
 
-STATE_VERSION = 1
+STATE_VERSION = 2  # 1: SB3's model.zip (pickled), lopal 0.2.0
+# SB3 attributes that learn() advances and a resumed run must continue from.
+_MODEL_COUNTERS = ("num_timesteps", "_n_updates", "_episode_num",
+                   "_current_progress_remaining", "_last_obs", "_last_original_obs",
+                   "_last_episode_starts")
 
 
 class CheckpointError(RuntimeError):
-    """A checkpoint is missing, corrupt, or cannot be resumed exactly."""
+    """A run folder or checkpoint is missing, corrupt, in use by another run, or cannot
+    be resumed exactly."""
 
 
 def episode_complete(info: dict, terminated: bool, success_progress: float = 1.0) -> bool:
@@ -194,6 +208,47 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
+def _model_state(model) -> dict:
+    """The tensors of ``model``'s training state (``torch.load(weights_only=True)``)."""
+    return {
+        "policy": model.policy.state_dict(),
+        "actor_optimizer": model.actor.optimizer.state_dict(),
+        "critic_optimizer": model.critic.optimizer.state_dict(),
+        "ent_coef_optimizer": None if model.ent_coef_optimizer is None
+        else model.ent_coef_optimizer.state_dict(),
+        "log_ent_coef": None if model.log_ent_coef is None else model.log_ent_coef.detach(),
+    }
+
+
+def _model_counters(model) -> dict:
+    counters = {name: _jsonable(getattr(model, name)) for name in _MODEL_COUNTERS}
+    counters["ep_info_buffer"] = None if model.ep_info_buffer is None \
+        else _jsonable(list(model.ep_info_buffer))
+    counters["ep_success_buffer"] = None if model.ep_success_buffer is None \
+        else _jsonable(list(model.ep_success_buffer))
+    return counters
+
+
+def _write_checkpoint(tmp: Path, model, recorder: EpisodeRecorder,
+                      trainer_state: dict) -> None:
+    from lopal_baselines.rlpd.policies import save_policy
+
+    th.save(_model_state(model), tmp / "weights.pt")
+    save_policy(model.policy, tmp / "policy.pt")
+    with open(tmp / "buffer.npz", "wb") as fh:
+        np.savez(fh, **model.replay_buffer.state_arrays())
+    state = {
+        "version": STATE_VERSION, "num_timesteps": int(model.num_timesteps),
+        "model": _model_counters(model), "rng": rng_state(model.action_space),
+        "episode": recorder.snapshot(), "trainer": trainer_state,
+    }
+    (tmp / "state.json").write_text(json.dumps(state))
+    for child in tmp.iterdir():
+        with open(child, "rb") as fh:
+            os.fsync(fh.fileno())
+    _fsync_dir(tmp)
+
+
 def save_checkpoint(directory: str | os.PathLike, model, recorder: EpisodeRecorder,
                     trainer_state: dict, keep: int = 2) -> Path:
     """Write a checkpoint of ``model`` at ``model.num_timesteps`` atomically.
@@ -216,6 +271,12 @@ def save_checkpoint(directory: str | os.PathLike, model, recorder: EpisodeRecord
     -------
     Path
         The checkpoint folder.
+
+    Raises
+    ------
+    OSError
+        A full disk, a read-only folder: the temporary folder is removed, the previous
+        checkpoints and ``latest`` are left as they were.
     """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
@@ -224,24 +285,15 @@ def save_checkpoint(directory: str | os.PathLike, model, recorder: EpisodeRecord
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir()
-    model.save(tmp / "model.zip")
-    model.policy.save(tmp / "policy.pt")
-    with open(tmp / "buffer.npz", "wb") as fh:
-        np.savez(fh, **model.replay_buffer.state_arrays())
-    state = {
-        "version": STATE_VERSION, "num_timesteps": int(model.num_timesteps),
-        "rng": rng_state(model.action_space), "episode": recorder.snapshot(),
-        "trainer": trainer_state,
-    }
-    (tmp / "state.json").write_text(json.dumps(state))
-    for child in tmp.iterdir():
-        with open(child, "rb") as fh:
-            os.fsync(fh.fileno())
-    _fsync_dir(tmp)
-    final = directory / name
-    if final.exists():  # re-written after a resume from an earlier checkpoint
-        shutil.rmtree(final)
-    os.replace(tmp, final)
+    try:
+        _write_checkpoint(tmp, model, recorder, trainer_state)
+        final = directory / name
+        if final.exists():  # re-written after a resume from an earlier checkpoint
+            shutil.rmtree(final)
+        os.replace(tmp, final)
+    except BaseException:  # an interrupt too: no half-written folder stays behind
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
     with atomic_write(directory / "latest") as fh:
         fh.write(name.encode("ascii"))
     _fsync_dir(directory)
@@ -277,50 +329,70 @@ def latest_checkpoint(directory: str | os.PathLike) -> Path | None:
     return path
 
 
-def load_checkpoint(path: str | os.PathLike, model_class, env, recorder: EpisodeRecorder):
-    """Restore a run written by :func:`save_checkpoint`.
+def _restore_model(model, weights: dict, counters: dict) -> None:
+    model.policy.load_state_dict(weights["policy"])  # in place: the optimizers keep it
+    model.actor.optimizer.load_state_dict(weights["actor_optimizer"])
+    model.critic.optimizer.load_state_dict(weights["critic_optimizer"])
+    if (model.ent_coef_optimizer is None) != (weights["ent_coef_optimizer"] is None):
+        raise ValueError("the temperature is learnt in one of the run and the checkpoint")
+    if model.ent_coef_optimizer is not None:
+        model.ent_coef_optimizer.load_state_dict(weights["ent_coef_optimizer"])
+        with th.no_grad():
+            model.log_ent_coef.copy_(weights["log_ent_coef"])
+    for name in _MODEL_COUNTERS:
+        setattr(model, name, _from_jsonable(counters[name]))
+    window = model._stats_window_size
+    model.ep_info_buffer = None if counters["ep_info_buffer"] is None \
+        else deque(_from_jsonable(counters["ep_info_buffer"]), maxlen=window)
+    model.ep_success_buffer = None if counters["ep_success_buffer"] is None \
+        else deque(_from_jsonable(counters["ep_success_buffer"]), maxlen=window)
+
+
+def load_checkpoint(path: str | os.PathLike, model, recorder: EpisodeRecorder) -> dict:
+    """Restore a run written by :func:`save_checkpoint` into a freshly built ``model``.
 
     Parameters
     ----------
     path : path-like
         A checkpoint folder.
-    model_class : type
-        ``RLPD``.
-    env : VecEnv
-        A fresh training env whose (only) env is wrapped in ``recorder``.
+    model : RLPD
+        Built as the run was (same options), with a fresh training env whose (only)
+        env is wrapped in ``recorder``; its weights, optimizers, counters, buffers and
+        RNGs become the checkpoint's, and the env is brought to the checkpoint's state.
     recorder : EpisodeRecorder
 
     Returns
     -------
-    model, trainer_state
-        The model with its buffers, RNGs and env exactly as at the checkpoint.
+    dict
+        The trainer state saved with the checkpoint.
 
     Raises
     ------
     CheckpointError
-        If a file is missing or corrupt, or replaying the episode does not reproduce
-        the saved observation.
+        If a file is missing, corrupt or of another format, or does not fit ``model``,
+        or replaying the episode does not reproduce the saved observation.
     """
     path = Path(path)
     try:
         state = json.loads((path / "state.json").read_text())
-        model = model_class.load(path / "model.zip", env=None, device="cpu")
+        if not isinstance(state, dict) or state.get("version") != STATE_VERSION:
+            version = state.get("version") if isinstance(state, dict) else None
+            raise CheckpointError(f"{path}: state.json has version {version}, expected "
+                                  f"{STATE_VERSION} (checkpoints of lopal 0.2.0 hold "
+                                  "pickled SB3 files, which are not loaded)")
+        weights = th.load(path / "weights.pt", map_location="cpu", weights_only=True)
+        _restore_model(model, weights, state["model"])
         with np.load(path / "buffer.npz", allow_pickle=False) as arrays:
             model.replay_buffer.load_state_arrays(arrays)
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
-        # a truncated or corrupt file: name it, no traceback
+    except CheckpointError:
+        raise
+    except Exception as exc:  # noqa: BLE001  (torch/zip/json raise many types for a bad file)
+        # a truncated, corrupt or foreign file: name it, no traceback
         raise CheckpointError(f"{path}: cannot read checkpoint ({type(exc).__name__}: "
-                              f"{exc})") from exc
-    if state.get("version") != STATE_VERSION:
-        raise CheckpointError(f"{path}: state.json has version {state.get('version')}, "
-                              f"expected {STATE_VERSION}")
-    try:
-        model.set_env(env, force_reset=False)
-    except ValueError as exc:  # SB3's space check
-        raise CheckpointError(f"{path}: the env differs from the checkpoint's ({exc})") from exc
+                              f"{' '.join(str(exc).split())[:300]})") from exc
     set_rng_state(state["rng"], model.action_space)
     try:
         recorder.restore(state["episode"], action_dtype=model.action_space.dtype)
     except CheckpointError as exc:
         raise CheckpointError(f"{path}: {exc}") from exc
-    return model, state["trainer"]
+    return state["trainer"]

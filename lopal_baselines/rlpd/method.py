@@ -14,11 +14,10 @@ import os
 from pathlib import Path
 
 import numpy as np
-import torch as th
 
 from lopal import register_method
 from lopal_baselines.rlpd.checkpoint import CheckpointError, latest_checkpoint
-from lopal_baselines.rlpd.policies import RLPDPolicy
+from lopal_baselines.rlpd.policies import RLPDPolicy, load_policy
 
 __all__ = ["RLPDModel", "RLPDActor", "fit", "resolve_policy_file"]
 
@@ -135,8 +134,8 @@ def fit(demos, checkpoint: str | os.PathLike | None = None) -> RLPDModel:
         raise ValueError("rlpd: pass checkpoint=PATH (train one with lopal-train-rlpd)")
     path = resolve_policy_file(checkpoint)
     try:
-        policy = RLPDPolicy.load(str(path), device=th.device("cpu"))
-    except Exception as exc:  # torch raises many types for a corrupt file
+        policy = load_policy(path)  # weights only: a policy from elsewhere runs no code
+    except ValueError as exc:
         raise CheckpointError(f"{path}: not a readable RLPD policy ({exc})") from exc
     policy.set_training_mode(False)
     return RLPDModel(policy, path, demos)

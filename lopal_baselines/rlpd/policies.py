@@ -11,6 +11,7 @@ the small hand-written modules below.
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Sequence
 
@@ -32,7 +33,13 @@ __all__ = [
     "EnsembleMLP",
     "RLPDPolicy",
     "StandardizedObservation",
+    "load_policy",
+    "policy_file",
+    "save_policy",
 ]
+
+POLICY_FORMAT = "lopal-rlpd-policy"
+POLICY_VERSION = 2  # 1: SB3's policy.save (pickled spaces and classes)
 
 # Project default for low-dimensional state; the official RLPD code uses [256, 256]
 # (pass ``net_arch=[256, 256]``). See benchmarks/bench_rlpd.py for the throughput.
@@ -268,3 +275,74 @@ class RLPDPolicy(SACPolicy):
     def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> EnsembleCritic:
         critic_kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
         return EnsembleCritic(**critic_kwargs).to(self.device)
+
+
+def _box_json(space: spaces.Box) -> dict:
+    return {"low": space.low.tolist(), "high": space.high.tolist(), "dtype": str(space.dtype)}
+
+
+def _box(value: dict) -> spaces.Box:
+    return spaces.Box(low=np.asarray(value["low"], dtype=value["dtype"]),
+                      high=np.asarray(value["high"], dtype=value["dtype"]),
+                      dtype=np.dtype(value["dtype"]))
+
+
+def policy_file(policy: RLPDPolicy) -> dict:
+    """``policy`` as a dict of tensors and one JSON string, for ``torch.save``.
+
+    Unlike SB3's ``policy.save`` (which pickles the spaces, the classes and the
+    schedule), the result loads with ``torch.load(weights_only=True)``: reading it
+    runs no code from the file. Holds what the ``lopal-train-rlpd`` options vary
+    (spaces, ``net_arch``, ``n_critics``, the observation statistics); the other
+    ``SACPolicy`` arguments must be their defaults.
+    """
+    params = policy._get_constructor_parameters()
+    standardized = params["features_extractor_class"] is StandardizedObservation
+    if not standardized and params["features_extractor_kwargs"]:
+        raise ValueError("policy_file: only StandardizedObservation's kwargs are stored")
+    description = {
+        "observation_space": _box_json(params["observation_space"]),
+        "action_space": _box_json(params["action_space"]),
+        "net_arch": params["net_arch"], "n_critics": params["n_critics"],
+        "standardize": dict(params["features_extractor_kwargs"]) if standardized else None,
+    }
+    return {"format": POLICY_FORMAT, "version": POLICY_VERSION,
+            "description": json.dumps(description), "state_dict": policy.state_dict()}
+
+
+def save_policy(policy: RLPDPolicy, path) -> None:
+    """Write :func:`policy_file` of ``policy`` to ``path`` (``policy.pt``)."""
+    th.save(policy_file(policy), path)
+
+
+def load_policy(path) -> RLPDPolicy:
+    """Read a policy written by :func:`save_policy`, weights only (no unpickling).
+
+    Raises
+    ------
+    ValueError
+        If ``path`` is not such a file: another format (SB3's pickled ``policy.save``,
+        as lopal 0.2.0 wrote), corrupt, or weights that do not fit the description.
+    """
+    try:
+        data = th.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for foreign or corrupt files
+        raise ValueError(f"not a weights-only RLPD policy file ({' '.join(str(exc).split())[:200]}"
+                         "); files that need unpickling are refused") from exc
+    if not isinstance(data, dict) or data.get("format") != POLICY_FORMAT \
+            or data.get("version") != POLICY_VERSION:
+        raise ValueError(f"not an RLPD policy file of version {POLICY_VERSION}")
+    try:
+        description = json.loads(data["description"])
+        extractor = {}
+        if description["standardize"] is not None:
+            extractor = {"features_extractor_class": StandardizedObservation,
+                         "features_extractor_kwargs": description["standardize"]}
+        policy = RLPDPolicy(_box(description["observation_space"]),
+                            _box(description["action_space"]), lambda _: 0.0,
+                            net_arch=description["net_arch"],
+                            n_critics=description["n_critics"], **extractor)
+        policy.load_state_dict(data["state_dict"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        raise ValueError(f"RLPD policy file does not fit its description ({exc})") from exc
+    return policy

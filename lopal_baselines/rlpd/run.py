@@ -336,30 +336,29 @@ def train_run(args, demos: list[Demonstration], out: Path) -> dict:
         demo_paths = [str(d.save(out / "demos" / Path(p).name))
                       for d, p in zip(demos, args.demo_paths, strict=True)]
 
+    policy_kwargs = {"net_arch": list(args.net_arch), "n_critics": args.n_critics}
+    if args.normalize_observations:
+        mean, scale = observation_statistics(demos)
+        policy_kwargs.update(features_extractor_class=StandardizedObservation,
+                             features_extractor_kwargs={"mean": mean.tolist(),
+                                                        "scale": scale.tolist()})
+    # Built from the options on a resume too (check_resume: the run's own), and the
+    # checkpoint's state loaded into it: no pickled model file is ever read.
+    model = RLPD(
+        env=vec_env, seed=args.seed, utd=args.utd, batch_size=args.batch_size,
+        learning_starts=args.learning_starts, buffer_size=args.buffer_size, gamma=args.gamma,
+        n_target_critics=args.n_target_critics, tensorboard_log=tensorboard,
+        compile_critic=args.compile,  # a speed option: may differ from the run's
+        policy_kwargs=policy_kwargs,
+        replay_buffer_kwargs=demo_buffer_kwargs(args, demo_paths, eval_env),
+    )
     if ckpt is not None:
-        model, state = load_checkpoint(ckpt, RLPD, vec_env, recorder)
-        model.tensorboard_log = tensorboard
-        model.compile_critic = args.compile  # a speed option: may differ from the run's
-        model._setup_critic_loss()
+        state = load_checkpoint(ckpt, model, recorder)
         for name in ("episodes.csv", "eval.csv"):
             _truncate_log(out / name, model.num_timesteps)
     else:
         for name in ("episodes.csv", "eval.csv"):
             (out / name).unlink(missing_ok=True)
-        policy_kwargs = {"net_arch": list(args.net_arch), "n_critics": args.n_critics}
-        if args.normalize_observations:
-            mean, scale = observation_statistics(demos)
-            policy_kwargs.update(features_extractor_class=StandardizedObservation,
-                                 features_extractor_kwargs={"mean": mean.tolist(),
-                                                            "scale": scale.tolist()})
-        model = RLPD(
-            env=vec_env, seed=args.seed, utd=args.utd, batch_size=args.batch_size,
-            learning_starts=args.learning_starts, buffer_size=args.buffer_size, gamma=args.gamma,
-            n_target_critics=args.n_target_critics, tensorboard_log=tensorboard,
-            compile_critic=args.compile,
-            policy_kwargs=policy_kwargs,
-            replay_buffer_kwargs=demo_buffer_kwargs(args, demo_paths, eval_env),
-        )
         state = {"episodes": 0, "first_penalty_free": None, "last_eval": None,
                  "next_eval": args.eval_every, "next_checkpoint": args.checkpoint_every}
 
