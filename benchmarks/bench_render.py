@@ -34,7 +34,8 @@ from threadpoolctl import threadpool_limits
 
 import lopal_envs
 from lopal_envs.experiments.lfd import EnvCache, EvaluationConfig, LfDStudy, evaluate_unit
-from lopal_envs.video import DETAILS, episode_painter, paint_frame
+from lopal_envs.pipe.render import DETAILS
+from lopal_envs.video import episode_painter
 
 ENVS = {"car": "lopal/CarTrack-v0", "pipe": "lopal/PipeTrace-v0"}
 # (fps, playback speed, pipe frame detail): real time, record_policy_video's default,
@@ -79,9 +80,9 @@ def frame_rates(name: str, steps: int, repeats: int) -> None:
     env.reset(seed=0)
     for detail in DETAILS if name == "pipe" else ("fast",):
         painter = episode_painter(env, detail=detail)
-        paint_frame(painter, ["a caption"])  # the first builds what later frames reuse
+        painter.frame(["a caption"])  # the first builds what later frames reuse
         n = 200 if name == "car" else 40
-        t = best_of(lambda p=painter, n=n: [paint_frame(p, ["a caption"]) for _ in range(n)],
+        t = best_of(lambda p=painter, n=n: [p.frame(["a caption"]) for _ in range(n)],
                     repeats)
         label = f"{detail} detail " if name == "pipe" else ""
         print(f"{env_id}: video frames ({label}lopal_envs.video painter) {n / t:,.0f} "

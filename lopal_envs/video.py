@@ -30,12 +30,10 @@ try:
 except ImportError:  # Windows: the pipe keeps its size
     fcntl = None
 
-__all__ = ["DETAILS", "VideoWriter", "episode_painter", "frame_stride", "paint_frame",
-           "record_policy_video", "replay_video", "save_png"]
+__all__ = ["VideoWriter", "episode_painter", "frame_stride", "record_policy_video",
+           "replay_video", "save_png"]
 
 ENVS = ("lopal/CarTrack-v0", "lopal/PipeTrace-v0")
-#: the pipe's frame details (:class:`lopal_envs.pipe.render.PipePainter`); the car has one
-DETAILS = ("fast", "full")
 
 
 class VideoWriter:
@@ -227,28 +225,24 @@ def frame_stride(dt: float, fps: float, speed: float = 1.0) -> int:
 
 
 def episode_painter(env, reference=None, detail: str = "fast"):
-    """The frame painter of ``env`` (car or pipe), with ``reference`` poses drawn.
+    """The frame painter of ``env``, with ``reference`` poses drawn.
 
-    ``detail`` (the pipe's, :data:`DETAILS`): ``"fast"`` draws the robot with its
+    The env's own ``painter(reference, detail=...)`` makes it: videos know painters
+    only by their contract, ``frame_shape``, ``reset()``, ``add(position, penalty)``,
+    ``frame(caption, state=None)`` (the env as it stands, or a recorded state) and
+    ``recorded_states(demo)`` (one state a step). ``detail`` is the env's: the pipe's
+    (:data:`lopal_envs.pipe.render.DETAILS`) ``"fast"`` draws the robot with its
     collision meshes over a scene drawn once, ``"full"`` the env's own scene every frame
-    (~7x a frame's cost: 42 against 5.9 ms). The car has one detail.
+    (~7x a frame's cost: 42 against 5.9 ms); the car has one detail.
     """
-    from lopal_envs.car.env import CarTrackEnv
-    from lopal_envs.pipe.env import PipeTraceEnv
-
     unwrapped = env.unwrapped
     if reference is not None and hasattr(reference, "poses"):  # a lopal.Reference
         reference = reference.poses
-    if isinstance(unwrapped, CarTrackEnv):
-        from lopal_envs.car.render import CarPainter
-
-        return CarPainter(unwrapped, reference)
-    if isinstance(unwrapped, PipeTraceEnv):
-        from lopal_envs.pipe.render import PipePainter
-
-        return PipePainter(unwrapped, reference, detail=detail)
-    raise ValueError(f"videos are drawn for {', '.join(ENVS)}; got "
-                     f"{type(unwrapped).__name__}")
+    make = getattr(unwrapped, "painter", None)
+    if make is None:
+        raise ValueError(f"videos are drawn for envs with a painter() ({', '.join(ENVS)}); "
+                         f"got {type(unwrapped).__name__}")
+    return make(reference, detail=detail)
 
 
 def _caption(title, step: int, dt: float, progress: float, penalised: int) -> list[str]:
@@ -257,14 +251,6 @@ def _caption(title, step: int, dt: float, progress: float, penalised: int) -> li
     lines.append(f"t {step * dt:5.1f} s   progress {100 * progress:5.1f} %   "
                  f"penalised {100 * share:4.1f} % of steps")
     return lines
-
-
-def paint_frame(painter, caption=()) -> np.ndarray:
-    """A frame of ``painter``'s env as it stands now (car or pipe), with ``caption``."""
-    if hasattr(painter, "env_pose"):  # the car: drawn from its pose
-        pose, steer = painter.env_pose()
-        return painter.frame(pose, steer, caption)
-    return painter.frame(caption)
 
 
 def record_policy_video(env, policy, path, *, reference=None, seed=None,
@@ -318,7 +304,7 @@ def record_policy_video(env, policy, path, *, reference=None, seed=None,
 
     def start(obs, info):  # the first frame: the state after reset
         painter.add(info["pose"], 0.0)
-        writer.append(paint_frame(painter, _caption(title, 0, dt, info["progress"], 0)))
+        writer.append(painter.frame(_caption(title, 0, dt, info["progress"], 0)))
         if on_reset is not None:
             on_reset(obs, info)
 
@@ -329,8 +315,8 @@ def record_policy_video(env, policy, path, *, reference=None, seed=None,
         last = terminated or truncated or (max_steps is not None
                                            and state["step"] >= max_steps)
         if state["step"] % stride == 0 or last:
-            writer.append(paint_frame(painter, _caption(title, state["step"], dt,
-                                                   info["progress"], state["penalised"])))
+            writer.append(painter.frame(_caption(title, state["step"], dt,
+                                                 info["progress"], state["penalised"])))
         if on_step is not None:
             on_step(obs, reward, terminated, truncated, info)
 
@@ -359,33 +345,6 @@ def _env_for(demo, env_kwargs: dict | None):
         return gym.make(demo.env_id, **kwargs)
     except (TypeError, ValueError) as exc:  # the kwargs come from a file and the user
         raise ValueError(f"cannot make {demo.env_id} with kwargs {kwargs}: {exc}") from exc
-
-
-def _car_headings(env, demo) -> tuple[np.ndarray, np.ndarray]:
-    """Heading and wheel angle of every recorded step (from the observations if any)."""
-    n = len(demo)
-    obs = demo.observations
-    if obs is not None and obs.shape[1] >= 8:
-        heading = np.arctan2(obs[1:, 3], obs[1:, 2])
-        steer = obs[1:, 7] * env.unwrapped.car.params.max_steer  # recorded: angle / lock
-        return heading, steer
-    step = np.gradient(demo.poses, axis=0) if n > 1 else np.zeros((n, 2))
-    return np.arctan2(step[:, 1], step[:, 0]), np.zeros(n)
-
-
-def _pipe_joints(env, demo) -> np.ndarray:
-    """Joint positions of every recorded step: from the observations, else by IK."""
-    from lopal_envs.pipe.robot import quat_multiply, rotvec_to_quat
-
-    obs = demo.observations
-    if obs is not None and obs.shape[1] >= 19:
-        return obs[1:, 12:19]
-    unwrapped = env.unwrapped
-    joints = []
-    for pose in demo.poses:  # pose = [tip, rotvec of R R_ref^T]
-        quat = quat_multiply(rotvec_to_quat(pose[3:]), unwrapped._reference_quat)
-        joints.append(unwrapped._inverse_kinematics(pose[:3], quat, "a recorded pose"))
-    return np.array(joints)
 
 
 def replay_video(demos, path, *, env_kwargs: dict | None = None, fps: float = 25.0,
@@ -432,10 +391,9 @@ def replay_video(demos, path, *, env_kwargs: dict | None = None, fps: float = 25
         dt = float(demos[0].dt or env.unwrapped.dt)
         stride = frame_stride(dt, fps, speed)
         painter = episode_painter(env, detail=detail)
-        car = hasattr(painter, "env_pose")
         for k, demo in enumerate(demos):
             painter.reset()
-            states = _car_headings(env, demo) if car else (_pipe_joints(env, demo),)
+            states = painter.recorded_states(demo)
             progress = (demo.observations[1:, -1] if demo.observations is not None
                         else np.linspace(0.0, 1.0, len(demo)))
             penalised = np.cumsum(demo.penalties > 0)
@@ -446,11 +404,7 @@ def replay_video(demos, path, *, env_kwargs: dict | None = None, fps: float = 25
                     continue
                 caption = _caption(titles[k], i + 1, dt, float(progress[i]),
                                    int(penalised[i]))
-                if car:
-                    x, y = demo.poses[i][:2]
-                    frame = painter.frame((x, y, states[0][i]), states[1][i], caption)
-                else:
-                    frame = painter.frame(caption, joints=states[0][i])
+                frame = painter.frame(caption, state=states[i])
                 if writer is not None:
                     writer.append(frame)
                 frames += 1

@@ -26,7 +26,7 @@ reference = Reference(phase=np.linspace(0.0, 1.0, len(poses)), poses=poses,
                       twist=np.gradient(poses, demo.dt, axis=0))
 policy = SharedAutonomyPolicy(DSPolicy(reference), speed_feedback=True, substeps=10)
 env, user = human_env(pipe=0)
-viewer = env.unwrapped.sim.viewer
+viewer = env.unwrapped.viewer
 viewer.wait_ready()
 env.reset(seed=0)
 tip, quat = env.unwrapped.robot.tip_pose()
@@ -39,7 +39,7 @@ trial = run_human_trial(env, policy, seed=0, max_steps=max_steps, countdown=coun
                         on_step=lambda *step: leds.append(step[-1]["led"]))
 trial.meta["red_led_steps"] = leds.count("red")
 trial.save(out)
-env.unwrapped.sim.show(env.unwrapped.robot.joint_state()[0])
+viewer.show_robot(env.unwrapped.robot.joint_state()[0], env.unwrapped.sim.led)
 print("saved", flush=True)
 sys.stdin.readline()  # the window stays open until the test has looked at it
 env.close()

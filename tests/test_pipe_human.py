@@ -10,8 +10,8 @@ import pytest
 
 import lopal_envs  # noqa: F401
 from lopal.shared_autonomy import SharedAutonomyPolicy
+from lopal_envs.pipe.bullet import pixel_ray, project, world_to_pixel
 from lopal_envs.pipe.human import MouseUser
-from lopal_envs.pipe.render import pixel_ray, project, world_to_pixel
 from lopal_envs.pipe.robot import HANDLE_OFFSET
 from lopal_envs.rollout import shared_autonomy_controller
 

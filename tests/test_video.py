@@ -8,7 +8,7 @@ import lopal
 import lopal_envs
 from lopal import Demonstration, Reference
 from lopal.ds import DSPolicy
-from lopal_envs.pipe.render import project
+from lopal_envs.pipe.bullet import project
 from lopal_envs.rollout import rollout, twist_controller
 from lopal_envs.video import (
     VideoWriter,
@@ -94,10 +94,10 @@ def test_penalised_stretches_are_red_in_the_frames():
     env.reset(seed=0)
     painter = episode_painter(env)
     painter.add((0.0, 0.0), 0.0)
-    frame_clean = painter.frame((0.0, 0.0, 0.0))
+    frame_clean = painter.frame(state=((0.0, 0.0, 0.0), 0.0))
     for x in range(1, 30):
         painter.add((float(x), 0.0), 1.0 if x > 10 else 0.0)
-    frame = painter.frame((29.0, 0.0, 0.0))
+    frame = painter.frame(state=((29.0, 0.0, 0.0), 0.0))
     red = (220, 30, 30)
     assert _colour([frame], red, tol=20) > _colour([frame_clean], red, tol=20) + 20
     env.close()
@@ -246,17 +246,17 @@ def test_the_fast_pipe_frames_match_the_full_scene_and_follow_robot_and_led():
     full = episode_painter(env, detail="full")
     home = unwrapped.robot.joint_state()[0]
     moved = home + np.array([0.5, 0.3, 0.0, 0.4, 0.0, -0.3, 0.0])
-    frames = {(d, k): p.frame(joints=q)[..., :3].astype(int)
+    frames = {(d, k): p.frame(state=q)[..., :3].astype(int)
               for d, p in (("fast", fast), ("full", full))
               for k, q in (("home", home), ("moved", moved))}
-    full.frame(joints=home)  # the full detail moved the env's robot: put it back
+    full.frame(state=home)  # the full detail moved the env's robot: put it back
     for k in ("home", "moved"):
         # the same scene: only the robot's coarser meshes and half resolution differ
         same = np.abs(frames["fast", k] - frames["full", k]).max(axis=-1) < 40
         assert same.mean() > 0.9, k
     moved_px = np.abs(frames["fast", "home"] - frames["fast", "moved"]).max(axis=-1) > 40
     assert moved_px.mean() > 0.05  # the robot is drawn where its joints put it
-    assert np.array_equal(fast.frame(), fast.frame(joints=home))  # default: the env's
+    assert np.array_equal(fast.frame(), fast.frame(state=home))  # default: the env's
 
     led = project(unwrapped.sim.led_position, fast.camera)[0].round().astype(int)
     patch = (slice(led[1] - 2, led[1] + 3), slice(led[0] - 2, led[0] + 3))

@@ -314,12 +314,29 @@ class CarPainter:
         self._points.append((float(position[0]), float(position[1])))
         self._penalties.append(float(penalty))
 
-    def frame(self, car_pose, steer_angle: float = 0.0, caption=()) -> np.ndarray:
-        """One (H, W, 4) RGBX uint8 frame with the car at ``(x, y, heading)``.
+    def recorded_states(self, demo) -> list[tuple[tuple, float]]:
+        """What :meth:`frame` draws for each recorded step of ``demo``: the car pose
+        ``(x, y, heading)`` and wheel angle, from the observations if any, else with the
+        heading of the path and straight wheels."""
+        n = len(demo)
+        obs = demo.observations
+        if obs is not None and obs.shape[1] >= 8:
+            heading = np.arctan2(obs[1:, 3], obs[1:, 2])
+            steer = obs[1:, 7] * self.env.car.params.max_steer  # recorded: angle / lock
+        else:
+            step = np.gradient(demo.poses, axis=0) if n > 1 else np.zeros((n, 2))
+            heading, steer = np.arctan2(step[:, 1], step[:, 0]), np.zeros(n)
+        return [((x, y, heading[i]), steer[i])
+                for i, (x, y) in enumerate(p[:2] for p in demo.poses)]
+
+    def frame(self, caption=(), state=None) -> np.ndarray:
+        """One (H, W, 4) RGBX uint8 frame with the car as it stands in the env, or at
+        ``state``: ``((x, y, heading), wheel angle)`` (see :meth:`recorded_states`).
 
         RGBX (the 4th byte is padding), not RGB: the surface's own layout, copied as it
         is, which :class:`~lopal_envs.video.VideoWriter` takes.
         """
+        car_pose, steer_angle = self._env_state() if state is None else state
         if len(self._points) >= 2:
             for surface in (self.trail, self.canvas):
                 self.view.draw_path(surface, self._points, self._penalties)
@@ -333,7 +350,7 @@ class CarPainter:
         self._dirty = [r for r in self._dirty if r is not None]
         return surface_to_array(self.canvas, rgbx=True)
 
-    def env_pose(self) -> tuple[tuple, float]:
+    def _env_state(self) -> tuple[tuple, float]:
         """The env's car pose ``(x, y, heading)`` and wheel angle now."""
         body = self.env.car.body
         x, y = body.position

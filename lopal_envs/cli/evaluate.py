@@ -48,7 +48,7 @@ from lopal_envs.experiments.lfd import (
     session_order,
 )
 from lopal_envs.experiments.metrics import demo_metric_for, study_metrics
-from lopal_envs.video import DETAILS
+from lopal_envs.pipe.render import DETAILS
 
 __all__ = ["build_parser", "main"]
 

@@ -159,7 +159,7 @@ class EvaluationConfig:
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"{name} must be a positive number, got "
                                  f"{getattr(self, name)}")
-        from lopal_envs.video import DETAILS
+        from lopal_envs.pipe.render import DETAILS
 
         if self.video_detail not in DETAILS:
             raise ValueError(f"video_detail must be one of {DETAILS}, got "

@@ -50,6 +50,7 @@ from lopal_envs._checks import (
     reject_unknown,
 )
 from lopal_envs._quiet import quiet_native_output
+from lopal_envs.pipe.render import MirrorScene, PipePainter
 from lopal_envs.pipe.robot import (
     ARM_JOINTS,
     HOME,
@@ -72,6 +73,7 @@ from lopal_envs.pipe.task import (
     make_centerline,
 )
 from lopal_envs.pipe.user import SimulatedUser, UserParams
+from lopal_envs.pipe.viewer import PipeViewer, require_display
 
 __all__ = ["PipeTraceEnv"]
 
@@ -148,6 +150,13 @@ class PipeTraceEnv(gym.Env):
     Every argument is validated (``ValueError`` naming it). ``copy.deepcopy`` and
     ``pickle`` raise ``TypeError``: the env owns a PyBullet world, which a copy would
     share; make a second env instead (seeded resets are bit-exact).
+
+    Attributes
+    ----------
+    sim : PipeSim
+    robot : FR3Probe
+    viewer : PipeViewer or None
+        The window of ``render_mode="human"``.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}  # 1 / dt
@@ -196,12 +205,18 @@ class PipeTraceEnv(gym.Env):
         self.speed_scale = 1.0
         self._needs_reset = True
         self._before = None
+        self.viewer = None
+        self._mirror = None  # (camera key, MirrorScene) of mirror_scene
 
+        if render_mode == "human":
+            require_display()
         with quiet_native_output():  # PyBullet's connect prints "argv[0]=" on stdout
-            self.sim = PipeSim(render_mode, self.physics_dt)
+            self.sim = PipeSim(self.physics_dt)
             self.robot = FR3Probe(self.sim.client, self.physics_dt, joint_friction,
                                   wrench_cutoff)
         self._q_start, self._reference_quat = self._start_configuration()
+        if render_mode == "human":
+            self.viewer = PipeViewer(self.pipe, np.zeros(7))
 
     @staticmethod
     def _check_supports(supports, support_sides):
@@ -311,6 +326,43 @@ class PipeTraceEnv(gym.Env):
         """Penalty (1.0: no probe-pipe contact) of arbitrary tip poses, shape (M,) from (M, 6)."""
         return self.pipe.penalties(poses)
 
+    def pose_joints(self, pose) -> np.ndarray:
+        """Joint positions (7,) putting the tip at a pose (6,) of ``info["pose"]``.
+
+        Inverse kinematics, which moves the simulated robot there: for replays of
+        recorded poses, never mid-episode. ``ValueError`` if it is out of reach.
+        """
+        quat = quat_multiply(rotvec_to_quat(pose[3:]), self._reference_quat)
+        return self._inverse_kinematics(pose[:3], quat, "a recorded pose")
+
+    # ------------------------------------------------------------------ videos
+    def painter(self, reference=None, detail: str = "fast") -> PipePainter:
+        """The frame painter of this env's videos (:class:`~lopal_envs.pipe.render.PipePainter`).
+
+        ``reference``: poses (M, 6) to draw; ``detail``: one of
+        :data:`lopal_envs.pipe.render.DETAILS`.
+        """
+        return PipePainter(self, reference, detail=detail)
+
+    def mirror_scene(self, camera: dict) -> MirrorScene:
+        """A render-only copy of the scene for cheap video frames, kept for the next one.
+
+        See :class:`lopal_envs.pipe.render.MirrorScene`; building one costs ~60 ms, so
+        every video of this env with this camera shares it (closed with the env).
+        """
+        key = (camera["width"], camera["height"], tuple(camera["view"]),
+               tuple(camera["projection"]))
+        if self._mirror is None or self._mirror[0] != key:
+            if self._mirror is not None:
+                self._mirror[1].close()
+            self._mirror = (key, MirrorScene(self.pipe, camera))
+        return self._mirror[1]
+
+    def _show(self) -> None:
+        """Draw the robot and the LED in the window (``render_mode="human"`` only)."""
+        if self.viewer is not None:
+            self.viewer.show_robot(self._state[5], self.sim.led)
+
     def _pose(self, pos: np.ndarray, quat) -> np.ndarray:
         # rotation vector of R R_ref^T, relative to the fixed upright orientation R_ref:
         # continuous (no jump at pi) as long as the probe stays within pi of upright
@@ -409,7 +461,7 @@ class PipeTraceEnv(gym.Env):
                             quat_to_matrix(self._reference_quat))
         self._update_led(self._state[8] <= self.pipe.contact_tolerance)
         if self.render_mode == "human":
-            self.sim.show(self._state[5])
+            self._show()
             self._last_frame = time.perf_counter()
         return obs, self._info(0.0)
 
@@ -478,7 +530,7 @@ class PipeTraceEnv(gym.Env):
         info["led"] = self.sim.led
         reward = 100.0 * (self._progress - progress_before) - 0.1 * info["penalty"] - support
         if self.render_mode == "human":
-            self.sim.show(self._state[5])
+            self._show()
             self._sync_real_time()
         self._needs_reset = bool(self._at_end)
         return obs, float(reward), bool(self._at_end), False, info
@@ -520,6 +572,12 @@ class PipeTraceEnv(gym.Env):
         return None
 
     def close(self):
+        if getattr(self, "_mirror", None) is not None:
+            self._mirror[1].close()
+            self._mirror = None
+        if getattr(self, "viewer", None) is not None:
+            self.viewer.close()
+            self.viewer = None
         if getattr(self, "robot", None) is not None:
             self.robot.close()
         if getattr(self, "sim", None) is not None:

@@ -31,7 +31,7 @@ from typing import Callable
 
 import numpy as np
 
-from lopal_envs.cli.arguments import OneLineParser
+from lopal_envs._parser import OneLineParser
 from lopal_envs.pipe.robot import HANDLE_OFFSET, quat_to_matrix
 from lopal_envs.pipe.user import SimulatedUser
 
@@ -95,7 +95,7 @@ class MouseUser:
         self._grab = None
 
     def attach(self, viewer) -> None:
-        """Read the mouse of ``viewer`` (``env.unwrapped.sim.viewer``)."""
+        """Read the mouse of ``viewer`` (``env.unwrapped.viewer``)."""
         self.viewer = viewer
 
     def reset(self, rng, pipe, dt: float, upright) -> None:
@@ -194,7 +194,7 @@ def human_env(**env_kwargs):
     limit = PipeTraceEnv.episode_steps_for(env_kwargs)  # 20 s
     env = gym.make(ENV_ID, user=user, render_mode="human", max_episode_steps=limit,
                    **env_kwargs)
-    user.attach(env.unwrapped.sim.viewer)
+    user.attach(env.unwrapped.viewer)
     return env, user
 
 
@@ -271,7 +271,7 @@ def run_human_trial(env, policy=None, *, seed: int | None = None,
     from lopal_envs.rollout import shared_autonomy_controller
 
     unwrapped = env.unwrapped
-    viewer = unwrapped.sim.viewer
+    viewer = unwrapped.viewer
     user = unwrapped.user
     if viewer is None or not isinstance(user, MouseUser):
         raise ValueError("run_human_trial needs the env of human_env() (render_mode='human' "
@@ -402,7 +402,7 @@ def main(argv=None) -> int:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 1
     try:
-        viewer = env.unwrapped.sim.viewer
+        viewer = env.unwrapped.viewer
         viewer.wait_ready()
         env.reset(seed=args.seed)
         tip, quat = env.unwrapped.robot.tip_pose()

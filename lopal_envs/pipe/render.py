@@ -1,4 +1,4 @@
-"""Frames of the pipe env for videos, and the camera maths shared with its window.
+"""Frames of the pipe env for videos (what ``PipeTraceEnv.painter`` returns).
 
 :class:`PipePainter` renders the scene with PyBullet's TinyRenderer and draws over it,
 with Pillow, a reference's probe path (red where
@@ -17,54 +17,19 @@ from __future__ import annotations
 
 import numpy as np
 import pybullet
+from pybullet_utils.bullet_client import BulletClient
 
-__all__ = ["PATH", "PENALTY", "MirrorScene", "PipePainter", "REFERENCE",
-           "pixel_ray", "project", "tiny_render", "world_to_pixel"]
+from lopal_envs.pipe.bullet import LED_COLORS, disconnect, project, tiny_render
+from lopal_envs.pipe.robot import ARM_JOINTS, resolved_urdf
+from lopal_envs.pipe.sim import PipeSim
 
+__all__ = ["DETAILS", "PATH", "PENALTY", "MirrorScene", "PipePainter", "REFERENCE"]
+
+#: the frame details of :class:`PipePainter` (the car has one)
+DETAILS = ("fast", "full")
 PATH = (40, 200, 255)
 PENALTY = (230, 25, 25)
 REFERENCE = (250, 215, 40)
-
-
-def _matrices(camera: dict) -> np.ndarray:
-    """``projection @ view`` (4, 4) of a camera dict (OpenGL column-major lists)."""
-    view = np.asarray(camera["view"], dtype=np.float64).reshape(4, 4, order="F")
-    proj = np.asarray(camera["projection"], dtype=np.float64).reshape(4, 4, order="F")
-    return proj @ view
-
-
-def project(points, camera: dict) -> np.ndarray:
-    """Image pixels (N, 2) (origin top left, x right, y down) of world points (N, 3).
-
-    ``camera``: ``{"width", "height", "view", "projection"}``, the matrices as PyBullet
-    gives them (``computeViewMatrix...``, ``getDebugVisualizerCamera``).
-    """
-    points = np.atleast_2d(np.asarray(points, dtype=np.float64))
-    clip = np.c_[points, np.ones(len(points))] @ _matrices(camera).T
-    ndc = clip[:, :2] / clip[:, 3:4]
-    return np.c_[0.5 * (ndc[:, 0] + 1.0) * camera["width"],
-                 0.5 * (1.0 - ndc[:, 1]) * camera["height"]]
-
-
-def world_to_pixel(point, camera: dict) -> tuple[float, float]:
-    """Pixel ``(x, y)`` of one world point (see :func:`project`)."""
-    x, y = project(point, camera)[0]
-    return float(x), float(y)
-
-
-def pixel_ray(x: float, y: float, camera: dict) -> tuple[np.ndarray, np.ndarray]:
-    """The world ray under pixel ``(x, y)``: origin on the near plane, unit direction.
-
-    The inverse of :func:`project`: the pixel is unprojected at the near and far clip
-    planes through ``inv(projection @ view)``.
-    """
-    ndc_x = 2.0 * x / camera["width"] - 1.0
-    ndc_y = 1.0 - 2.0 * y / camera["height"]
-    inverse = np.linalg.inv(_matrices(camera))
-    near, far = (inverse @ [ndc_x, ndc_y, z, 1.0] for z in (-1.0, 1.0))
-    near, far = near[:3] / near[3], far[:3] / far[3]
-    direction = far - near
-    return near, direction / np.linalg.norm(direction)
 
 
 def _polyline(draw, points: list, red: np.ndarray, colour, width: int) -> None:
@@ -94,16 +59,6 @@ def _legend(font, width: int, reference: bool):
     return strip
 
 
-def tiny_render(client, camera: dict, width: int, height: int):
-    """TinyRenderer image (height, width, 4) uint8 and depth buffer (height, width) of
-    ``camera`` (``{"view", "projection"}``, PyBullet's matrices); no segmentation mask."""
-    _, _, rgba, depth, _ = client.getCameraImage(
-        width, height, viewMatrix=camera["view"], projectionMatrix=camera["projection"],
-        renderer=pybullet.ER_TINY_RENDERER, flags=pybullet.ER_NO_SEGMENTATION_MASK)
-    return (np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4),
-            np.asarray(depth, dtype=np.float32).reshape(height, width))
-
-
 class MirrorScene:
     """A render-only copy of one pipe scene that draws only what moves per frame.
 
@@ -116,11 +71,6 @@ class MirrorScene:
     """
 
     def __init__(self, pipe, camera: dict, scale: int = 2):
-        from pybullet_utils.bullet_client import BulletClient
-
-        from lopal_envs.pipe.robot import resolved_urdf
-        from lopal_envs.pipe.sim import PipeSim
-
         width, height = camera["width"], camera["height"]
         self.scale = scale if width % scale == 0 and height % scale == 0 else 1
         self.camera = camera
@@ -137,9 +87,6 @@ class MirrorScene:
 
     def draw(self, joints, led: str) -> np.ndarray:
         """The scene with the robot at ``joints`` (7,) and the LED ``led``: (H, W, 4)."""
-        from lopal_envs.pipe.robot import ARM_JOINTS
-        from lopal_envs.pipe.sim import LED_COLORS
-
         c = self.client
         for j, value in zip(ARM_JOINTS, joints, strict=True):
             c.resetJointState(self.robot_uid, j, float(value))
@@ -158,8 +105,6 @@ class MirrorScene:
         return frame
 
     def close(self) -> None:
-        from lopal_envs.pipe.sim import disconnect
-
         disconnect(self.client)
         self.client = None
 
@@ -182,15 +127,13 @@ class PipePainter:
     detail : {"fast", "full"}
         ``"fast"``: the static scene drawn once and the robot, with its collision
         meshes, at half resolution per frame (:class:`MirrorScene`, kept by the
-        env's ``sim.mirror_scene``; ~7x cheaper); ``"full"``: the env's own scene,
+        env's ``mirror_scene``; ~7x cheaper); ``"full"``: the env's own scene,
         visual meshes, every frame at full resolution.
     """
 
     def __init__(self, env, reference=None, size=(384, 288), camera=None,
                  detail: str = "fast"):
         from PIL import ImageFont
-
-        from lopal_envs.video import DETAILS
 
         if detail not in DETAILS:
             raise ValueError(f"detail must be one of {DETAILS}, got {detail!r}")
@@ -207,7 +150,7 @@ class PipePainter:
             "projection": list(client.computeProjectionMatrixFOV(
                 fov=45.0, aspect=self.size[0] / self.size[1], nearVal=0.05, farVal=5.0))}
         self.detail = detail
-        self._mirror = env.sim.mirror_scene(env.pipe, self.camera) if detail == "fast" else None
+        self._mirror = env.mirror_scene(self.camera) if detail == "fast" else None
         self.font = ImageFont.load_default(size=14)
         self.reference = None
         if reference is not None:
@@ -231,32 +174,38 @@ class PipePainter:
         self._new.append(np.asarray(position, dtype=np.float64)[:3])
         self._red.append(penalty > 0)
 
+    def recorded_states(self, demo) -> np.ndarray:
+        """What :meth:`frame` draws for each recorded step of ``demo``: joint positions
+        (n, 7), from the observations, else by inverse kinematics of the poses."""
+        obs = demo.observations
+        if obs is not None and obs.shape[1] >= 19:
+            return obs[1:, 12:19]
+        return np.array([self.env.pose_joints(pose) for pose in demo.poses])
+
     def _scene(self, joints) -> np.ndarray:
         env = self.env
         if self._mirror is not None:
             q = env.robot.joint_state()[0] if joints is None else joints
             return self._mirror.draw(q, env.sim.led)
         if joints is not None:  # moves the env's simulated robot: replaying only
-            from lopal_envs.pipe.robot import ARM_JOINTS
-
             for j, value in zip(ARM_JOINTS, joints, strict=True):
                 env.sim.client.resetJointState(env.robot.uid, j, float(value))
         return tiny_render(env.sim.client, self.camera, *self.size)[0]
 
-    def frame(self, caption=(), joints=None) -> np.ndarray:
+    def frame(self, caption=(), state=None) -> np.ndarray:
         """One (H, W, 4) RGBX uint8 frame (the 4th byte is padding) with the paths drawn.
 
         Parameters
         ----------
         caption : sequence of str
-        joints : array_like, shape (7,), optional
-            Draw the robot at these joint positions (a recorded state) instead of the
-            env's. With ``detail="full"`` this moves the env's robot: only for replays,
-            never mid-episode.
+        state : array_like, shape (7,), optional
+            Draw the robot at these joint positions (a recorded state, see
+            :meth:`recorded_states`) instead of the env's. With ``detail="full"`` this
+            moves the env's robot: only for replays, never mid-episode.
         """
         from PIL import Image, ImageDraw
 
-        image = Image.fromarray(self._scene(joints), "RGBA")
+        image = Image.fromarray(self._scene(state), "RGBA")
         draw = ImageDraw.Draw(image)
         if self._new:
             self._points += [tuple(p) for p in project(self._new, self.camera)]

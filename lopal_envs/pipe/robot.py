@@ -57,6 +57,8 @@ import pybullet_data
 import scipy.signal
 from pybullet_utils.bullet_client import BulletClient
 
+from lopal_envs.pipe.bullet import disconnect
+
 __all__ = [
     "FRICTION_BREAKAWAY",
     "FRICTION_COULOMB",
@@ -546,8 +548,6 @@ class FR3Probe:
 
     def close(self) -> None:
         """Disconnect the controller's model client (the robot's own client is the sim's)."""
-        from lopal_envs.pipe.sim import disconnect
-
         disconnect(self.model)
         self.model = None
 

@@ -1,43 +1,27 @@
 """The PyBullet simulation wrapper of the pipe env: one client, scene building, rendering.
 
-One :class:`PipeSim` owns one ``BulletClient`` in DIRECT mode, whatever the render mode;
-``render_mode="human"`` adds a window that mirrors it (:class:`~lopal_envs.pipe.viewer.PipeViewer`,
-a PyBullet GUI in its own process: see there why). Every episode rebuilds the whole scene
-after ``resetSimulation`` so that resets are bit-exact (``resetJointState`` on a used
-world is not).
+One :class:`PipeSim` owns one ``BulletClient`` in DIRECT mode, whatever the render mode
+(the env's window, :class:`~lopal_envs.pipe.viewer.PipeViewer`, mirrors it from a
+process of its own: see there why). Every episode rebuilds the whole scene after
+``resetSimulation`` so that resets are bit-exact (``resetJointState`` on a used world is
+not). The window and the video painter build their scenes with this class too: it
+imports neither.
 """
 
 from __future__ import annotations
-
-import os
-import sys
 
 import numpy as np
 import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
+from lopal_envs.pipe.bullet import LED_COLORS, disconnect, tiny_render
 from lopal_envs.pipe.task import PIPE_RADIUS, SUPPORT_RADIUS, PipeGeometry
 
-__all__ = ["LED_COLORS", "PipeSim", "disconnect"]
-
-LED_COLORS = {
-    "off": (0.25, 0.25, 0.25, 1.0),
-    "green": (0.1, 0.9, 0.1, 1.0),
-    "red": (0.95, 0.1, 0.1, 1.0),
-}
+__all__ = ["PipeSim"]
 COPPER = (0.72, 0.45, 0.20, 1.0)
 SUPPORT_GREY = (0.55, 0.57, 0.6, 1.0)
 MAX_SHAPES = 16
 PIPE_SEGMENT = 0.02  # capsule length (m); chord error on a 0.3 m bend radius: 0.2 mm
-
-
-def disconnect(client) -> None:
-    """Disconnect a ``BulletClient`` (one already gone, or None, is fine)."""
-    if client is not None:
-        try:
-            client.disconnect()
-        except pybullet.error:
-            pass
 
 
 def _z_to(direction: np.ndarray) -> tuple:
@@ -57,17 +41,15 @@ class PipeSim:
 
     Parameters
     ----------
-    render_mode : {None, "rgb_array", "human"}
     physics_dt : float
         Physics period (s).
     client : BulletClient, optional
-        Build the scene into this client instead of a new DIRECT one (the viewer's GUI).
+        Build the scene into this client instead of a new DIRECT one (the viewer's GUI,
+        the video painter's render-only copy).
 
     Attributes
     ----------
     client : BulletClient
-    viewer : PipeViewer or None
-        The window of ``render_mode="human"`` (made at the first :meth:`build`).
     pipe_uids : list of int
         Body ids of the pipe (chunks of capsules) after :meth:`build`.
     supports_uid, led_uid : int
@@ -80,20 +62,11 @@ class PipeSim:
         supports = [self.supports_uid] if self.supports_uid >= 0 else []
         return [self.table_uid, *self.pipe_uids, *supports]
 
-    def __init__(self, render_mode: str | None = None, physics_dt: float = 1e-3,
-                 client=None):
-        if (render_mode == "human" and sys.platform.startswith("linux")
-                and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))):
-            # PyBullet's GUI would terminate the whole process without a display
-            raise RuntimeError('render_mode="human" needs a display (PyBullet GUI); '
-                               'use render_mode="rgb_array" on a headless machine')
+    def __init__(self, physics_dt: float = 1e-3, client=None):
         self.client = client or BulletClient(connection_mode=pybullet.DIRECT)
-        self.render_mode = render_mode
         self.physics_dt = float(physics_dt)
         self.led = "off"
         self._camera = None
-        self.viewer = None
-        self._mirror = None  # (pipe, camera key, MirrorScene) of mirror_scene
 
     def build(self, pipe: PipeGeometry) -> None:
         """Reset the world and build table, pipe, supports and status LED."""
@@ -167,31 +140,6 @@ class PipeSim:
         self.led_uid = c.createMultiBody(0.0, -1, led_vis, self.led_position.tolist())
         self.led = "off"
         self._camera = self._camera_matrices(pipe)
-        if self.render_mode == "human" and self.viewer is None:
-            from lopal_envs.pipe.viewer import PipeViewer
-
-            self.viewer = PipeViewer(pipe, np.zeros(7))
-
-    def mirror_scene(self, pipe: PipeGeometry, camera: dict):
-        """A render-only copy of the scene for cheap video frames, kept for the next one.
-
-        See :class:`lopal_envs.pipe.render.MirrorScene`; building one costs ~60 ms, so
-        every video of this env with this camera shares it (closed with the sim).
-        """
-        from lopal_envs.pipe.render import MirrorScene
-
-        key = (camera["width"], camera["height"], tuple(camera["view"]),
-               tuple(camera["projection"]))
-        if self._mirror is None or self._mirror[0] is not pipe or self._mirror[1] != key:
-            if self._mirror is not None:
-                self._mirror[2].close()
-            self._mirror = (pipe, key, MirrorScene(pipe, camera))
-        return self._mirror[2]
-
-    def show(self, q) -> None:
-        """Draw joint positions ``q`` (7,) and the LED in the window (``"human"`` only)."""
-        if self.viewer is not None:
-            self.viewer.show_robot(q, self.led)
 
     def step(self) -> None:
         self.client.stepSimulation()
@@ -212,19 +160,11 @@ class PipeSim:
 
     def render(self, width: int = 480, height: int = 360) -> np.ndarray:
         """An RGB image (height, width, 3) uint8 from TinyRenderer."""
-        from lopal_envs.pipe.render import tiny_render
-
         proj = self.client.computeProjectionMatrixFOV(fov=45.0, aspect=width / height,
                                                       nearVal=0.05, farVal=5.0)
         camera = {"view": self._camera, "projection": proj}
         return tiny_render(self.client, camera, width, height)[0][:, :, :3].copy()
 
     def close(self) -> None:
-        if self._mirror is not None:
-            self._mirror[2].close()
-            self._mirror = None
-        if self.viewer is not None:
-            self.viewer.close()
-            self.viewer = None
         disconnect(self.client)
         self.client = None

@@ -29,9 +29,9 @@ from multiprocessing.connection import Connection
 
 import numpy as np
 
-from lopal_envs.pipe.render import pixel_ray, world_to_pixel
+from lopal_envs.pipe.bullet import pixel_ray, world_to_pixel
 
-__all__ = ["PipeViewer", "default_camera"]
+__all__ = ["PipeViewer", "default_camera", "require_display"]
 
 WINDOW = (960, 720)
 ROBOT_RATE = 60.0  # Hz: joint positions sent to the viewer at most this often
@@ -44,6 +44,15 @@ HUD_LEFT, HUD_TOP, HUD_LINE = 14, 24, 22  # pixels: where the text lines start, 
 HUD_DEPTH = 0.3  # m from the camera: in front of the scene
 HUD_SIZE = 1.0
 HUD_RATE, DRAG_RATE, KEY_RATE = 2.0, 10.0, 10.0  # Hz, at most
+
+
+def require_display() -> None:
+    """``RuntimeError`` unless a window can open here (Linux without a display)."""
+    if (sys.platform.startswith("linux")
+            and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))):
+        # PyBullet's GUI would terminate the whole process without a display
+        raise RuntimeError('render_mode="human" needs a display (PyBullet GUI); '
+                           'use render_mode="rgb_array" on a headless machine')
 
 
 def default_camera(pipe) -> dict:
