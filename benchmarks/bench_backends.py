@@ -25,8 +25,9 @@ from pathlib import Path
 import lopal_envs
 from lopal_envs.experiments.leaderboard import read_rows
 from lopal_envs.experiments.lfd import SCHEMA, EvaluationConfig, LfDStudy
+from lopal_envs.experiments.local_backend import ProcessPoolBackend
 from lopal_envs.experiments.metrics import METRICS
-from lopal_envs.experiments.runner import ProcessPoolBackend, run_study
+from lopal_envs.experiments.runner import run_study
 
 ENV = "lopal/CarTrack-v0"
 WALL = {m.name for m in METRICS.values() if m.timing} | {"timestamp"}

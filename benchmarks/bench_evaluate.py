@@ -29,7 +29,8 @@ import lopal
 import lopal_envs
 from lopal_envs.experiments.leaderboard import Leaderboard, read_rows
 from lopal_envs.experiments.lfd import SCHEMA, EnvCache, EvaluationConfig, LfDStudy, evaluate_unit
-from lopal_envs.experiments.runner import InProcessBackend, ProcessPoolBackend, run_study
+from lopal_envs.experiments.local_backend import InProcessBackend, ProcessPoolBackend
+from lopal_envs.experiments.runner import run_study
 
 ENV = "lopal/CarTrack-v0"
 PIPE = "lopal/PipeTrace-v0"

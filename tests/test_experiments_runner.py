@@ -18,14 +18,11 @@ import lopal_envs  # noqa: F401  (registers the env ids)
 from lopal_envs.experiments import leaderboard
 from lopal_envs.experiments.contract import INFO_KEYS, LfDEnv, check_contract
 from lopal_envs.experiments.lfd import SCHEMA, EvaluationConfig, LfDStudy
+from lopal_envs.experiments.local_backend import InProcessBackend
 from lopal_envs.experiments.metrics import METRICS
 from lopal_envs.experiments.provenance import demo_hash, demo_set_hash
-from lopal_envs.experiments.runner import (
-    InProcessBackend,
-    Unit,
-    UnitResult,
-    run_study,
-)
+from lopal_envs.experiments.runner import run_study
+from lopal_envs.experiments.units import Unit, UnitResult
 
 TESTS = Path(__file__).parent
 PLUGIN = "test_evaluate_fakes"

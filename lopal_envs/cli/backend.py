@@ -46,7 +46,7 @@ def open_backend(parser: argparse.ArgumentParser, backend: str, *, jobs: int,
     Backend
         Pass it to :func:`backend_session` right away.
     """
-    from lopal_envs.experiments.runner import make_backend
+    from lopal_envs.experiments.backends import make_backend
 
     if address is not None and backend != "ray":
         parser.error(f"--address {address}: only with --backend ray")

@@ -1,9 +1,13 @@
 """The paper's studies, kept apart from the environments (which never import this package).
 
 =================  ===================================================================
-``runner``         the one resumable runner: units, backends (this process, a spawned
-                   pool), exactly-once rows, claims, failures, progress, shutdown
+``units``          what the runner and its backends exchange: units, results, the
+                   study and backend protocols, one BLAS thread per worker
+``local_backend``  the backends of this machine: this process, a spawned pool
 ``ray_backend``    the runner's Ray backend (imported only for ``--backend ray``)
+``backends``       ``make_backend``: the backend of ``--backend`` / ``--jobs``
+``runner``         the one resumable runner: exactly-once rows, claims, failures,
+                   progress, shutdown
 ``leaderboard``    the leaderboard CSV: one schema mechanism, file lock, key index
 ``metrics``        the metric registry (each column declared once) and its maths
 ``provenance``     content hashes of demonstrations

@@ -40,7 +40,8 @@ from lopal_envs.experiments import leaderboard
 from lopal_envs.experiments.contract import check_contract, make_study_env
 from lopal_envs.experiments.metrics import demo_set_metrics, penalty_metrics, rollout_metrics
 from lopal_envs.experiments.provenance import demo_set_hash
-from lopal_envs.experiments.runner import Unit, UnitFailure, UnitResult, run_study
+from lopal_envs.experiments.runner import run_study
+from lopal_envs.experiments.units import FileBytes, Unit, UnitFailure, UnitResult
 
 __all__ = [
     "DEFAULT_METHODS",

@@ -15,8 +15,8 @@ How a run maps onto Ray:
   and an actor is one process the backend can kill (``stop(cancel=True)``) and replace.
 - **Futures**: each unit is one actor call whose ``ObjectRef.future()`` completes the
   :class:`concurrent.futures.Future` the runner waits on. Exceptions inside a unit are
-  already :class:`~lopal_envs.experiments.runner.UnitFailure` rows with the worker's
-  traceback (:func:`~lopal_envs.experiments.runner.execute_unit`); an actor that dies
+  already :class:`~lopal_envs.experiments.units.UnitFailure` rows with the worker's
+  traceback (:func:`~lopal_envs.experiments.units.execute_unit`); an actor that dies
   (killed, segfault, out of memory) or cannot start fails the unit it was computing
   with Ray's error, and is replaced before the next unit: a failure, never a hang.
 - **The driver writes**: actors only return :class:`UnitResult`; rows, artifacts and
@@ -44,7 +44,14 @@ except ImportError as exc:  # pragma: no cover - exercised with Ray uninstalled
     raise ImportError('--backend ray needs Ray: pip install -e ".[cluster]"',
                       name="ray") from exc
 
-from lopal_envs.experiments.runner import Study, Unit, UnitFailure, UnitResult, execute_unit
+from lopal_envs.experiments.units import (
+    Study,
+    Unit,
+    UnitFailure,
+    UnitResult,
+    execute_unit,
+    one_blas_thread,
+)
 
 __all__ = ["ClusterError", "RayBackend"]
 
@@ -89,10 +96,7 @@ class _UnitWorker:
     """One worker slot: the study's context, opened once, and the units run in it."""
 
     def __init__(self, study: Study):
-        from threadpoolctl import threadpool_limits
-
-        # One BLAS thread per worker, as in the process pool (see runner._worker_init).
-        self._blas = threadpool_limits(1)
+        self._blas = one_blas_thread()  # as in the process pool
         self._study = study
         self._context = study.open()
 

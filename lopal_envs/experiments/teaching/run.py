@@ -37,7 +37,7 @@ from lopal_envs.experiments import leaderboard
 from lopal_envs.experiments.contract import make_study_env
 from lopal_envs.experiments.metrics import study_metrics, traced_without_penalty
 from lopal_envs.experiments.provenance import demo_hash
-from lopal_envs.experiments.runner import Unit, UnitResult, run_study, study_rows
+from lopal_envs.experiments.runner import run_study, study_rows
 from lopal_envs.experiments.teaching.config import (
     ENV_ID,
     HUMAN,
@@ -47,6 +47,7 @@ from lopal_envs.experiments.teaching.config import (
     TeachingConfig,
     trial_seed,
 )
+from lopal_envs.experiments.units import Unit, UnitResult
 from lopal_envs.rollout import rollout, shared_autonomy_controller, twist_controller
 
 __all__ = ["StallTruncation", "TeachingStudy", "initial_demonstration", "run_teaching"]
