@@ -371,7 +371,6 @@ class LfDStudy:
         import tempfile
         from pathlib import Path
 
-        from lopal_envs.experiments.runner import FileBytes
 
         session, n_demos = spec
         methods = [m for m in self.config.methods
