@@ -7,6 +7,7 @@ from typing import Callable
 import numpy as np
 
 from lopal import Demonstration
+from lopal_envs.fingerprint import platform_fingerprint
 
 __all__ = ["rollout", "shared_autonomy_controller", "twist_controller"]
 
@@ -37,7 +38,9 @@ def rollout(env, controller: Callable[[np.ndarray, dict], np.ndarray], *, seed=N
     -------
     Demonstration
         ``poses (N, d)`` and ``penalties (N,)`` are the pose and penalty *after* each
-        action; ``observations (N + 1, o)`` include the initial one.
+        action; ``observations (N + 1, o)`` include the initial one. ``meta`` holds the
+        reset ``seed``, the ``platform`` (:func:`lopal_envs.fingerprint.platform_fingerprint`)
+        and ``meta``.
     """
     obs, info = env.reset(seed=seed, options=options)
     if on_reset is not None:
@@ -66,8 +69,10 @@ def rollout(env, controller: Callable[[np.ndarray, dict], np.ndarray], *, seed=N
         observations=np.array(observations), rewards=np.array(rewards),
         terminated=bool(terminated), truncated=bool(truncated), dt=dt,
         env_id=spec.id if spec is not None else None,
-        # the reset seed makes the episode replayable (relabelling its rewards, videos)
-        meta={**({"seed": int(seed)} if seed is not None else {}), **(meta or {})},
+        # the reset seed makes the episode replayable (relabelling its rewards, videos);
+        # the platform tells whether a replay should agree to the bit
+        meta={**({"seed": int(seed)} if seed is not None else {}),
+              "platform": platform_fingerprint(), **(meta or {})},
     )
 
 

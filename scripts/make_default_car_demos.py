@@ -2,7 +2,8 @@
 
 Each file is one lap of the default track (``lopal_envs.car.env.DEFAULT_TRACK``) by the
 scripted human-like driver listed in ``lopal_envs.car.demonstrator.DEFAULT_DEMOS``. The
-result is bit-exact: rerunning this script rewrites identical arrays.
+result is bit-exact on the platform the files were recorded on (their ``meta["platform"]``,
+``lopal_envs.fingerprint``): rerunning this script there rewrites identical arrays.
 
     python scripts/make_default_car_demos.py [--out DIR] [--check] [--reward legacy]
 
@@ -19,13 +20,13 @@ import sys
 from pathlib import Path
 
 import gymnasium as gym
-import numpy as np
 from tqdm import tqdm
 
 import lopal_envs
 from lopal import load_demos, save_demos
 from lopal_envs.car.demonstrator import DEFAULT_DEMOS, make_default_demo
 from lopal_envs.car.env import DEFAULT_REWARD, REWARDS
+from lopal_envs.fingerprint import regeneration_differences
 
 
 def main(argv=None) -> int:
@@ -50,14 +51,16 @@ def main(argv=None) -> int:
               f"lap complete: {demo.terminated}")
     if args.check:
         shipped = load_demos(args.out)
-        same = len(shipped) == len(demos) and all(
-            np.array_equal(a.poses, b.poses) and np.array_equal(a.actions, b.actions)
-            and np.array_equal(a.rewards, b.rewards)
-            and np.array_equal(a.observations, b.observations)
-            and np.array_equal(a.penalties, b.penalties) for a, b in zip(shipped, demos, strict=True))
-        print(f"identical to the files in {args.out}" if same
-              else f"DIFFERS from the files in {args.out}")
-        return 0 if same else 1
+        problems = ([f"{len(demos)} demos regenerated, {len(shipped)} in {args.out}"]
+                    if len(shipped) != len(demos) else
+                    [f"demo_{i:03d}: {p}" for i, (a, b) in enumerate(zip(demos, shipped, strict=True))
+                     for p in regeneration_differences(a, b)])
+        for problem in problems:
+            print(problem, file=sys.stderr)
+        print(f"DIFFERS from the files in {args.out}" if problems
+              else f"identical to the files in {args.out} (bit-exact on their recording "
+                   "platform, else within the documented tolerance)")
+        return 1 if problems else 0
     for path in save_demos(demos, args.out):
         print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB)")
     return 0

@@ -11,7 +11,8 @@ The env is driven with the constant GC action (the user moves the robot); the re
 motion realised, scaled to the action space, with compliance 1 (the action that makes
 the robot do that motion by itself), so behaviour cloning and offline RL have something
 to learn. This script is the single source of the shipped set: rerunning it rewrites
-identical files.
+identical files (bit-exact on the platform they were recorded on, see
+``lopal_envs.fingerprint``).
 
     python scripts/make_default_pipe_demos.py            # write lopal_envs/data/pipe_default
     python scripts/make_default_pipe_demos.py --check    # regenerate, compare with shipped
@@ -30,6 +31,7 @@ from tqdm import tqdm
 
 import lopal_envs
 from lopal import load_demos, save_demos
+from lopal_envs.fingerprint import regeneration_differences
 from lopal_envs.pipe.user import PARTICIPANTS
 from lopal_envs.rollout import rollout
 
@@ -39,7 +41,6 @@ GC_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float32)  # no twist, comp
 ACTIONS_MEANING = ("realised tip twist of each step / (max_speed, max_angular_speed), "
                    "compliance 1 (PipeTraceEnv.realised_action); the env was driven with "
                    "the GC action [0, 0, 0, 0, 0, 0, -1]")
-FIELDS = ("poses", "penalties", "actions", "observations", "rewards")
 
 
 def make_demos(n_sets: int, per_set: int, pipe: int, progress: bool = True):
@@ -72,19 +73,12 @@ def make_demos(n_sets: int, per_set: int, pipe: int, progress: bool = True):
 
 
 def compare(new, old) -> list[str]:
-    """Differences between two demo lists (empty when bit-identical)."""
+    """Differences between two demo lists: bit-exact where their platforms match, else
+    within :data:`lopal_envs.fingerprint.REGENERATION_TOLERANCE` (empty: they agree)."""
     if len(new) != len(old):
         return [f"{len(new)} demos regenerated, {len(old)} shipped"]
-    problems = []
-    for i, (a, b) in enumerate(zip(new, old, strict=True)):
-        for name in FIELDS:
-            x, y = getattr(a, name), getattr(b, name)
-            if (x is None) != (y is None) or (x is not None and (
-                    x.shape != y.shape or not np.array_equal(x, y))):
-                problems.append(f"demo {i}: field '{name}' differs")
-        if a.meta != b.meta or a.terminated != b.terminated or a.dt != b.dt:
-            problems.append(f"demo {i}: meta/terminated/dt differ")
-    return problems
+    return [f"demo {i}: {problem}" for i, (a, b) in enumerate(zip(new, old, strict=True))
+            for problem in regeneration_differences(a, b)]
 
 
 def main(argv=None) -> int:
@@ -95,8 +89,9 @@ def main(argv=None) -> int:
     parser.add_argument("--per-set", type=int, default=4, help="demos per set (default 4)")
     parser.add_argument("--pipe", type=int, default=0, help="pipe seed (default 0, the env default)")
     parser.add_argument("--check", action="store_true",
-                        help="regenerate into a temporary folder and compare with --out bit by "
-                             "bit (the first sets*per-set demos of --out)")
+                        help="regenerate into a temporary folder and compare with --out (the "
+                             "first sets*per-set demos): bit by bit on the platform they were "
+                             "recorded on, else within the documented tolerance")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     if args.sets < 1 or args.per_set < 1:
@@ -109,7 +104,8 @@ def main(argv=None) -> int:
             problems = compare(load_demos(tmp), load_demos(args.out)[:len(demos)])
         for p in problems:
             print(p, file=sys.stderr)
-        print("bit-identical" if not problems else f"{len(problems)} difference(s)")
+        print(f"{len(problems)} difference(s)" if problems else "identical (bit-exact on the "
+              "recording platform, else within the documented tolerance)")
         return 1 if problems else 0
     args.out.mkdir(parents=True, exist_ok=True)
     for old in args.out.glob("demo_*.npz"):

@@ -1,6 +1,7 @@
 """The human-like demonstrator and the shipped default car demonstrations."""
 
 import math
+from dataclasses import replace
 
 import gymnasium as gym
 import numpy as np
@@ -19,6 +20,7 @@ from lopal_envs.car.demonstrator import (
 )
 from lopal_envs.car.env import DEFAULT_TRACK
 from lopal_envs.car.track import Track, make_track
+from lopal_envs.fingerprint import platform_fingerprint, regeneration_differences
 
 ENV_ID = "lopal/CarTrack-v0"
 
@@ -84,22 +86,23 @@ def test_everyone_errs_at_the_sharpest_corner_but_elsewhere_in_different_places(
     assert ever.sum() >= 10 and always.sum() <= 0.2 * ever.sum()
 
 
-def test_regenerating_a_shipped_demo_is_bit_exact(shipped):
-    index = 3
-    fresh = make_default_demo(index)
-    old = shipped[index]
-    for field in ("poses", "penalties", "actions", "observations", "rewards"):
-        assert np.array_equal(getattr(fresh, field), getattr(old, field)), field
-    assert fresh.meta == old.meta and fresh.terminated == old.terminated
+def test_regenerating_a_shipped_demo_agrees_with_it(shipped):
+    """Bit-exact on the platform the set was recorded on, else within the documented
+    tolerance (``lopal_envs.fingerprint``)."""
+    fresh = make_default_demo(3)
+    assert regeneration_differences(fresh, shipped[3]) == []
+    assert fresh.meta["platform"] == platform_fingerprint()
 
 
 def test_the_legacy_reward_records_the_same_laps(shipped):
     """The reward scheme changes rewards (and, during corner cuts, the progress
     observation), never what the driver does."""
     legacy = make_default_demo(14, gym.make(ENV_ID, reward="legacy"))
-    for field in ("poses", "penalties", "actions"):
-        assert np.array_equal(getattr(legacy, field), getattr(shipped[14], field)), field
-    assert np.array_equal(legacy.observations[:, :-1], shipped[14].observations[:, :-1])
+    road = shipped[14]
+    same_laps = replace(legacy, rewards=road.rewards, observations=np.column_stack(
+        [legacy.observations[:, :-1], road.observations[:, -1]]), meta=road.meta | {
+            "platform": legacy.meta["platform"]})
+    assert regeneration_differences(same_laps, road) == []
     assert legacy.rewards.sum() < -300 < 0 < shipped[14].rewards.sum()
     assert legacy.meta["env_kwargs"] == {"reward": "legacy"}
 

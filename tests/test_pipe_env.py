@@ -365,7 +365,9 @@ def test_default_demos_are_imperfect_in_different_places():
         env.close()
 
 
-def test_shipped_demo_regenerates_bit_exactly():
+def test_shipped_demo_regenerates():
+    """Bit-exact on the platform the set was recorded on, else within the documented
+    tolerance (``script.compare``, ``lopal_envs.fingerprint``)."""
     import importlib.util
     from pathlib import Path
 

@@ -7,6 +7,7 @@ no Ray process of theirs is left afterwards, whatever the outcome.
 """
 
 import os
+import secrets
 import signal
 import socket
 import subprocess
@@ -371,6 +372,15 @@ def _node_ports() -> list[str]:
     return out
 
 
+#: Ray >= 2.61 refuses ``ray start`` without a token (docs/cluster.md): every node and
+#: every driver of the test cluster shares this one (older releases ignore it).
+_TOKEN = secrets.token_hex(32)
+
+
+def _cluster_env() -> dict:
+    return {**_env(), "RAY_ADDRESS": "", "RAY_AUTH_TOKEN": _TOKEN}
+
+
 @pytest.fixture
 def cluster():
     """A head (1 CPU) and one worker node (1 CPU), ``ray start --block`` processes in
@@ -381,15 +391,15 @@ def cluster():
     temp = tempfile.mkdtemp(prefix="lr", dir="/tmp")  # short: Ray's socket paths live here
     port = _free_port()
     address = f"127.0.0.1:{port}"
-    env = {**_env(), "RAY_ADDRESS": ""}
+    env = _cluster_env()
     common = ["--block", "--node-ip-address", "127.0.0.1", "--num-cpus", "1",
               "--object-store-memory", str(100 * 1024**2), "--disable-usage-stats"]
     nodes = []
     try:
         nodes.append(subprocess.Popen(
+            # no Ray Client server: Ray >= 2.61 starts one only with ray[client]
             ["ray", "start", "--head", "--port", str(port), "--include-dashboard", "false",
-             "--ray-client-server-port", str(_free_port()), "--temp-dir", temp,
-             *common, *_node_ports()],
+             "--temp-dir", temp, *common, *_node_ports()],
             env=env, start_new_session=True, stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL))
         probe = ("import ray, sys, time; ray.init(address=sys.argv[1], logging_level='ERROR');"
@@ -439,8 +449,7 @@ def test_evaluate_on_a_ray_start_cluster_equals_the_local_backend(cluster, demo_
     done = subprocess.run([sys.executable, "-m", "lopal_envs.cli.evaluate",
                            *_evaluate_args(demo_dir, tmp_path / "cluster"),
                            "--backend", "ray", "--address", cluster],
-                          env={**_env(), "RAY_ADDRESS": ""}, capture_output=True, text=True,
-                          timeout=180)
+                          env=_cluster_env(), capture_output=True, text=True, timeout=180)
     assert done.returncode == 0, done.stderr
     assert done.stderr == ""  # no Ray log lines (--no-progress)
     assert "backend ray (2 worker(s))" in done.stdout  # one per CPU of the two nodes

@@ -155,8 +155,10 @@ def test_sparse_solve_equals_a_generic_optimizer(seed):
 
     z0 = np.linspace(prob["start"], prob["end"], n)[1:-1].ravel()
     result = minimize(fun, z0, jac=jac, method="BFGS", options=dict(gtol=1e-10))
-    assert result.success
+    # BFGS may stop on "precision loss" short of gtol (it does with OpenBLAS's Haswell
+    # kernels, 1e-8 from the minimum): judge where it got, not its success flag
     np.testing.assert_allclose(X, full(result.x), atol=1e-6)
+    assert fun(X[1:-1].ravel()) <= result.fun + 1e-12 * abs(result.fun)
     np.testing.assert_array_equal(X[[0, -1]], [prob["start"], prob["end"]])
     np.testing.assert_allclose(analytic_gradient(X, **args)[1:-1], 0.0, atol=1e-8)
 
