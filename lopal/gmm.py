@@ -1,8 +1,10 @@
-"""Gaussian mixture models: EM fitting (scikit-learn) and Gaussian mixture regression.
+"""Gaussian mixture models: EM fitting and Gaussian mixture regression.
 
-EM is scikit-learn's :class:`~sklearn.mixture.GaussianMixture`; it runs on standardized
-data (``reg_covar`` is then relative to each dimension's spread, not in data units) and
-the result is mapped back to data units. GMR (Sec. II-B) is written here, vectorized
+EM is :func:`lopal.em.em_full`, scikit-learn's :class:`~sklearn.mixture.GaussianMixture`
+algorithm batched over the components (``em="sklearn"`` runs scikit-learn itself, the
+reference the tests hold it to); it runs on standardized data (``reg_covar`` is then
+relative to each dimension's spread, not in data units) and the result is mapped back
+to data units. GMR (Sec. II-B) is written here, vectorized
 over all queries and components: the ``gmr`` package's batched ``predict`` returns no
 conditional covariance, which eq. 2 needs, and its per-query ``condition`` is far slower
 than one batched evaluation (the factor: ``benchmarks/bench_methods.py``, docs/method.md).
@@ -10,16 +12,24 @@ than one batched evaluation (the factor: ``benchmarks/bench_methods.py``, docs/m
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
+import hashlib
 import warnings
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Iterator, Sequence
 
 import numpy as np
 from scipy.special import logsumexp
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 
-__all__ = ["GMM", "fit_gmm", "condition"]
+from lopal.em import em_full
+
+__all__ = ["EM_ENGINES", "GMM", "condition", "fit_gmm", "shared_fits"]
+
+#: ``em=`` of :func:`fit_gmm`: the batched EM (:mod:`lopal.em`) or scikit-learn's.
+EM_ENGINES = ("batched", "sklearn")
 
 # A dimension whose spread is below this (relative to its magnitude) is treated as
 # constant: it is centred but not scaled, and reg_covar alone keeps its variance positive.
@@ -75,10 +85,47 @@ class GMM:
         return int(self.means.shape[1])
 
 
+#: The fits of the innermost :func:`shared_fits` block (None outside any).
+_SHARED: contextvars.ContextVar = contextvars.ContextVar("lopal_shared_fits", default=None)
+
+
+@contextlib.contextmanager
+def shared_fits() -> Iterator[dict]:
+    """Within the block, :func:`fit_gmm` fits each distinct input once.
+
+    A fit is a pure function of its data and arguments, so a second call with the same
+    content (LP-GMR and LP-GMR+I encode the same ``[phase, l, pose]`` samples; a
+    protocol may refit an identical subset) returns the first call's GMM. The key is a
+    SHA-256 of the data's bytes and shape and the arguments; an integer
+    ``random_state`` is part of it, any other (a RandomState, whose draws depend on its
+    history) bypasses the cache. Blocks nest; each has its own fits.
+
+    Yields
+    ------
+    dict
+        The block's fits by key (for inspection).
+    """
+    fits: dict = {}
+    token = _SHARED.set(fits)
+    try:
+        yield fits
+    finally:
+        _SHARED.reset(token)
+
+
+def _fit_key(data: np.ndarray, arguments: dict) -> str | None:
+    if not isinstance(arguments["random_state"], (int, np.integer)):
+        return None
+    arguments = {**arguments, "random_state": int(arguments["random_state"])}
+    digest = hashlib.sha256(np.ascontiguousarray(data).tobytes())
+    digest.update(repr((data.shape, sorted(arguments.items()))).encode())
+    return digest.hexdigest()
+
+
 def fit_gmm(data, n_components: int, *, reg_covar: float = 1e-4, random_state=0,
             n_init: int = 1, standardize: bool = True, max_iter: int = 200,
-            tol: float = 1e-3) -> GMM:
-    """Fit a full-covariance GMM by EM (scikit-learn, k-means++ initialisation).
+            tol: float = 1e-3, em: str = "batched") -> GMM:
+    """Fit a full-covariance GMM by EM (k-means++ initialisation).
 
     Parameters
     ----------
@@ -90,7 +137,7 @@ def fit_gmm(data, n_components: int, *, reg_covar: float = 1e-4, random_state=0,
         Added to the diagonal of every covariance at each M-step; in units of the
         standardized data when ``standardize`` (a variance floor of ``reg_covar`` times
         each dimension's variance), else in data units.
-    random_state : int or numpy Generator
+    random_state : int or numpy RandomState
         Seed of the k-means++ initialisation; the same seed gives the same GMM.
     n_init : int
         EM restarts; the best lower bound is kept.
@@ -99,6 +146,10 @@ def fit_gmm(data, n_components: int, *, reg_covar: float = 1e-4, random_state=0,
         Constant dimensions are centred only.
     max_iter, tol : int, float
         EM stopping criteria (scikit-learn's).
+    em : {"batched", "sklearn"}
+        :func:`lopal.em.em_full` (all components per array call), or scikit-learn's
+        :class:`~sklearn.mixture.GaussianMixture` (a Python loop over the components);
+        the same algorithm, the same seeding, results equal to rounding.
 
     Returns
     -------
@@ -129,7 +180,28 @@ def fit_gmm(data, n_components: int, *, reg_covar: float = 1e-4, random_state=0,
         )
     if not (np.isfinite(reg_covar) and reg_covar > 0):
         raise ValueError(f"fit_gmm: reg_covar must be positive, got {reg_covar}")
+    if em not in EM_ENGINES:
+        raise ValueError(f"fit_gmm: em must be one of {EM_ENGINES}, got {em!r}")
+    if int(max_iter) != max_iter or max_iter < 1:
+        raise ValueError(f"fit_gmm: max_iter must be a positive integer, got {max_iter}")
+    fits = _SHARED.get()
+    key = None if fits is None else _fit_key(data, dict(
+        n_components=n_components, reg_covar=float(reg_covar), random_state=random_state,
+        n_init=int(n_init), standardize=bool(standardize), max_iter=int(max_iter),
+        tol=float(tol), em=em))
+    if key is not None and key in fits:
+        return fits[key]
+    gmm = _fit(data, n_components, reg_covar=reg_covar, random_state=random_state,
+               n_init=n_init, standardize=standardize, max_iter=int(max_iter), tol=tol,
+               em=em)
+    if key is not None:
+        fits[key] = gmm
+    return gmm
 
+
+def _fit(data, n_components, *, reg_covar, random_state, n_init, standardize, max_iter,
+         tol, em) -> GMM:
+    d = data.shape[1]
     center = data.mean(axis=0)
     scale = np.ones(d)
     if standardize:
@@ -140,21 +212,26 @@ def fit_gmm(data, n_components: int, *, reg_covar: float = 1e-4, random_state=0,
         center = np.zeros(d)
     z = (data - center) / scale
 
-    em = GaussianMixture(
-        n_components=n_components, covariance_type="full", init_params="k-means++",
-        reg_covar=reg_covar, random_state=random_state, n_init=n_init,
-        max_iter=max_iter, tol=tol,
-    )
-    with warnings.catch_warnings():
-        # Duplicate points (pauses) make k-means report fewer distinct clusters than K;
-        # EM still returns a valid mixture, so that note is noise to the caller.
-        warnings.filterwarnings("ignore", category=ConvergenceWarning)
-        em.fit(z)
+    if em == "batched":
+        fit = em_full(z, n_components, reg_covar=reg_covar, random_state=random_state,
+                      n_init=n_init, max_iter=max_iter, tol=tol)
+        weights, means, covariances = fit.weights, fit.means, fit.covariances
+    else:
+        mixture = GaussianMixture(
+            n_components=n_components, covariance_type="full", init_params="k-means++",
+            reg_covar=reg_covar, random_state=random_state, n_init=n_init,
+            max_iter=max_iter, tol=tol,
+        )
+        with warnings.catch_warnings():
+            # Duplicate points (pauses) make k-means report fewer distinct clusters than
+            # K; EM still returns a valid mixture, so that note is noise to the caller.
+            warnings.filterwarnings("ignore", category=ConvergenceWarning)
+            mixture.fit(z)
+        weights, means, covariances = (mixture.weights_, mixture.means_,
+                                       mixture.covariances_)
 
-    means = em.means_ * scale + center
-    covariances = em.covariances_ * scale[None, :, None] * scale[None, None, :]
-    weights = em.weights_ / em.weights_.sum()
-    return GMM(weights=weights, means=means, covariances=covariances)
+    return GMM(weights=weights / weights.sum(), means=means * scale + center,
+               covariances=covariances * scale[None, :, None] * scale[None, None, :])
 
 
 def _as_dims(dims, n_dims: int, name: str) -> np.ndarray:

@@ -24,7 +24,7 @@ import numpy as np
 from lopal.alignment import align_demonstrations, check_demos
 from lopal.demonstration import Reference
 from lopal.ds import DSPolicy
-from lopal.gmm import GMM, condition, fit_gmm
+from lopal.gmm import EM_ENGINES, GMM, condition, fit_gmm
 from lopal.interpolation import LOWPASS_MODES, interpolate_low_performance, lowpass
 from lopal.presets import PRESETS, resolve_preset
 from lopal.registry import register_method
@@ -249,6 +249,8 @@ def _check_params(p: dict) -> None:
         raise ValueError(f"cutoff_hz must be positive, got {p['cutoff_hz']}")
     if p["eq3"] not in EQ3_MODES:
         raise ValueError(f"eq3 must be one of {EQ3_MODES}, got {p['eq3']!r}")
+    if p["em"] not in EM_ENGINES:
+        raise ValueError(f"em must be one of {EM_ENGINES}, got {p['em']!r}")
     if p["lowpass"] not in LOWPASS_MODES:
         raise ValueError(f"lowpass must be one of {LOWPASS_MODES}, got {p['lowpass']!r}")
     rate = p["lowpass_rate"]
@@ -317,6 +319,8 @@ def fit_trajectory_model(demos, method: str, *, preset: str | None = None,
         Seed of EM's initialisation.
     n_init : int
         EM restarts.
+    em : {"batched", "sklearn"}
+        EM implementation (:func:`lopal.gmm.fit_gmm`).
     search_window, k_ds_translation, k_ds_rotation, delta, s_min
         Policy parameters (eq. 5-6): kept as :attr:`TrajectoryModel.policy_params`.
 
@@ -367,7 +371,7 @@ def fit_trajectory_model(demos, method: str, *, preset: str | None = None,
         n_components = default_n_components(n_samples, pose_dim)
     n_components = min(int(n_components), data.shape[0])
     gmm = fit_gmm(data, n_components, reg_covar=p["reg_covar"],
-                  random_state=p["random_state"], n_init=p["n_init"])
+                  random_state=p["random_state"], n_init=p["n_init"], em=p["em"])
     dt = p["dt"]
     durations = [len(d) * (dt if dt is not None else (d.dt or DEFAULT_DT)) for d in demos]
     lowpass_rate = p["lowpass_rate"]

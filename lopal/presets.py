@@ -43,6 +43,10 @@ PARAMETERS = {
     "dt": ("fit", None, None, "sample period (s); None: each demo's own dt, else 1/50"),
     "random_state": ("fit", 0, 0, "seed of EM's k-means++ initialisation"),
     "n_init": ("fit", 1, 1, "EM restarts"),
+    "em": ("fit", "batched", "batched",
+           "EM implementation: 'batched' (lopal.em, all components per array call) or "
+           "'sklearn' (scikit-learn's GaussianMixture, the reference); the same algorithm "
+           "and seeding, results equal to rounding"),
     # ---- eq. 2-3: generating (Sec. II-B)
     "eq3": ("fit", "widen", "paper",
             "what eq. 3 conditions on: 'paper' [phase, l_ref] (l_ref unclipped), 'clip' "

@@ -36,6 +36,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 import lopal
+from lopal.gmm import shared_fits
 from lopal_envs.experiments import leaderboard
 from lopal_envs.experiments.contract import check_contract, make_study_env
 from lopal_envs.experiments.metrics import demo_set_metrics, penalty_metrics, rollout_metrics
@@ -430,25 +431,27 @@ def evaluate_unit(study: LfDStudy, session: int, n_demos: int,
     unit = f"session {session}, n_demos {n_demos}"
     rows, failures = [], []
     try:
-        for method in (config.methods if methods is None else methods):
-            video = None if video_dir is None else {
-                "path": f"{video_dir}/{method}_session{session}_n{n_demos}.mp4",
-                "title": f"{method}, session {session}, {n_demos} demo(s)",
-                "fps": config.video_fps, "speed": config.video_speed,
-                "detail": config.video_detail}
-            try:
-                metrics = _evaluate_method(config, subset, method, envs, seed, video)
-            except Exception as exc:  # one failing method must not stop the others
-                failures.append(UnitFailure(unit, f"method '{method}'",
-                                            f"{type(exc).__name__}: {exc}",
-                                            traceback.format_exc()))
-                continue
-            metrics["demo_order"] = " ".join(str(int(i)) for i in order)
-            metrics["train_demos"] = demo_set_hash(subset)
-            metrics.update({f"demo_penalty_{k}": v for k, v in demo_metrics.items()})
-            rows.append({**config.key(method, n_demos, session, study.demo_set), **metrics,
-                         "lopal_version": lopal.__version__,
-                         "timestamp": datetime.now(timezone.utc).isoformat(timespec="seconds")})
+        with shared_fits():  # LP-GMR and LP-GMR+I encode the same samples: one EM
+            for method in (config.methods if methods is None else methods):
+                video = None if video_dir is None else {
+                    "path": f"{video_dir}/{method}_session{session}_n{n_demos}.mp4",
+                    "title": f"{method}, session {session}, {n_demos} demo(s)",
+                    "fps": config.video_fps, "speed": config.video_speed,
+                    "detail": config.video_detail}
+                try:
+                    metrics = _evaluate_method(config, subset, method, envs, seed, video)
+                except Exception as exc:  # one failing method must not stop the others
+                    failures.append(UnitFailure(unit, f"method '{method}'",
+                                                f"{type(exc).__name__}: {exc}",
+                                                traceback.format_exc()))
+                    continue
+                metrics["demo_order"] = " ".join(str(int(i)) for i in order)
+                metrics["train_demos"] = demo_set_hash(subset)
+                metrics.update({f"demo_penalty_{k}": v for k, v in demo_metrics.items()})
+                rows.append({**config.key(method, n_demos, session, study.demo_set),
+                             **metrics, "lopal_version": lopal.__version__,
+                             "timestamp": datetime.now(timezone.utc).isoformat(
+                                 timespec="seconds")})
     finally:
         if own_envs:
             envs.close()
