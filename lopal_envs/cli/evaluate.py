@@ -125,8 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="import MODULE first, here and in every worker (it may register "
                         "methods or envs); repeatable")
     g = parser.add_argument_group("execution and output")
-    g.add_argument("--jobs", type=positive_int, default=1,
-                   help="parallel worker processes (results do not depend on it)")
+    g.add_argument("--jobs", type=positive_int, default=None,
+                   help="parallel worker processes (default: the cores available; results "
+                        "do not depend on it)")
     add_backend_options(g)
     g.add_argument("--out", type=Path, default=Path("results"), metavar="DIR",
                    help="output folder")

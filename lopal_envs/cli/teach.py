@@ -115,8 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="eq. 9 rise test: alpha_w rose ('wrench', the paper) or alpha_w "
                         "above alpha_h ('state')")
     g = parser.add_argument_group("execution and output")
-    g.add_argument("--jobs", type=positive_int, default=1,
-                   help="parallel worker processes (results do not depend on it)")
+    g.add_argument("--jobs", type=positive_int, default=None,
+                   help="parallel worker processes (default: the cores available; results "
+                        "do not depend on it)")
     add_backend_options(g)
     g.add_argument("--out", type=Path, default=Path("runs/teach"), metavar="DIR",
                    help="output folder")
@@ -148,7 +149,7 @@ def _validate(args, parser):
 
         if not os.environ.get("DISPLAY"):
             parser.error(f"--participants {HUMAN}: needs a display (DISPLAY is not set)")
-        if args.jobs != 1 or args.backend != "local":
+        if args.jobs not in (None, 1) or args.backend != "local":
             parser.error(f"--participants {HUMAN}: runs in this process (--jobs 1, "
                          "--backend local)")
     if args.stall_time < 0:
@@ -157,6 +158,7 @@ def _validate(args, parser):
     if "user" in env_kwargs:
         parser.error("--env-kwarg user=...: the user is set per participant")
     try:
+        args.jobs = 1
         config = TeachingConfig(
             env_kwargs=env_kwargs, modes=tuple(dict.fromkeys(args.modes)),
             participants=tuple(dict.fromkeys(args.participants)), trials=args.trials,
