@@ -14,6 +14,8 @@ learn) and ``progress`` (fraction of the task done, in [0, 1]).
                                 (``terminate_on_penalty=True``)
 ``lopal/CarTrackRandom-v0``     the same, with a new procedural track at every reset
                                 (``track="random"``)
+``lopal/CarTrackPixels-v0``     the car seen as a 96x96x3 uint8 ego view, as CarRacing
+                                (:class:`lopal_envs.car.pixels.CarTrackPixelsEnv`)
 ``lopal/PipeTrace-v0``          the FR3 pipe tracing task
                                 (:class:`lopal_envs.pipe.env.PipeTraceEnv`)
 ==============================  ========================================================
@@ -43,6 +45,9 @@ _ENVS = {
     "lopal/CarTrackStrict-v0": (_CAR, 5000, 99.0, {"terminate_on_penalty": True},
                                 "car_default"),
     "lopal/CarTrackRandom-v0": (_CAR, 5000, 90.0, {"track": "random"}, "car_default"),
+    # (the shipped laps' poses and actions; their observations are the state variant's)
+    "lopal/CarTrackPixels-v0": ("lopal_envs.car.pixels:CarTrackPixelsEnv", 5000, 90.0, {},
+                                "car_default"),
     "lopal/PipeTrace-v0": ("lopal_envs.pipe.env:PipeTraceEnv", 2000, None, {},
                            "pipe_default"),
 }

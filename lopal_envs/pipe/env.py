@@ -111,6 +111,15 @@ def episode_steps(n_substeps: int = DEFAULT_N_SUBSTEPS) -> int:
     return gym.spec("lopal/PipeTrace-v0").max_episode_steps * DEFAULT_N_SUBSTEPS // n_substeps
 
 
+def _display_available() -> bool:
+    """Whether ``render_mode="human"``'s window can open here."""
+    try:
+        require_display()
+    except RuntimeError:
+        return False
+    return True
+
+
 class PipeTraceEnv(gym.Env):
     """FR3 pipe tracing with a Cartesian variable impedance controller and an energy tank.
 
@@ -177,6 +186,10 @@ class PipeTraceEnv(gym.Env):
             wrench_cutoff = check_number("wrench_cutoff", wrench_cutoff, low=0.0, high=500.0,
                                          low_open=True, high_open=True)
         self.render_mode = render_mode
+        if not _display_available():
+            # gymnasium's check_env builds every advertised mode: headless, advertise only
+            # rgb_array (the class keeps both, so asking for "human" says what is missing)
+            self.metadata = {**self.metadata, "render_modes": ["rgb_array"]}
         self.n_substeps = check_int("n_substeps", n_substeps, low=1, high=1000)
         self.physics_dt = 1e-3
         self.dt = self.n_substeps * self.physics_dt
