@@ -1,5 +1,9 @@
 """Train stock stable-baselines3 PPO or SAC on ``lopal/CarTrack-v0`` from an rl-zoo style YAML.
 
+The shipped files (``scripts/hyperparams/ppo.yml``, ``sac.yml``) hold the same settings
+for ``lopal/CarTrack-v0`` (the default ``--env``), ``lopal/CarTrackStrict-v0`` and
+``lopal/CarTrackRandom-v0``:
+
     python scripts/train_sb3.py --algo ppo --out runs/ppo_seed0 [--seed 0]
         [--hyperparams scripts/hyperparams/ppo.yml] [--env lopal/CarTrack-v0]
         [--env-kwargs '{"track": 3}'] [--n-timesteps N] [--eval-tracks 7,101,102]
@@ -12,7 +16,8 @@ other key is passed to the algorithm's constructor (``lin_<x>`` means a linear s
 from ``x`` to 0, as in the zoo); ``env_kwargs`` (a mapping) is passed to ``gym.make``.
 
 Every finished training episode is logged (``episodes.csv``: env steps so far, return,
-length, lap completed, share of the driven path off the road); every ``--eval-every``
+length, lap completed, share of the driven path off the road, lap fraction reached,
+penalised steps); ``--n-timesteps 200`` makes a smoke run of any command. Every ``--eval-every``
 steps the deterministic policy drives one episode on each ``--eval-tracks`` track
 of ``--eval-env`` (``evaluations.csv``; default ``lopal/CarTrack-v0``, so a policy
 trained on the strict variant is judged on whole laps). ``summary.json`` gives the env steps (and wall time) to the
@@ -42,13 +47,15 @@ HERE = Path(__file__).resolve().parent
 
 
 class LapStats(gym.Wrapper):
-    """Adds ``info["lap"]`` at the end of an episode: whether the lap was completed and
-    the share of the driven path (by distance) that was off the road."""
+    """Adds ``info["lap"]`` at the end of an episode: whether the lap was completed, the
+    share of the driven path (by distance) that was off the road, the lap fraction
+    reached (``info["progress"]``) and the number of penalised steps."""
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
         self._pose = np.asarray(info["pose"], dtype=np.float64)
         self._path = self._off = 0.0
+        self._penalised = 0
         return obs, info
 
     def step(self, action):
@@ -59,11 +66,14 @@ class LapStats(gym.Wrapper):
         self._path += travelled
         if info["penalty"] > 0:
             self._off += travelled
+            self._penalised += 1
         if terminated or truncated:
             info = dict(info, lap={
                 "completed": bool(info.get("is_success", False)),
                 "off_road_path_fraction": self._off / self._path if self._path > 0 else 0.0,
-                "lap_time": float(info.get("lap_time", math.nan))})
+                "lap_time": float(info.get("lap_time", math.nan)),
+                "progress": float(info["progress"]),
+                "penalised_steps": self._penalised})
         return obs, reward, terminated, truncated, info
 
 

@@ -54,7 +54,7 @@ class CarTrackPixelsEnv(CarTrackEnv):
     """
 
     def __init__(self, **kwargs):
-        self._ego = None  # the view's renderer, made at the first observation
+        self._ego = None  # the view's renderer and surfaces, made at the first observation
         super().__init__(**kwargs)
         self.observation_space = spaces.Box(0, 255, (EGO_SIZE, EGO_SIZE, 3), dtype=np.uint8)
         self.observation_names = ()
@@ -80,17 +80,18 @@ class CarTrackPixelsEnv(CarTrackEnv):
             lo, hi = self.track.bounds
             # the renderer frames the track in `size` pixels: size them to the scale
             span = float(np.max(hi - lo)) + 2 * (self.track.half_width + 10.0)
-            self._ego = TrackRenderer(self.track, self.car.params, "rgb_array",
-                                      self.metadata["render_fps"],
-                                      size=max(_CUT, round(span * PIXELS_PER_METRE)))
-            self._ego_cut = self._ego.pygame.Surface((_CUT, _CUT))
-            self._ego_grass = self._ego.background.get_at((0, 0))  # a corner: grass
-        ego, cut = self._ego, self._ego_cut
+            renderer = TrackRenderer(self.track, self.car.params, "rgb_array",
+                                     self.metadata["render_fps"],
+                                     size=max(_CUT, round(span * PIXELS_PER_METRE)))
+            # (renderer, the cut's surface, grass: the background's corner)
+            self._ego = (renderer, renderer.pygame.Surface((_CUT, _CUT)),
+                         renderer.background.get_at((0, 0)))
+        ego, cut, grass = self._ego
         body = self.car.body
         pose = (*body.position, body.angle)
         canvas = ego.car_canvas(pose, self.car.steer_angle, self.penalty_points)
         cx, cy = ego.to_screen(pose[:2]).tolist()
-        cut.fill(self._ego_grass)
+        cut.fill(grass)
         cut.blit(canvas, (_CUT // 2 - cx, _CUT // 2 - cy))
         # the car's heading turned to "up"; rotate() keeps the centre (the car) centred
         turned = ego.pygame.transform.rotate(cut, 90.0 - math.degrees(pose[2]))

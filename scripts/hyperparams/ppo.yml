@@ -1,8 +1,9 @@
 # Stock stable-baselines3 PPO on the car track (rl-baselines3-zoo format; see
-# scripts/train_sb3.py). Trained on the strict variant (the episode ends at the first
-# step off the road), judged on whole laps of lopal/CarTrack-v0. Chosen on held-out
-# track seeds 3 and 11 (never on the default track 7): docs/car.md, "Stock RL".
-lopal/CarTrackStrict-v0:
+# scripts/train_sb3.py). Chosen on held-out track seeds 3 and 11 (never on the default
+# track 7) with the strict variant (the episode ends at the first step off the road):
+# docs/car.md, "Stock RL". The same settings serve every state-observation car id, so
+# the default --env (lopal/CarTrack-v0) trains as documented.
+lopal/CarTrackStrict-v0: &car
   n_envs: 8
   n_timesteps: !!float 1e6
   policy: MlpPolicy
@@ -18,3 +19,5 @@ lopal/CarTrackStrict-v0:
   policy_kwargs:
     log_std_init: -0.5
     net_arch: [64, 64]
+lopal/CarTrack-v0: *car
+lopal/CarTrackRandom-v0: *car

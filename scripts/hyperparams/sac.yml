@@ -1,8 +1,8 @@
 # Stock stable-baselines3 SAC on the car track (rl-baselines3-zoo format; see
 # scripts/train_sb3.py and docs/car.md, "Stock RL"). SB3's defaults (one gradient step
 # per env step, lr 3e-4, batch 256, automatic entropy) with a small network for CPU
-# speed; not tuned (compute), trained on the strict variant like PPO.
-lopal/CarTrackStrict-v0:
+# speed; not tuned (compute). The same settings serve every state-observation car id.
+lopal/CarTrackStrict-v0: &car
   n_envs: 1
   n_timesteps: !!float 3e5
   policy: MlpPolicy
@@ -18,3 +18,5 @@ lopal/CarTrackStrict-v0:
   ent_coef: auto
   policy_kwargs:
     net_arch: [64, 64]
+lopal/CarTrack-v0: *car
+lopal/CarTrackRandom-v0: *car
