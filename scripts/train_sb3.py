@@ -42,6 +42,7 @@ import numpy as np
 import lopal_envs  # noqa: F401  (registers the env ids)
 from lopal.atomic import atomic_write
 
+DEFAULT_ENV = "lopal/CarTrack-v0"  # --env and --eval-env; both YAML files cover it
 OFF_ROAD_GOAL = 0.05  # a "good lap": completed with <= 5 % of the driven path off-road
 HERE = Path(__file__).resolve().parent
 
@@ -199,7 +200,7 @@ def parse_tracks(text: str) -> list:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="train_sb3", description=__doc__.splitlines()[0])
     parser.add_argument("--algo", choices=["ppo", "sac"], required=True)
-    parser.add_argument("--env", default="lopal/CarTrack-v0")
+    parser.add_argument("--env", default=DEFAULT_ENV)
     parser.add_argument("--env-kwargs", type=json.loads, default={},
                         help="JSON kwargs for gym.make (over the YAML's env_kwargs)")
     parser.add_argument("--hyperparams", type=Path, default=None,
@@ -207,7 +208,7 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--n-timesteps", type=int, default=None,
                         help="env steps (default: the YAML's n_timesteps)")
-    parser.add_argument("--eval-env", default="lopal/CarTrack-v0",
+    parser.add_argument("--eval-env", default=DEFAULT_ENV,
                         help="env id of the deterministic evaluations (default: the plain "
                              "car env, whatever variant trains), with the training kwargs")
     parser.add_argument("--eval-tracks", type=parse_tracks, default=[7],

@@ -47,6 +47,16 @@ def test_shipped_hyperparameters_build_the_stock_model(train_sb3, algo):
         venv.close()
 
 
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_the_default_env_has_shipped_hyperparameters(train_sb3, algo):
+    import yaml
+
+    table = yaml.safe_load((SCRIPTS / "hyperparams" / f"{algo}.yml").read_text())
+    car_ids = [i for i in lopal_envs.ENV_IDS if i.startswith("lopal/CarTrack")
+               and i != "lopal/CarTrackPixels-v0"]  # (pixels would need a CnnPolicy)
+    assert set(car_ids) <= set(table) and train_sb3.DEFAULT_ENV in table
+
+
 def test_lap_stats_measure_the_off_road_share_of_the_path(train_sb3):
     env = train_sb3.LapStats(gym.make("lopal/CarTrack-v0", track=RECTANGLE,
                                       start_offset_noise=0.0, start_heading_noise=0.0,
@@ -67,6 +77,8 @@ def test_lap_stats_measure_the_off_road_share_of_the_path(train_sb3):
     expected = path[np.array(penalties) > 0].sum() / path.sum()
     assert info["lap"]["off_road_path_fraction"] == pytest.approx(expected, rel=1e-9)
     assert info["lap"]["completed"] is False and not train_sb3.good_lap(info["lap"])
+    assert info["lap"]["penalised_steps"] == sum(penalties)
+    assert info["lap"]["progress"] == info["progress"] > 0
     assert math.isclose(info["lap"]["lap_time"], 200 * 0.02)
     assert train_sb3.good_lap({"completed": True, "off_road_path_fraction": 0.05})
     assert not train_sb3.good_lap({"completed": True, "off_road_path_fraction": 0.051})
