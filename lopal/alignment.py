@@ -88,9 +88,12 @@ def check_demos(demos, q: int = 1,
             )
         where.append(f"{demo.source} (demos[{i}])" if demo.source else f"demos[{i}]")
         demo.validate(where=where[i])
-    dims = {demo.poses.shape[1] for demo in demos}
-    if len(dims) > 1:
-        raise DemonstrationError(f"demos: pose sizes differ ({sorted(dims)})")
+    first = demos[0].poses.shape[1]
+    for i, demo in enumerate(demos):
+        if demo.poses.shape[1] != first:  # name the first file that differs
+            raise DemonstrationError(f"{where[i]}: poses have {demo.poses.shape[1]} "
+                                     f"dimension(s), {where[0]} has {first}: pose sizes "
+                                     "differ")
     min_samples = max(2, 2 * int(q) + 1)
     for demo, name in zip(demos, where, strict=True):
         if len(demo) < min_samples:

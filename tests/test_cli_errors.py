@@ -62,7 +62,7 @@ CASES = [
     (_evaluate, ["--figure-session", "-5"], "--figure-session: expected an integer >= 0"),
     (_evaluate, ["--figure-session", "5"], "the run has sessions 0..2"),
     (_evaluate, ["--track", "abc"], "track must be an int seed"),
-    (_evaluate, ["--env-kwarg", "track_width=-5"], "track_width must be a finite number in (0, inf)"),
+    (_evaluate, ["--env-kwarg", "track_width=-5"], "track_width must be a finite number in (0, 100]"),
     (_evaluate, ["--env-kwarg", "bogus=1"], "unexpected keyword argument 'bogus'"),
     (_evaluate, ["--env", "lopal/Nope-v0"], "unknown env id 'lopal/Nope-v0'"),
     (_evaluate, ["--methods", "nope"], "unknown method(s) nope"),

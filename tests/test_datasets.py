@@ -142,9 +142,11 @@ def test_cli_errors_are_one_line_and_leave_nothing(tmp_path, capsys):
     assert "--overwrite" in err
     assert main([*args, "--overwrite"]) == 0
     capsys.readouterr()
-    assert main([str(demos), "lopal/other-v0", "--root", str(root), "--env-kwargs",
-                 '{"track": [[0, 0]]}']) == 1  # not a track: the env refuses it
-    assert capsys.readouterr().err.count("\n") == 1
+    with pytest.raises(SystemExit) as caught:  # not a track: refused before the export
+        main([str(demos), "lopal/other-v0", "--root", str(root), "--env-kwargs",
+              '{"track": [[0, 0]]}'])
+    assert caught.value.code == 2
+    assert "--env-kwargs" in capsys.readouterr().err
     assert not (root / "lopal" / "other-v0").exists()
     for bad in ([str(demos), "lopal/other-v0", "--env-kwargs", "{track: 3}"],
                 ["lopal/other-v0"],  # neither a folder nor --shipped

@@ -188,8 +188,8 @@ def _prepare(args, parser) -> list[Demonstration]:
         parser.error(f"--demos {args.demos}: no .npz demonstrations there")
     try:
         demos = [Demonstration.load(p) for p in demo_paths]
-        check_demos(demos, q=max(args.lp_window, 1))
         check_demos_for_env(demos, args.env, args.env_kwargs, transitions=True)
+        check_demos(demos, q=max(args.lp_window, 1))
     except DemonstrationError as exc:
         parser.error(f"--demos {args.demos}: {one_line(exc)}")
     out = Path(args.out)

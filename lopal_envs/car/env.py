@@ -178,7 +178,10 @@ class CarTrackEnv(gym.Env):
         self.reward_scheme = check_choice("reward", reward, tuple(REWARDS))
         self.max_speed = check_number("max_speed", max_speed, low=0.0, low_open=True)
         substeps = check_int("substeps", substeps, low=1, high=1000)
-        track_width = check_number("track_width", track_width, low=0.0, low_open=True)
+        # at most 100 m: wider roads overlap themselves on every generated track, and a
+        # later bound (playfield_margin >= track_width / 2) would be named instead
+        track_width = check_number("track_width", track_width, low=0.0, high=100.0,
+                                   low_open=True)
         half_width = 0.5 * track_width
         self.start_offset_noise = check_number("start_offset_noise", start_offset_noise,
                                                low=0.0, high=half_width)

@@ -406,6 +406,9 @@ def make_track(track, track_width: float = 10.0) -> Track:
     if isinstance(track, Track):
         return track
     if isinstance(track, (int, np.integer)) and not isinstance(track, bool):
+        if track < 0:  # numpy's SeedSequence would say "expected non-negative integer"
+            raise TrackError(f"track must be an int seed >= 0 or a (K, 2) centerline "
+                             f"array, got {track!r}")
         return Track(generate_centerline(int(track), track_width=track_width), track_width)
     if isinstance(track, (str, bytes, bool)) or track is None:
         raise TrackError(

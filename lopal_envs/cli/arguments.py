@@ -23,8 +23,8 @@ __all__ = [
     "nonnegative_int",
     "one_line",
     "positive_int",
+    "folder_path",
     "report_failures",
-    "resumable_main",
     "scalar",
     "unit_interval",
 ]
@@ -76,6 +76,13 @@ def nonnegative_int(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
     return value
+
+
+def folder_path(text: str) -> Path:
+    """A folder path; an empty one is refused (``Path("")`` would be the working folder)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a folder, got an empty path")
+    return Path(text)
 
 
 def unit_interval(text: str) -> float:
@@ -169,23 +176,3 @@ def report_failures(failures, out: Path) -> int:
     for failure in failures:
         print(f"  {failure}", file=sys.stderr)
     return 1
-
-
-def resumable_main(prog: str):
-    """Decorate a study CLI's ``main``: Ctrl-C or SIGTERM (which the runner turns into
-    KeyboardInterrupt after stopping its workers) is one line and exit status 130."""
-    import functools
-
-    def wrap(main):
-        @functools.wraps(main)
-        def wrapped(argv=None) -> int:
-            try:
-                return main(argv)
-            except KeyboardInterrupt:
-                import sys
-
-                print(f"{prog}: interrupted; rows written so far are kept, a re-run resumes",
-                      file=sys.stderr)
-                return 130
-        return wrapped
-    return wrap

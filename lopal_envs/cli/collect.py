@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lopal_envs.cli.arguments import OneLineParser
+from lopal_envs.cli.arguments import OneLineParser, folder_path
 
 __all__ = ["KEYS", "KeyboardSession", "LapRecorder", "keys_to_action", "main"]
 
@@ -279,7 +279,7 @@ def _parser() -> argparse.ArgumentParser:
         epilog=f"keys of the --keyboard window:\n{keys}\n\nEvery lap starts with a "
                "countdown; a finished lap (or the --max-steps limit) saves it.",
         formatter_class=_HelpFormatter)
-    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument("--out", type=folder_path, required=True, help="output folder")
     parser.add_argument("-n", "--num-demos", type=int, default=5, help="laps to record")
     parser.add_argument("--driver", default="mixed", choices=["mixed", *DRIVERS],
                         help="scripted driver profile; 'mixed' cycles through all of them")

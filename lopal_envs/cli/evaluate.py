@@ -25,20 +25,24 @@ from pathlib import Path
 from threadpoolctl import threadpool_limits
 
 import lopal
+from lopal.alignment import check_demos
 from lopal_envs.cli.arguments import (
     OneLineParser,
     check_env,
     check_output_folder,
+    folder_path,
     key_value,
     method_key_value,
     nonnegative_int,
     one_line,
     positive_int,
     report_failures,
-    resumable_main,
     scalar,
 )
 from lopal_envs.cli.backend import add_backend_options, backend_session, open_backend
+from lopal_envs.cli.faults import one_line_faults
+from lopal_envs.cli.params import check_method_params
+from lopal_envs.demo_checks import check_demos_for_env
 from lopal_envs.experiments import leaderboard, statistics
 from lopal_envs.experiments.lfd import (
     DEFAULT_METHODS,
@@ -129,7 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="parallel worker processes (default: the cores available; results "
                         "do not depend on it)")
     add_backend_options(g)
-    g.add_argument("--out", type=Path, default=Path("results"), metavar="DIR",
+    g.add_argument("--out", type=folder_path, default=Path("results"), metavar="DIR",
                    help="output folder")
     g.add_argument("--no-plots", action="store_true", help="write no figures")
     g.add_argument("--videos", type=nonnegative_int, default=0, metavar="N",
@@ -151,8 +155,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "or mean +- std")
     g.add_argument("--figure-session", type=nonnegative_int, default=0, metavar="S",
                    help="session whose training set the track figure shows")
-    g.add_argument("--figure-demos", type=positive_int, default=2, metavar="N",
-                   help="training-set size the track figure shows (at most the largest)")
+    g.add_argument("--figure-demos", type=positive_int, default=None, metavar="N",
+                   help="training-set size the track figure shows, at most the largest "
+                        "(default: 2, or the largest if smaller)")
     g.add_argument("--stat-metrics", nargs="+", default=_metrics("compare"),
                    metavar="COLUMN",
                    help="leaderboard columns compared with Wilcoxon tests per n_demos")
@@ -250,7 +255,7 @@ def _write_plots(args, study: LfDStudy, rows, out: Path) -> list[Path]:
         fig.savefig(path, dpi=150)
         plots.plt.close(fig)
         written.append(path)
-    session, n = args.figure_session, min(args.figure_demos, len(config.n_demos_range(len(demos))))
+    session, n = args.figure_session, args.figure_demos
     subset = [demos[i] for i in session_order(len(demos), config.seed, session,
                                               config.dataset_size)[:n]]
     references = {}
@@ -295,6 +300,9 @@ def _validate(args, parser) -> tuple[LfDStudy, list[str]]:
                      f"{args.ref_points}")
     env_kwargs = dict(args.env_kwarg)
     if args.track is not None:
+        if "track" in env_kwargs:
+            parser.error(f"--track {args.track} and --env-kwarg track="
+                         f"{json.dumps(env_kwargs['track'])}: give the track once")
         env_kwargs["track"] = args.track
     check_env(parser, args.env, env_kwargs,
               option="--track / --env-kwarg" if args.track is not None else "--env-kwarg")
@@ -306,18 +314,26 @@ def _validate(args, parser) -> tuple[LfDStudy, list[str]]:
     if bad:
         parser.error(f"--stat-metrics: not leaderboard columns: {', '.join(bad)}")
     demos, label = _load_demos(args, parser)
+    try:
+        check_demos_for_env(demos, args.env, env_kwargs)
+        check_demos(demos)
+    except lopal.DemonstrationError as exc:
+        parser.error(f"--demos: {one_line(exc)}")
     recorded = {json.dumps(d.meta["track"]) for d in demos if "track" in d.meta}
     if "track" in env_kwargs and recorded and recorded != {json.dumps(env_kwargs["track"])}:
         print(f"warning: the demonstrations were recorded on track(s) {', '.join(recorded)}, "
               f"not on --track {json.dumps(env_kwargs['track'])}: their penalties do not "
               "describe this track", file=sys.stderr)
+    method_params = _per_method(args.param, methods, parser, "--param")
+    policy_params = _per_method(args.policy_param, methods, parser, "--policy-param")
+    check_method_params(parser, "--param", method_params)
+    check_method_params(parser, "--policy-param", policy_params, policy=True)
     try:
         config = EvaluationConfig(
             env_id=args.env, env_kwargs=env_kwargs, methods=tuple(methods),
             sessions=args.sessions, max_demos=args.max_demos, seed=args.seed,
-            method_params=_with_preset(_per_method(args.param, methods, parser, "--param"),
-                                       methods, args.preset),
-            policy_params=_per_method(args.policy_param, methods, parser, "--policy-param"),
+            method_params=_with_preset(method_params, methods, args.preset),
+            policy_params=policy_params,
             ref_points=args.ref_points, rollout=not args.no_rollout,
             rollout_max_steps=args.rollout_max_steps, demos_label=label,
             dataset_size=args.dataset_size, videos=args.videos, video_fps=args.video_fps,
@@ -335,10 +351,17 @@ def _validate(args, parser) -> tuple[LfDStudy, list[str]]:
     if args.figure_session >= sessions:
         parser.error(f"--figure-session {args.figure_session}: the run has sessions "
                      f"0..{sessions - 1}")
+    sizes = len(config.n_demos_range(len(demos)))
+    if args.figure_demos is None:
+        args.figure_demos = min(2, sizes)
+    elif args.figure_demos > sizes:
+        parser.error(f"--figure-demos {args.figure_demos}: the run's training sets have "
+                     f"1..{sizes} demonstration(s)")
     return study, methods
 
 
-@resumable_main("lopal-evaluate")
+@one_line_faults("lopal-evaluate", interrupted="rows written so far are kept, a re-run "
+                                                "resumes")
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -7,17 +7,21 @@ Examples::
     MINARI_DATASETS_PATH=datasets python -c \\
         "import minari; print(minari.load_dataset('lopal/car-my-laps-v0'))"
 
-See :func:`lopal_envs.datasets.export_minari` for what is stored where.
+See :func:`lopal_envs.datasets.export_minari` for what is stored where. The dataset
+id, ``--root``, the files, their env and ``--env-kwargs`` are checked before anything
+is written: a bad one is one line (exit status 2).
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import sys
 from pathlib import Path
 
-from lopal_envs.cli.arguments import OneLineParser
+from lopal_envs.cli.arguments import OneLineParser, check_env, check_output_folder, one_line
+from lopal_envs.cli.faults import one_line_faults
 
 __all__ = ["main"]
 
@@ -47,44 +51,87 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _env_kwargs(parser, text: str | None) -> dict | None:
+    if text is None:
+        return None
+    try:
+        env_kwargs = json.loads(text)
+    except json.JSONDecodeError as exc:
+        parser.error(f"--env-kwargs is not JSON: {exc}")
+    if not isinstance(env_kwargs, dict):
+        parser.error(f"--env-kwargs must be a JSON object, got {text}")
+    return env_kwargs
+
+
+def _check_dataset_id(parser, dataset_id: str) -> None:
+    """Minari's own pattern, with the version it requires (its parser fails with a
+    TypeError on a missing one)."""
+    from minari.dataset.minari_dataset import DATASET_ID_RE
+
+    match = DATASET_ID_RE.fullmatch(dataset_id)
+    if match is None or match.group("version") is None:
+        parser.error(f"dataset id '{dataset_id}': expected (namespace/)name-v<version>, "
+                     "e.g. lopal/car-default-v0")
+
+
+def _source(parser, args) -> Path:
+    import lopal_envs
+
+    if args.shipped is not None:
+        try:
+            return lopal_envs.default_demos_dir(args.shipped)
+        except KeyError as exc:
+            parser.error(f"--shipped: {exc.args[0]}")
+    if not args.source.exists():
+        parser.error(f"{args.source}: no such folder or file")
+    return args.source
+
+
+def _check_demos(parser, source: Path, env_kwargs: dict | None) -> None:
+    """The files, their env and the kwargs, as the export will use them (one line)."""
+    import lopal
+    from lopal_envs.demo_checks import check_demos_for_env
+
+    try:
+        demos = lopal.load_demos(source)
+    except lopal.DemonstrationError as exc:
+        parser.error(one_line(exc))
+    env_ids = sorted({d.env_id for d in demos if d.env_id is not None})
+    if len(env_ids) == 1:  # none or several: export_minari names the problem
+        check_env(parser, env_ids[0], env_kwargs or {}, option="--env-kwargs")
+        try:
+            check_demos_for_env(demos, env_ids[0], env_kwargs)
+        except lopal.DemonstrationError as exc:
+            parser.error(one_line(exc))
+
+
+@one_line_faults("lopal-export-minari", interrupted="no partial dataset is left")
 def main(argv=None) -> int:
     """Entry point of ``lopal-export-minari``; returns the exit status."""
     parser = _parser()
     args = parser.parse_args(argv)
     if (args.source is None) == (args.shipped is None):
         parser.error("give a demonstration folder or --shipped ENV_ID (one of them)")
-    env_kwargs = None
-    if args.env_kwargs is not None:
-        try:
-            env_kwargs = json.loads(args.env_kwargs)
-        except json.JSONDecodeError as exc:
-            parser.error(f"--env-kwargs is not JSON: {exc}")
-        if not isinstance(env_kwargs, dict):
-            parser.error(f"--env-kwargs must be a JSON object, got {args.env_kwargs}")
+    env_kwargs = _env_kwargs(parser, args.env_kwargs)
+    if importlib.util.find_spec("minari") is None:
+        parser.error('Minari export needs minari: pip install -e ".[datasets]"')
+    _check_dataset_id(parser, args.dataset_id)
+    if args.root is not None:
+        check_output_folder(parser, args.root, option="--root")
+    source = _source(parser, args)
+    _check_demos(parser, source, env_kwargs)
 
-    import lopal_envs
     from lopal import DemonstrationError
     from lopal_envs.datasets import DatasetExportError, export_minari
 
-    if args.shipped is not None:
-        try:
-            source = lopal_envs.default_demos_dir(args.shipped)
-        except KeyError as exc:
-            parser.error(f"--shipped: {exc.args[0]}")
-    else:
-        source = args.source
-        if not source.exists():
-            parser.error(f"{source}: no such folder or file")
     try:
         dataset = export_minari(source, args.dataset_id, env_kwargs=env_kwargs,
                                 datasets_root=args.root, overwrite=args.overwrite,
                                 description=args.description, author=args.author,
                                 author_email=args.author_email)
-    except (DemonstrationError, DatasetExportError, ImportError) as exc:
-        print(f"lopal-export-minari: error: {exc}", file=sys.stderr)
-        return 1
-    except ValueError as exc:  # Minari's own refusals (a malformed dataset id, say)
-        print(f"lopal-export-minari: error: {exc}", file=sys.stderr)
+    except (DemonstrationError, DatasetExportError, ValueError) as exc:
+        # ValueError: Minari's own refusals
+        print(f"lopal-export-minari: error: {one_line(exc)}", file=sys.stderr)
         return 1
     path = dataset.storage.data_path.parent
     print(f"wrote Minari dataset '{args.dataset_id}': {dataset.total_episodes} episodes, "

@@ -24,15 +24,17 @@ from lopal_envs.cli.arguments import (
     OneLineParser,
     check_env,
     check_output_folder,
+    folder_path,
     key_value,
     method_key_value,
     nonnegative_int,
     one_line,
     positive_int,
     report_failures,
-    resumable_main,
 )
 from lopal_envs.cli.backend import add_backend_options, backend_session, open_backend
+from lopal_envs.cli.faults import one_line_faults
+from lopal_envs.cli.params import check_method_params
 from lopal_envs.experiments import leaderboard, statistics
 
 __all__ = ["build_parser", "main"]
@@ -119,7 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="parallel worker processes (default: the cores available; results "
                         "do not depend on it)")
     add_backend_options(g)
-    g.add_argument("--out", type=Path, default=Path("runs/teach"), metavar="DIR",
+    g.add_argument("--out", type=folder_path, default=Path("runs/teach"), metavar="DIR",
                    help="output folder")
     g.add_argument("--no-plots", action="store_true", help="write no figures")
     g.add_argument("--bootstrap-resamples", type=positive_int, default=9999, metavar="N",
@@ -137,6 +139,10 @@ def _validate(args, parser):
     method_params: dict = {}
     for method, param, value in args.param:
         method_params.setdefault(method, {})[param] = value
+    unknown = [m for m in method_params if not lopal.has_method(m)]
+    if unknown:
+        parser.error(f"--param {unknown[0]}...: unknown method '{unknown[0]}'")
+    check_method_params(parser, "--param", method_params)
     if args.preset != "default":  # every learner of the study that is a LOPAL method
         for method in METHODS:
             method_params[method] = {"preset": args.preset, **method_params.get(method, {})}
@@ -152,13 +158,13 @@ def _validate(args, parser):
         if args.jobs not in (None, 1) or args.backend != "local":
             parser.error(f"--participants {HUMAN}: runs in this process (--jobs 1, "
                          "--backend local)")
+        args.jobs = 1
     if args.stall_time < 0:
         parser.error(f"--stall-time must be >= 0 (0: never), got {args.stall_time}")
     env_kwargs = {"pipe": args.pipe, **dict(args.env_kwarg)}
     if "user" in env_kwargs:
         parser.error("--env-kwarg user=...: the user is set per participant")
     try:
-        args.jobs = 1
         config = TeachingConfig(
             env_kwargs=env_kwargs, modes=tuple(dict.fromkeys(args.modes)),
             participants=tuple(dict.fromkeys(args.participants)), trials=args.trials,
@@ -173,14 +179,19 @@ def _validate(args, parser):
     if args.initial_demo is not None:
         if not args.initial_demo.is_file():
             parser.error(f"--initial-demo {args.initial_demo}: no such file")
+        from lopal.alignment import check_demos
+        from lopal_envs.demo_checks import check_demos_for_env
+
         try:
             initial = lopal.Demonstration.load(args.initial_demo)
+            check_demos_for_env([initial], ENV_ID, env_kwargs)
+            check_demos([initial])
         except lopal.DemonstrationError as exc:
             parser.error(f"--initial-demo: {one_line(exc)}")
     return config, initial
 
 
-@resumable_main("lopal-teach")
+@one_line_faults("lopal-teach", interrupted="rows written so far are kept, a re-run resumes")
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -441,6 +441,7 @@ class PipeTraceEnv(gym.Env):
         """Start an episode; ``options={"tip_position": (3,)}`` starts the probe (pointing
         down) at that position instead of 1 mm above the pipe's start (it must be
         reachable: ``ValueError`` otherwise). Other option keys raise ``ValueError``."""
+        self._check_open("reset")
         super().reset(seed=seed)
         options = reject_unknown(options, ("tip_position",))
         q_start = self._q_start
@@ -501,7 +502,13 @@ class PipeTraceEnv(gym.Env):
         if angle > limit:
             self._target_quat = quat_multiply(rotvec_to_quat(delta * (limit / angle)), quat)
 
+    def _check_open(self, call: str) -> None:
+        if getattr(self, "sim", None) is None:  # close() dropped the physics server
+            raise gym.error.ClosedEnvironmentError(
+                f"PipeTraceEnv: {call}() after close(); make a new env")
+
     def step(self, action):
+        self._check_open("step")
         if self._needs_reset:
             raise ResetNeeded("PipeTraceEnv: call reset() before step() (and again after "
                               "an episode has terminated)")
