@@ -8,9 +8,10 @@ the same random state), the same one-hot initial responsibilities, E- and M-step
 diagonal, the lower bound (the mean log-likelihood before each M-step) and the stopping
 rule ``|change| < tol``. What differs is the arithmetic: scikit-learn loops over the
 components in Python at every step (a Cholesky factorisation, a triangular solve and two
-matrix products per component), which with K = 95 is almost all of its time. Here the
-Mahalanobis terms and the weighted second moments are two matrix products each over the
-quadratic features ``x_i x_j`` of the data (computed once per fit), and the K Cholesky
+matrix products per component), which with K = 95 is almost all of its time. Here a
+Gaussian's log-density is linear in the features ``[x_i x_j, x_i, 1]`` of a sample
+(computed once per fit), so the E-step's weighted log-densities of all samples under all
+components are one matrix product, and so are the M-step's moments; the K Cholesky
 factors come from one stacked call. ``tests/test_method_gmm.py`` checks every
 iteration's lower bound and the final parameters against scikit-learn.
 """
@@ -23,41 +24,59 @@ import numpy as np
 from sklearn.cluster import kmeans_plusplus
 from sklearn.utils import check_random_state
 
-__all__ = ["EMResult", "em_full"]
+__all__ = ["EMResult", "GaussianFeatures", "em_full", "normalize_rows", "precision_cholesky"]
 
 _EPS = 10 * np.finfo(np.float64).eps  # scikit-learn's weight floor per component
 _LOG_2PI = np.log(2.0 * np.pi)
 _LOG_FLOOR = -700.0  # exp(-700) ~ 1e-304, still a normal float
 
 
-class _Features:
-    """The data's linear and quadratic features, shared by every step of a fit.
+class GaussianFeatures:
+    """The quadratic, linear and constant features of points, shared by every step of a
+    fit (and by every GMR query of :func:`lopal.gmm.condition`).
 
-    ``quadratic[:, p]`` is ``x_i x_j`` for the p-th pair ``i <= j``; a symmetric matrix
-    ``A`` enters as ``pack(A)`` (off-diagonal pairs doubled), so that
-    ``quadratic @ pack(A) = x^T A x``.
+    ``table = [x_i x_j (i <= j), x, 1]``, shape (N, P + d + 1). A Gaussian's log-density
+    is linear in these features, so one matrix product ``table @ coefficients`` gives the
+    weighted log-densities of every sample under every component (E-step), and one
+    ``resp.T @ table`` every component's zeroth, first and second moments (M-step).
     """
 
     def __init__(self, x: np.ndarray):
-        self.x = x
-        self.i, self.j = np.triu_indices(x.shape[1])
-        self.quadratic = x[:, self.i] * x[:, self.j]                       # (N, P)
+        n, d = x.shape
+        self.d = d
+        self.i, self.j = np.triu_indices(d)
+        self.table = np.concatenate([x[:, self.i] * x[:, self.j], x, np.ones((n, 1))],
+                                    axis=1)
+        # x^T A x = sum over i <= j of (2 - [i == j]) A_ij x_i x_j for a symmetric A
         self.double = np.where(self.i == self.j, 1.0, 2.0)
 
-    def pack(self, matrices: np.ndarray) -> np.ndarray:
-        """``(K, d, d)`` symmetric -> ``(P, K)`` for ``quadratic @ pack``."""
-        return (matrices[:, self.i, self.j] * self.double).T
+    def log_density_coefficients(self, log_weights, means, prec_chol) -> np.ndarray:
+        """``(P + d + 1, K)`` with ``table @ c = log pi_k + log N(x | mu_k, Sigma_k)``.
 
-    def unpack(self, packed: np.ndarray) -> np.ndarray:
-        """``(K, P)`` moments ``sum_n r_nk x_i x_j`` -> ``(K, d, d)`` symmetric."""
-        d = self.x.shape[1]
-        out = np.empty((packed.shape[0], d, d))
-        out[:, self.i, self.j] = packed
-        out[:, self.j, self.i] = packed
-        return out
+        ``-0.5 (x - mu)^T L (x - mu) = -0.5 x^T L x + x^T L mu - 0.5 mu^T L mu`` with
+        ``L = P P^T``, and ``log det P_k`` from the factor's diagonal.
+        """
+        precision = prec_chol @ prec_chol.transpose(0, 2, 1)              # (K, d, d)
+        pm = np.einsum("kij,kj->ki", precision, means)                    # (K, d)
+        log_det = np.log(np.diagonal(prec_chol, axis1=1, axis2=2)).sum(axis=1)
+        constant = (log_weights + log_det
+                    - 0.5 * (self.d * _LOG_2PI + np.einsum("ki,ki->k", means, pm)))
+        return np.concatenate([-0.5 * (precision[:, self.i, self.j] * self.double).T,
+                               pm.T, constant[None, :]], axis=0)
+
+    def moments(self, resp: np.ndarray):
+        """``n_k`` (K,), means (K, d) and second moments about 0 (K, d, d) of ``resp``."""
+        packed = resp.T @ self.table                                      # (K, P + d + 1)
+        p = self.i.size
+        nk = packed[:, -1] + _EPS
+        means = packed[:, p:p + self.d] / nk[:, None]
+        second = np.empty((resp.shape[1], self.d, self.d))
+        second[:, self.i, self.j] = packed[:, :p]
+        second[:, self.j, self.i] = packed[:, :p]
+        return nk, means, second / nk[:, None, None]
 
 
-def _precision_cholesky(covariances: np.ndarray) -> np.ndarray:
+def precision_cholesky(covariances: np.ndarray) -> np.ndarray:
     """``P_k = L_k^-T`` with ``L_k L_k^T = Sigma_k``, so ``Sigma_k^-1 = P_k P_k^T``.
 
     Raises
@@ -74,47 +93,47 @@ def _precision_cholesky(covariances: np.ndarray) -> np.ndarray:
     return np.tril(np.linalg.inv(chol)).transpose(0, 2, 1)
 
 
-def _log_gaussian(features: _Features, means: np.ndarray,
-                  prec_chol: np.ndarray) -> np.ndarray:
-    """``log N(x_n | mu_k, Sigma_k)``, shape (N, K).
-
-    ``(x - mu)^T L (x - mu) = x^T L x - 2 x^T L mu + mu^T L mu`` with ``L = P P^T``,
-    the first two as matrix products over the features.
-    """
-    precision = prec_chol @ prec_chol.transpose(0, 2, 1)                  # (K, d, d)
-    pm = np.einsum("kij,kj->ki", precision, means)                        # (K, d)
-    mahalanobis = (features.quadratic @ features.pack(precision)
-                   - 2.0 * (features.x @ pm.T) + np.einsum("ki,ki->k", means, pm))
-    log_det = np.log(np.diagonal(prec_chol, axis1=1, axis2=2)).sum(axis=1)
-    d = means.shape[1]
-    return -0.5 * (d * _LOG_2PI + np.maximum(mahalanobis, 0.0)) + log_det
-
-
-def _m_step(features: _Features, resp: np.ndarray, reg_covar: float):
+def _m_step(features: GaussianFeatures, resp: np.ndarray, reg_covar: float):
     """Weights (unnormalised ``n_k``), means and covariances from responsibilities (N, K)."""
-    nk = resp.sum(axis=0) + _EPS
-    means = (resp.T @ features.x) / nk[:, None]
-    second = features.unpack(resp.T @ features.quadratic) / nk[:, None, None]
+    nk, means, second = features.moments(resp)
     covariances = second - means[:, :, None] * means[:, None, :]
     d = means.shape[1]
     covariances[:, np.arange(d), np.arange(d)] += reg_covar
     return nk, means, covariances
 
 
-def _e_step(features: _Features, log_weights, means, prec_chol):
-    """Mean log-likelihood and responsibilities (N, K).
+def normalize_rows(weighted: np.ndarray):
+    """Log-sum-exp and normalised exponentials of each row, overwriting ``weighted``.
 
-    One ``exp`` serves both the log-sum-exp and the responsibilities. Log-ratios below
-    :data:`_LOG_FLOOR` are raised to it first: their ``exp`` would be subnormal (tens
-    of times slower to compute) and, at under 1e-300 of the largest term, changes
-    nothing of either result.
+    One ``exp`` serves both. Log-ratios to a row's largest entry below
+    :data:`_LOG_FLOOR` are raised to it first: their ``exp`` would be subnormal (tens of
+    times slower to compute) and, at under 1e-300 of the largest term, changes nothing
+    of either result.
+
+    Parameters
+    ----------
+    weighted : ndarray, shape (N, K)
+        Finite log-weights, e.g. ``log pi_k + log N(x_n | k)``.
+
+    Returns
+    -------
+    log_norm : ndarray, shape (N,)
+        ``log sum_k exp(weighted[n, k])``.
+    ratio : ndarray, shape (N, K)
+        ``exp(weighted - log_norm)`` (rows sum to 1), in ``weighted``'s memory.
     """
-    weighted = _log_gaussian(features, means, prec_chol) + log_weights
     top = weighted.max(axis=1, keepdims=True)
-    ratio = np.exp(np.maximum(weighted - top, _LOG_FLOOR, out=weighted), out=weighted)
+    weighted -= top
+    ratio = np.exp(np.maximum(weighted, _LOG_FLOOR, out=weighted), out=weighted)
     total = ratio.sum(axis=1, keepdims=True)
-    log_norm = top[:, 0] + np.log(total[:, 0])
-    return float(log_norm.mean()), np.divide(ratio, total, out=ratio)
+    return top[:, 0] + np.log(total[:, 0]), np.divide(ratio, total, out=ratio)
+
+
+def _e_step(features: GaussianFeatures, log_weights, means, prec_chol):
+    """Mean log-likelihood and responsibilities (N, K)."""
+    log_norm, resp = normalize_rows(
+        features.table @ features.log_density_coefficients(log_weights, means, prec_chol))
+    return float(log_norm.mean()), resp
 
 
 @dataclass(frozen=True)
@@ -179,20 +198,20 @@ def em_full(x, n_components: int, *, reg_covar: float = 1e-6, random_state=None,
     # the moments are taken about the data's mean (EM is shift-invariant): less
     # cancellation in x x^T - mu mu^T; k-means++ seeds on x itself, as scikit-learn's
     center = x.mean(axis=0)
-    features = _Features(x - center)
+    features = GaussianFeatures(x - center)
     rng = check_random_state(random_state)
     best = None
     for _ in range(n_init):
         weights, means, covariances = _initial_parameters(x, features, n_components,
                                                           reg_covar, rng)  # about center
-        prec_chol = _precision_cholesky(covariances)
+        prec_chol = precision_cholesky(covariances)
         lower_bound, bounds, converged = -np.inf, [], False
         for _ in range(max_iter):
             previous = lower_bound
             lower_bound, resp = _e_step(features, np.log(weights), means, prec_chol)
             nk, means, covariances = _m_step(features, resp, reg_covar)
             weights = nk / nk.sum()
-            prec_chol = _precision_cholesky(covariances)
+            prec_chol = precision_cholesky(covariances)
             bounds.append(lower_bound)
             if abs(lower_bound - previous) < tol:
                 converged = True

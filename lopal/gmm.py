@@ -2,9 +2,10 @@
 
 EM is :func:`lopal.em.em_full`, scikit-learn's :class:`~sklearn.mixture.GaussianMixture`
 algorithm batched over the components (``em="sklearn"`` runs scikit-learn itself, the
-reference the tests hold it to); it runs on standardized data (``reg_covar`` is then
-relative to each dimension's spread, not in data units) and the result is mapped back
-to data units. GMR (Sec. II-B) is written here, vectorized
+reference the tests hold it to); it runs on the data with the dimensions chosen by
+``standardize`` z-scored (``reg_covar`` is then relative to each standardized
+dimension's spread, and in data units for the others) and the result is mapped back to
+data units. GMR (Sec. II-B) is written here, vectorized
 over all queries and components: the ``gmr`` package's batched ``predict`` returns no
 conditional covariance, which eq. 2 needs, and its per-query ``condition`` is far slower
 than one batched evaluation (the factor: ``benchmarks/bench_methods.py``, docs/method.md).
@@ -20,16 +21,19 @@ from dataclasses import dataclass
 from typing import Iterator, Sequence
 
 import numpy as np
-from scipy.special import logsumexp
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 
-from lopal.em import em_full
+from lopal.em import GaussianFeatures, em_full, normalize_rows, precision_cholesky
 
 __all__ = ["EM_ENGINES", "GMM", "condition", "fit_gmm", "shared_fits"]
 
 #: ``em=`` of :func:`fit_gmm`: the batched EM (:mod:`lopal.em`) or scikit-learn's.
 EM_ENGINES = ("batched", "sklearn")
+
+# log of a zero weight, as a finite number: its component never wins, and the features'
+# matrix product stays free of inf - inf
+_LOG_ZERO_WEIGHT = -1e300
 
 # A dimension whose spread is below this (relative to its magnitude) is treated as
 # constant: it is centred but not scaled, and reg_covar alone keeps its variance positive.
@@ -123,7 +127,7 @@ def _fit_key(data: np.ndarray, arguments: dict) -> str | None:
 
 
 def fit_gmm(data, n_components: int, *, reg_covar: float = 1e-4, random_state=0,
-            n_init: int = 1, standardize: bool = True, max_iter: int = 200,
+            n_init: int = 1, standardize=True, max_iter: int = 200,
             tol: float = 1e-3, em: str = "batched") -> GMM:
     """Fit a full-covariance GMM by EM (k-means++ initialisation).
 
@@ -134,15 +138,18 @@ def fit_gmm(data, n_components: int, *, reg_covar: float = 1e-4, random_state=0,
         K, at least 1 and at most N (more components than samples is an error, not
         silently reduced: the caller chooses K).
     reg_covar : float
-        Added to the diagonal of every covariance at each M-step; in units of the
-        standardized data when ``standardize`` (a variance floor of ``reg_covar`` times
-        each dimension's variance), else in data units.
+        Added to the diagonal of every covariance at each M-step, in the units EM sees:
+        for a standardized dimension a variance floor of ``reg_covar`` times that
+        dimension's variance, for an unstandardized one ``reg_covar`` in data units
+        squared (a standard deviation of ``sqrt(reg_covar)``: 0.01 for 1e-4, 1 % of a
+        dimension in [0, 1] such as the phase or ``l``).
     random_state : int or numpy RandomState
         Seed of the k-means++ initialisation; the same seed gives the same GMM.
     n_init : int
         EM restarts; the best lower bound is kept.
-    standardize : bool
-        Run EM on ``(data - mean) / std`` per dimension and map the result back.
+    standardize : bool or array_like of bool, shape (D,)
+        Run EM on ``(data - mean) / std`` for every dimension (True), for none (False,
+        the data as given), or for the dimensions marked True, and map the result back.
         Constant dimensions are centred only.
     max_iter, tol : int, float
         EM stopping criteria (scikit-learn's).
@@ -184,10 +191,11 @@ def fit_gmm(data, n_components: int, *, reg_covar: float = 1e-4, random_state=0,
         raise ValueError(f"fit_gmm: em must be one of {EM_ENGINES}, got {em!r}")
     if int(max_iter) != max_iter or max_iter < 1:
         raise ValueError(f"fit_gmm: max_iter must be a positive integer, got {max_iter}")
+    standardize = _standardized_dims(standardize, d)
     fits = _SHARED.get()
     key = None if fits is None else _fit_key(data, dict(
         n_components=n_components, reg_covar=float(reg_covar), random_state=random_state,
-        n_init=int(n_init), standardize=bool(standardize), max_iter=int(max_iter),
+        n_init=int(n_init), standardize=tuple(standardize.tolist()), max_iter=int(max_iter),
         tol=float(tol), em=em))
     if key is not None and key in fits:
         return fits[key]
@@ -199,17 +207,23 @@ def fit_gmm(data, n_components: int, *, reg_covar: float = 1e-4, random_state=0,
     return gmm
 
 
+def _standardized_dims(standardize, d: int) -> np.ndarray:
+    """``standardize`` of :func:`fit_gmm` as a boolean mask, shape (d,)."""
+    if isinstance(standardize, (bool, np.bool_)):
+        return np.full(d, bool(standardize))
+    mask = np.asarray(standardize)
+    if mask.shape != (d,) or mask.dtype != np.bool_:
+        raise ValueError(f"fit_gmm: standardize must be a bool or {d} bools (one per "
+                         f"dimension), got {standardize!r}")
+    return mask
+
+
 def _fit(data, n_components, *, reg_covar, random_state, n_init, standardize, max_iter,
          tol, em) -> GMM:
-    d = data.shape[1]
-    center = data.mean(axis=0)
-    scale = np.ones(d)
-    if standardize:
-        std = data.std(axis=0)
-        varying = std > _CONSTANT_RTOL * np.maximum(np.abs(center), 1.0)
-        scale[varying] = std[varying]
-    else:
-        center = np.zeros(d)
+    center = np.where(standardize, data.mean(axis=0), 0.0)
+    std = data.std(axis=0)
+    varying = standardize & (std > _CONSTANT_RTOL * np.maximum(np.abs(center), 1.0))
+    scale = np.where(varying, std, 1.0)
     z = (data - center) / scale
 
     if em == "batched":
@@ -251,8 +265,8 @@ def condition(gmm: GMM, inputs, in_dims: Sequence[int], out_dims: Sequence[int])
     For every query ``a`` (Sec. II-B):
 
     - ``h_k(a) = pi_k N(a | mu_k^a, S_k^a) / sum_i pi_i N(a | mu_i^a, S_i^a)``,
-      evaluated in the log domain (``logsumexp``) so that far-away queries do not
-      underflow to 0/0;
+      evaluated in the log domain (:func:`lopal.em.normalize_rows`) so that far-away
+      queries do not underflow to 0/0;
     - ``mu_hat_k(a) = mu_k^b + S_k^ba (S_k^a)^-1 (a - mu_k^a)``;
     - ``mean(a) = sum_k h_k mu_hat_k``;
     - ``cov(a) = sum_k h_k (S_k^b - S_k^ba (S_k^a)^-1 S_k^ab
@@ -299,30 +313,33 @@ def condition(gmm: GMM, inputs, in_dims: Sequence[int], out_dims: Sequence[int])
     s_aa = cov[:, in_dims[:, None], in_dims[None, :]]              # (K, i, i)
     s_ba = cov[:, out_dims[:, None], in_dims[None, :]]             # (K, o, i)
     s_bb = cov[:, out_dims[:, None], out_dims[None, :]]            # (K, o, o)
+    # the queries' responsibilities h (M, K): a Gaussian's log-density is linear in the
+    # features [a_i a_j, a_i, 1] (lopal.em); about the components' mean, to keep the
+    # quadratic terms small
+    origin = mu_a.mean(axis=0)
     try:
-        chol = np.linalg.cholesky(s_aa)                            # (K, i, i), lower
-    except np.linalg.LinAlgError as exc:
+        prec_chol = precision_cholesky(s_aa)                       # (K, i, i)
+    except ValueError as exc:
         raise ValueError(
             "condition: the input block of a component covariance is not positive definite"
         ) from exc
-    eye = np.broadcast_to(np.eye(in_dims.size), s_aa.shape)
-    chol_inv = np.linalg.solve(chol, eye)                          # L_k^-1, (K, i, i)
-    s_aa_inv = np.einsum("kji,kjl->kil", chol_inv, chol_inv)       # L^-T L^-1
-    gain = np.einsum("koi,kij->koj", s_ba, s_aa_inv)               # S^ba (S^a)^-1
-
-    diff = a[:, None, :] - mu_a[None, :, :]                        # (M, K, i)
-    white = np.einsum("kij,mkj->mki", chol_inv, diff)
-    log_det = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)  # (K,)
     with np.errstate(divide="ignore"):  # a zero weight is a valid, never-chosen component
         log_weights = np.log(gmm.weights)
-    log_joint = (log_weights - 0.5 * (log_det + in_dims.size * np.log(2 * np.pi))
-                 - 0.5 * np.einsum("mki,mki->mk", white, white))  # (M, K)
-    h = np.exp(log_joint - logsumexp(log_joint, axis=1, keepdims=True))
+    features = GaussianFeatures(a - origin)
+    _, h = normalize_rows(features.table @ features.log_density_coefficients(
+        np.maximum(log_weights, _LOG_ZERO_WEIGHT), mu_a - origin, prec_chol))
 
-    mu_hat = mu_b[None] + np.einsum("koi,mki->mko", gain, diff)   # (M, K, o)
+    precision = prec_chol @ prec_chol.transpose(0, 2, 1)           # (S^a)^-1
+    gain = s_ba @ precision                                        # S^ba (S^a)^-1, (K, o, i)
+    # mu_hat_k(a) = (mu_k^b - G_k mu_k^a) + G_k a, all k at once: (M, i) @ (i, K o)
+    offset = mu_b - np.einsum("koi,ki->ko", gain, mu_a)            # (K, o)
+    k, o = offset.shape
+    mu_hat = (a @ gain.transpose(2, 0, 1).reshape(a.shape[1], k * o)).reshape(-1, k, o)
+    mu_hat += offset
     mean = np.einsum("mk,mko->mo", h, mu_hat)
-    cond_cov = s_bb - np.einsum("koi,kpi->kop", gain, s_ba)        # (K, o, o)
+    cond_cov = s_bb - gain @ s_ba.transpose(0, 2, 1)               # (K, o, o)
     spread = mu_hat - mean[:, None, :]
-    covariance = (np.einsum("mk,kop->mop", h, cond_cov)
-                  + np.einsum("mk,mko,mkp->mop", h, spread, spread))
+    covariance = h @ cond_cov.reshape(k, o * o)                    # (M, o o)
+    covariance = covariance.reshape(-1, o, o) + (h[:, :, None] * spread).transpose(
+        0, 2, 1) @ spread
     return mean, covariance

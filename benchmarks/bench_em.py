@@ -1,0 +1,84 @@
+"""The batched EM (``lopal.em``) against scikit-learn's ``GaussianMixture``, same run.
+
+Run ``python benchmarks/bench_em.py``. On the data LP-GMR fits from the 15 shipped car
+demos (``[phase, l, x, y]``, 200 aligned samples a demo, standardized), K = 95:
+
+- one EM fit, batched vs scikit-learn, from the same seed (the same iterations);
+- LP-GMR+I fit + reference (M = 1000) with ``em="batched"`` vs one scikit-learn fit
+  (issue goal: <= 0.1x);
+- the time per EM iteration and the share of k-means++ seeding (scikit-learn's
+  ``kmeans_plusplus``, kept for identical seeds).
+
+BLAS runs on one thread (``threadpoolctl``), as in the study workers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import warnings
+
+import numpy as np
+from _timing import best_of
+from sklearn.cluster import kmeans_plusplus
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.mixture import GaussianMixture
+from threadpoolctl import threadpool_limits
+
+import lopal
+import lopal_envs
+from lopal.alignment import align_demonstrations
+from lopal.em import em_full
+
+
+def lp_data(demos, n_samples: int = 200) -> np.ndarray:
+    aligned = align_demonstrations(demos, n_samples, q=3, rotation_length=1.0)
+    n, s, _ = aligned.poses.shape
+    phase = np.broadcast_to(aligned.phase, (n, s))[..., None]
+    data = np.concatenate([phase, aligned.performance[..., None], aligned.poses], axis=-1)
+    data = data.reshape(n * s, -1)
+    return (data - data.mean(0)) / data.std(0)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5, help="best of N (default 5)")
+    parser.add_argument("-K", type=int, default=95, help="components (default 95)")
+    args = parser.parse_args(argv)
+    demos = lopal_envs.default_demos("lopal/CarTrack-v0")
+    z = lp_data(demos)
+    options = dict(reg_covar=1e-4, max_iter=200, tol=1e-3)
+
+    def sklearn_fit():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            return GaussianMixture(args.K, covariance_type="full", init_params="k-means++",
+                                   random_state=0, **options).fit(z)
+
+    with threadpool_limits(1):
+        reference = sklearn_fit()
+        batched = em_full(z, args.K, random_state=0, **options)
+        t_sk = best_of(sklearn_fit, args.repeats)
+        t_em = best_of(lambda: em_full(z, args.K, random_state=0, **options), args.repeats)
+        t_seed = best_of(lambda: kmeans_plusplus(z, args.K,
+                                                 random_state=np.random.RandomState(0)),
+                         args.repeats)
+        t_model = best_of(lambda: lopal.fit(demos, "lp-gmr+i").reference(1000),
+                          args.repeats)
+    iterations = len(batched.lower_bounds)
+    assert iterations == len(reference.lower_bounds_)
+    print(f"data {z.shape[0]} x {z.shape[1]}, K = {args.K}, {iterations} EM iterations "
+          f"(both), 1 BLAS thread, best of {args.repeats}")
+    print(f"scikit-learn GaussianMixture.fit : {t_sk * 1e3:8.1f} ms  "
+          f"({(t_sk - t_seed) / iterations * 1e3:.2f} ms/iteration)")
+    print(f"lopal.em.em_full                 : {t_em * 1e3:8.1f} ms  "
+          f"({(t_em - t_seed) / iterations * 1e3:.2f} ms/iteration)  "
+          f"{t_em / t_sk:.3f}x scikit-learn")
+    print(f"  of which k-means++ seeding     : {t_seed * 1e3:8.1f} ms  "
+          f"({t_seed / t_em:.0%} of the batched fit)")
+    print(f"LP-GMR+I fit + reference(1000)   : {t_model * 1e3:8.1f} ms  "
+          f"{t_model / t_sk:.3f}x one scikit-learn fit (goal <= 0.1x)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
