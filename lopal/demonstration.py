@@ -81,6 +81,11 @@ class Demonstration:
     env_id : str, optional
     meta : dict
         JSON-serialisable information (demonstrator, seed, track, ...).
+    quality : ndarray, shape (N,), optional
+        Per-sample continuous quality in [0, 1] (1 = perfect; the envs'
+        ``info["quality"]``), beside the penalty; ``fit(...,
+        performance_source="quality")`` learns from ``p = 1 - quality``. Files written
+        without it load with None.
     source : str, optional
         Where the demo was read from (set by :meth:`load`; not stored in the file), so
         that errors found later (a degenerate demo in a set) can name the file.
@@ -96,6 +101,8 @@ class Demonstration:
     dt: float | None = None
     env_id: str | None = None
     meta: dict = field(default_factory=dict)
+    # last but ``source``: positional construction keeps its order from before
+    quality: np.ndarray | None = None
     source: str | None = field(default=None, compare=False)
 
     def __post_init__(self):
@@ -126,6 +133,14 @@ class Demonstration:
             )
         if np.any(self.penalties < 0) or np.any(self.penalties > 1):
             raise DemonstrationError(f"{where}: field 'penalties' must lie in [0, 1]")
+        if self.quality is not None:
+            self.quality = _as_float_array(self.quality, "quality", where, 1)
+            if self.quality.shape[0] != n:
+                raise DemonstrationError(
+                    f"{where}: field 'quality' has length {self.quality.shape[0]}, "
+                    f"expected {n} (one per pose)")
+            if np.any(self.quality < 0) or np.any(self.quality > 1):
+                raise DemonstrationError(f"{where}: field 'quality' must lie in [0, 1]")
         if self.actions is not None:
             self.actions = _as_float_array(self.actions, "actions", where, 2)
             if self.actions.shape[0] != n:
@@ -171,7 +186,7 @@ class Demonstration:
             "truncated": np.bool_(self.truncated),
             "meta": np.str_(json.dumps(self.meta, sort_keys=True)),
         }
-        for name in ("actions", "observations", "rewards"):
+        for name in ("quality", "actions", "observations", "rewards"):
             value = getattr(self, name)
             if value is not None:
                 arrays[name] = value
@@ -259,6 +274,7 @@ class Demonstration:
             demo = cls.__new__(cls)
             demo.poses = get("poses", required=True)
             demo.penalties = get("penalties", required=True)
+            demo.quality = get("quality")
             demo.actions = get("actions")
             demo.observations = get("observations")
             demo.rewards = get("rewards")

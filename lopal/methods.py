@@ -17,7 +17,7 @@ in :data:`lopal.presets.PARAMETERS`.
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -26,6 +26,7 @@ from lopal.demonstration import Reference
 from lopal.ds import DSPolicy
 from lopal.gmm import EM_ENGINES, GMM, condition, fit_gmm
 from lopal.interpolation import LOWPASS_MODES, interpolate_low_performance, lowpass
+from lopal.performance import PERFORMANCE_SOURCES, performance_penalties
 from lopal.presets import PRESETS, resolve_preset
 from lopal.registry import register_method
 from lopal.rotations import pose_dims, twist_from_poses
@@ -251,6 +252,9 @@ def _check_params(p: dict) -> None:
         raise ValueError(f"eq3 must be one of {EQ3_MODES}, got {p['eq3']!r}")
     if p["em"] not in EM_ENGINES:
         raise ValueError(f"em must be one of {EM_ENGINES}, got {p['em']!r}")
+    if p["performance_source"] not in PERFORMANCE_SOURCES:
+        raise ValueError(f"performance_source must be one of {PERFORMANCE_SOURCES}, got "
+                         f"{p['performance_source']!r}")
     if p["lowpass"] not in LOWPASS_MODES:
         raise ValueError(f"lowpass must be one of {LOWPASS_MODES}, got {p['lowpass']!r}")
     rate = p["lowpass_rate"]
@@ -291,6 +295,10 @@ def fit_trajectory_model(demos, method: str, *, preset: str | None = None,
     q : int
         Half-window of eq. 1 (on the original samples); every demo needs at least
         ``2 q + 1`` samples.
+    performance_source : {"penalty", "quality"}
+        Eq. 1's ``p`` (:func:`lopal.performance.performance_penalties`): the demos'
+        penalties, or ``1 - quality`` (every demo needs its ``quality``). P-GMR prunes
+        by the same ``p``.
     reg_covar : float
         EM covariance floor, relative to each dimension's variance (standardized data).
     eq3 : {"paper", "clip", "widen"}
@@ -344,6 +352,9 @@ def fit_trajectory_model(demos, method: str, *, preset: str | None = None,
     p, policy_params = resolve_preset(preset, params)
     _check_params(p)
     demos = check_demos(demos, q=p["q"], rotation_length=p["rotation_length"])
+    if p["performance_source"] != "penalty":  # eq. 1 (and p-gmr's pruning) read p
+        demos = [replace(d, penalties=performance_penalties(d, p["performance_source"]))
+                 for d in demos]
     lengths = [len(d) for d in demos]
     n_samples = p["n_samples"]
     if n_samples == "auto":

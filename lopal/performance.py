@@ -1,12 +1,17 @@
-"""Local performance (eq. 1) and phase (Sec. II-A)."""
+"""Local performance (eq. 1), the quality it is computed from, and phase (Sec. II-A)."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from lopal.demonstration import DemonstrationError
 from lopal.rotations import pose_distance
 
-__all__ = ["DEFAULT_ROTATION_LENGTH", "local_performance", "phase"]
+__all__ = ["DEFAULT_ROTATION_LENGTH", "PERFORMANCE_SOURCES", "local_performance",
+           "performance_penalties", "phase"]
+
+#: What eq. 1's ``p`` is read from (:func:`performance_penalties`).
+PERFORMANCE_SOURCES = ("penalty", "quality")
 
 # Metres of travel that one radian of end-effector rotation counts for in the phase
 # (and in the DS policy's nearest-pose search): a 10 cm lever, the order of a tool.
@@ -55,6 +60,43 @@ def local_performance(penalties, q: int) -> np.ndarray:
     cumulative = np.r_[0.0, np.cumsum(p)]
     window_mean = (cumulative[hi + 1] - cumulative[lo]) / (hi - lo + 1)
     return np.clip(1.0 - window_mean, 0.0, 1.0)
+
+
+def performance_penalties(demo, source: str = "penalty") -> np.ndarray:
+    """The per-sample ``p`` of eq. 1 of one demonstration.
+
+    Sec. II-A: ``p`` is a binary penalty or a continuous score in [0, 1].
+
+    Parameters
+    ----------
+    demo : Demonstration
+    source : {"penalty", "quality"}
+        ``"penalty"``: ``demo.penalties`` as recorded; ``"quality"``: ``p = 1 -
+        demo.quality``, the continuous rating as a penalty (1 = worst).
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        In [0, 1].
+
+    Raises
+    ------
+    DemonstrationError
+        ``"quality"`` for a demo recorded without quality (the message names its file).
+    ValueError
+        On an unknown ``source``.
+    """
+    if source not in PERFORMANCE_SOURCES:
+        raise ValueError(f"performance_source must be one of {PERFORMANCE_SOURCES}, "
+                         f"got {source!r}")
+    if source == "penalty":
+        return demo.penalties
+    if demo.quality is None:
+        raise DemonstrationError(
+            f"{demo.source or 'a demonstration'}: performance_source='quality' needs the "
+            "field 'quality' (record it with lopal_envs.rollout, or set it from the env's "
+            "pose_quality(poses))")
+    return 1.0 - demo.quality
 
 
 def phase(poses, rotation_length: float = DEFAULT_ROTATION_LENGTH) -> np.ndarray:

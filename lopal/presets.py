@@ -35,6 +35,10 @@ PARAMETERS = {
                      "K (Table I: 95; at most the samples left); 'auto': 95 for poses of "
                      "<= 3 numbers (car), clip(n_samples // 5, 4, 40) for 6-D poses (pipe)"),
     "q": ("fit", 3, 3, "half-window of eq. 1 (Table I)"),
+    "performance_source": ("fit", "penalty", "penalty",
+                           "eq. 1's p (Sec. II-A: binary or continuous): 'penalty' the "
+                           "demos' penalties, 'quality' 1 - their continuous quality "
+                           "(p-gmr's prune_threshold then keeps quality >= 1 - it)"),
     "reg_covar": ("fit", 1e-4, 1e-4, "EM covariance floor, standardized units (paper: not "
                   "stated)"),
     "prune_threshold": ("fit", 0.0, 0.0, "p-gmr drops aligned samples with a larger penalty"),

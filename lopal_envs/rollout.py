@@ -38,7 +38,8 @@ def rollout(env, controller: Callable[[np.ndarray, dict], np.ndarray], *, seed=N
     -------
     Demonstration
         ``poses (N, d)`` and ``penalties (N,)`` are the pose and penalty *after* each
-        action; ``observations (N + 1, o)`` include the initial one. ``meta`` holds the
+        action, ``quality (N,)`` likewise where the env's info has ``"quality"`` (else
+        None); ``observations (N + 1, o)`` include the initial one. ``meta`` holds the
         reset ``seed``, the ``platform`` (:func:`lopal_envs.fingerprint.platform_fingerprint`)
         and ``meta``.
     """
@@ -46,7 +47,7 @@ def rollout(env, controller: Callable[[np.ndarray, dict], np.ndarray], *, seed=N
     if on_reset is not None:
         on_reset(obs, info)
     observations = [np.asarray(obs, dtype=np.float64)]
-    poses, penalties, actions, rewards = [], [], [], []
+    poses, penalties, quality, actions, rewards = [], [], [], [], []
     terminated = truncated = False
     step = 0
     while not (terminated or truncated):
@@ -60,12 +61,15 @@ def rollout(env, controller: Callable[[np.ndarray, dict], np.ndarray], *, seed=N
         rewards.append(float(reward))
         poses.append(np.asarray(info["pose"], dtype=np.float64))
         penalties.append(float(info["penalty"]))
+        if "quality" in info:
+            quality.append(float(info["quality"]))
         if on_step is not None:
             on_step(obs, reward, terminated, truncated, info)
     spec = getattr(env, "spec", None)
     dt = getattr(env.unwrapped, "dt", None)
     return Demonstration(
-        poses=np.array(poses), penalties=np.array(penalties), actions=np.array(actions),
+        poses=np.array(poses), penalties=np.array(penalties),
+        quality=np.array(quality) if quality else None, actions=np.array(actions),
         observations=np.array(observations), rewards=np.array(rewards),
         terminated=bool(terminated), truncated=bool(truncated), dt=dt,
         env_id=spec.id if spec is not None else None,

@@ -15,7 +15,7 @@ from lopal_envs.pipe.task import PIPE_RADIUS, TIP_RADIUS
 
 ENV_ID = "lopal/PipeTrace-v0"
 INFO_KEYS = {
-    "penalty", "progress", "pose", "wrench", "contact", "gap", "support_collision",
+    "penalty", "quality", "progress", "pose", "wrench", "contact", "gap", "support_collision",
     "support_collision_steps", "tank_energy", "tank_released", "user_energy",
     "user_impulse", "user_force_sq_integral", "user_peak_force", "user_correction_time",
     "user_corrections", "user_cocontraction_time", "led_red_unattended_time",

@@ -13,9 +13,10 @@ from lopal_envs._checks import check_bool, check_choice, check_int, check_number
 from lopal_envs.car.car import Car, CarParams, track_velocity
 from lopal_envs.car.sim import Simulation
 from lopal_envs.car.track import LOOKAHEAD, TrackError, make_track
+from lopal_envs.quality import edge_quality
 
 __all__ = ["DEFAULT_REWARD", "DEFAULT_TRACK", "LAP_REWARD", "OFF_ROAD_LIMIT", "PROGRESS_WINDOW",
-           "RANDOM_TRACK", "REWARDS", "CarTrackEnv"]
+           "QUALITY_BAND", "RANDOM_TRACK", "REWARDS", "CarTrackEnv"]
 
 # Seed of the default track (the one the shipped demonstrations drive).
 DEFAULT_TRACK = 7
@@ -49,6 +50,11 @@ REWARDS = {
     "legacy": (1.0, 0.02, 100.0, 0),
 }
 DEFAULT_REWARD = "timeout"
+# Half-width w (m) of info["quality"]'s transition across the road edge: 1 within
+# half_width - w of the centerline, 0 beyond half_width + w (w is at most half_width,
+# so the centerline is always 1). 2.5 m, a quarter of the default road: the band where
+# the shipped demos' excursions start and end.
+QUALITY_BAND = 2.5
 
 _OBS_NAMES = (
     "x", "y", "cos_heading", "sin_heading", "forward_speed", "lateral_speed", "yaw_rate",
@@ -99,6 +105,14 @@ class CarTrackEnv(gym.Env):
                    ``- exit_penalty`` once when leaving the playfield.
     Penalty        ``info["penalty"]`` = 1.0 while the car's centre is more than
                    ``track_width / 2`` from the centerline, else 0.0.
+    Quality        ``info["quality"]`` in [0, 1] (1 = perfect): the continuous rating
+                   of Sec. II-A, :func:`lopal_envs.quality.edge_quality` of ``e = d -
+                   track_width / 2`` (``d``: exact distance from the car's centre to
+                   the centerline) with ``w = min(QUALITY_BAND, track_width / 2)``:
+                   ``s = clip(e / w, -1, 1)``, ``quality = 1/2 - 3/4 s + 1/4 s^3``;
+                   1 within ``w`` of the edge on the road side, 0.5 on the edge, 0
+                   ``w`` (2.5 m) past it. Penalty 1 implies quality <= 0.5, penalty 0
+                   quality >= 0.5. :meth:`pose_quality` computes it from poses.
     Termination    the lap is complete (the frontier reaches ``L``;
                    ``info["is_success"]``), or the car is more than
                    ``playfield_margin`` m outside the track's bounding box, or the
@@ -107,7 +121,7 @@ class CarTrackEnv(gym.Env):
                    penalised step.
                    Stepping on after termination raises ``ResetNeeded``.
     Truncation     ``max_episode_steps`` of the registration (TimeLimit).
-    info           same keys at reset and every step: ``penalty``, ``pose``
+    info           same keys at reset and every step: ``penalty``, ``quality``, ``pose``
                    (ndarray [x, y] float64), ``progress``, ``is_success`` (bool: the
                    lap is complete), ``lap_time`` (s), ``speed`` (m/s),
                    ``lateral_offset`` (m).
@@ -269,6 +283,7 @@ class CarTrackEnv(gym.Env):
         self._lap_length = track.length
         self._progress_reward = LAP_REWARD / track.length  # per metre of arc length
         self._half_width = track.half_width
+        self._quality_band = min(QUALITY_BAND, track.half_width)
         self._progress_limit = track.half_width + self.progress_margin
         lo, hi = track.bounds
         margin = self.playfield_margin
@@ -521,6 +536,45 @@ class CarTrackEnv(gym.Env):
             raise ValueError("poses contain NaN or inf")
         return self.track.off_road(poses).astype(np.float64)
 
+    def pose_quality(self, poses) -> np.ndarray:
+        """``info["quality"]`` each pose would get (the table's formula), vectorized.
+
+        Parameters
+        ----------
+        poses : array_like, shape (M, 2)
+
+        Returns
+        -------
+        ndarray, shape (M,), float64
+            In [0, 1]; <= 0.5 exactly where :meth:`pose_penalties` is 1.
+        """
+        poses = np.asarray(poses, dtype=np.float64)
+        if poses.ndim != 2 or poses.shape[1] != 2:
+            raise ValueError(f"poses must have shape (M, 2), got {poses.shape}")
+        if not np.all(np.isfinite(poses)):
+            raise ValueError("poses contain NaN or inf")
+        return edge_quality(self.track.distance(poses) - self._half_width, self._quality_band)
+
+    def _step_quality(self, x: float, y: float) -> float:
+        """:meth:`pose_quality` of the car's position, cheap where it is 0 or 1."""
+        half_width, band = self._half_width, self._quality_band
+        # the local projection's distance bounds the true one from above
+        if -(half_width - band) <= self._offset <= half_width - band:
+            return 1.0
+        track = self.track
+        if not track.may_be_within(x, y, half_width + band):
+            return 0.0
+        # Track.distance for one point (its k-d tree search, then the nearest segment
+        # and its neighbours), in floats: ~10x cheaper than the array call
+        i, n = track.nearest_segment(x, y), track.n
+        distance = math.inf
+        for k in ((i - 1) % n, i, (i + 1) % n):
+            sx, sy, dx, dy = track._sx[k], track._sy[k], track._dx[k], track._dy[k]
+            t = ((x - sx) * dx + (y - sy) * dy) / (dx * dx + dy * dy)
+            t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
+            distance = min(distance, math.hypot(x - (sx + t * dx), y - (sy + t * dy)))
+        return edge_quality(distance - half_width, band)
+
     def _check_off_road(self, x: float, y: float) -> bool:
         # The local projection's distance bounds the true one from above: only when it
         # says "off" can another part of the road be nearer (a shortcut): ask the tree.
@@ -578,6 +632,7 @@ class CarTrackEnv(gym.Env):
             heading_error, *track._curv_ahead[i], progress), dtype=np.float32)
         info = {
             "penalty": 1.0 if self._off_road else 0.0,
+            "quality": self._step_quality(x, y),
             "pose": np.array((x, y)),
             "progress": progress,
             "is_success": lap >= self._lap_length,

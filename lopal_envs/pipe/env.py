@@ -19,6 +19,10 @@ Observation         ``Box(low, high, (34,), float32)``: tip pose (6: position, r
 Reward              ``100 * delta_progress - 0.1 * penalty - 1.0 * support_collision``.
 Penalty             ``info["penalty"]`` = 1.0 when the probe tip is not in contact with the
                     pipe (gap > ``contact_tolerance``, 2 mm by default), else 0.0.
+Quality             ``info["quality"]`` in [0, 1] (1 = perfect): the distance from the pipe
+                    surface rated continuously, 1 while touching, 0.5 at the penalty's
+                    gap, 0 from twice it (:meth:`~lopal_envs.pipe.task.PipeGeometry.gap_quality`
+                    has the formula; :meth:`PipeTraceEnv.pose_quality` computes it from poses).
 Termination         the probe reaches the pipe's end (arc length within 1 cm of the end and
                     tip within 3 cm of the axis); stepping on raises ``ResetNeeded`` (so
                     does ``step()`` before ``reset()``). Truncation: ``max_episode_steps``
@@ -339,6 +343,10 @@ class PipeTraceEnv(gym.Env):
         """Penalty (1.0: no probe-pipe contact) of arbitrary tip poses, shape (M,) from (M, 6)."""
         return self.pipe.penalties(poses)
 
+    def pose_quality(self, poses) -> np.ndarray:
+        """``info["quality"]`` of arbitrary tip poses, shape (M,) from (M, 6), in [0, 1]."""
+        return self.pipe.quality(poses)
+
     def pose_joints(self, pose) -> np.ndarray:
         """Joint positions (7,) putting the tip at a pose (6,) of ``info["pose"]``.
 
@@ -406,6 +414,7 @@ class PipeTraceEnv(gym.Env):
         contact = gap <= self.pipe.contact_tolerance
         return {
             "penalty": 0.0 if contact else 1.0,
+            "quality": self.pipe.gap_quality(gap),
             "progress": self._progress,
             "pose": pose.copy(),
             "wrench": wrench.copy(),

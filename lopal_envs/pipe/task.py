@@ -1,4 +1,4 @@
-"""The pipe-tracing task: pipe geometry, supports, contact penalty and progress.
+"""The pipe-tracing task: pipe geometry, supports, contact penalty, quality and progress.
 
 Everything here is plain numpy over the pipe's centerline (no simulator), so that
 ``pose_penalties`` can score generated references without running PyBullet. The
@@ -9,7 +9,8 @@ pipe is a polyline ``centerline (S + 1, 3)`` resampled at ``SPACING`` metres; a 
 pose is ``[x, y, z, rx, ry, rz]`` with the *centre of the probe's tip sphere* as the
 position. Contact is a property of the tip position alone: the tip sphere touches the
 pipe when the distance from its centre to the pipe axis is within ``contact_tolerance``
-of ``PIPE_RADIUS + TIP_RADIUS``.
+of ``PIPE_RADIUS + TIP_RADIUS``. The continuous quality (:meth:`PipeGeometry.quality`)
+is a function of the same gap.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.interpolate import CubicSpline
+
+from lopal_envs.quality import edge_quality
 
 __all__ = [
     "CONTACT_TOLERANCE",
@@ -327,3 +330,35 @@ class PipeGeometry:
         if not np.all(np.isfinite(poses)):
             raise ValueError("poses contain NaN or inf")
         return (self.gap(poses[:, :3]) > self.contact_tolerance).astype(np.float64)
+
+    def gap_quality(self, gap):
+        """Quality (1 = perfect) of a tip-surface gap: the distance from the surface.
+
+        :func:`lopal_envs.quality.edge_quality` of ``e = gap - contact_tolerance`` with
+        ``w = contact_tolerance``: ``s = clip((gap - tol) / tol, -1, 1)``, ``quality =
+        1/2 - 3/4 s + 1/4 s^3``. 1 while the tip touches (gap <= 0; pressing harder is
+        not rated: the gap alone is a function of the pose), 0.5 at the penalty's
+        boundary (gap = tol, 2 mm by default), 0 from twice it (4 mm). Penalty 1 implies
+        quality <= 0.5, penalty 0 quality >= 0.5.
+
+        Parameters
+        ----------
+        gap : float or ndarray, shape (M,)
+            :meth:`gap`, metres.
+
+        Returns
+        -------
+        float or ndarray, shape (M,)
+            In [0, 1].
+        """
+        tol = self.contact_tolerance
+        return edge_quality(gap - tol, tol)
+
+    def quality(self, poses) -> np.ndarray:
+        """:meth:`gap_quality` of tip poses (M, 6) or (M, 3): shape (M,)."""
+        poses = np.asarray(poses, dtype=np.float64)
+        if poses.ndim != 2 or poses.shape[1] not in (3, 6):
+            raise ValueError(f"poses must have shape (M, 6) (or (M, 3)), got {poses.shape}")
+        if not np.all(np.isfinite(poses)):
+            raise ValueError("poses contain NaN or inf")
+        return self.gap_quality(self.gap(poses[:, :3]))
