@@ -8,8 +8,9 @@ variant, CarRacing) or the 16-float state (lopal/CarTrack-v0); an env is reset w
 an episode ends. Each figure is the best of ``repeats`` rounds in this process, in CPU
 time of this process (other jobs on a shared machine do not count), the envs taking
 turns within every round; the ratios are over CarRacing-v3's steps/s. CarRacing-v3
-needs ``pip install "gymnasium[box2d]"``; without Box2D it is left out, and the ratios
-are over the state variant's.
+needs Box2D: ``pip install box2d`` (``gymnasium[box2d]`` would also install pygame-ce,
+which overwrites pygame's files); without it CarRacing is left out, and the ratios are
+over the pixel variant's.
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ def main(argv=None) -> int:
     try:
         import Box2D  # noqa: F401
     except ImportError:
-        print('CarRacing-v3 left out: Box2D is not installed (pip install "gymnasium[box2d]")')
+        print("CarRacing-v3 left out: Box2D is not installed (pip install box2d)")
         env_ids.remove("CarRacing-v3")
     runs = [runner(env_id, args.steps) for env_id in env_ids]
     best = [0.0] * len(runs)

@@ -114,7 +114,8 @@ def test_velocity_controller_laps_without_penalty_and_progress_is_monotone():
 
 
 def test_penalty_is_one_exactly_while_off_the_road_on_an_oval():
-    env = quiet_env(track=OVAL, action_mode="velocity")
+    # (no off-road limit: the way back onto the road takes more than its 5 s)
+    env = quiet_env(track=OVAL, action_mode="velocity", off_road_limit=0)
     track = env.track
     env.reset(seed=0)
     penalties, distances = [], []
@@ -166,7 +167,8 @@ def test_penalty_at_hand_placed_poses_and_reward_on_a_straight():
 
 
 def test_reversing_and_shortcuts_do_not_advance_progress():
-    env = quiet_env(track=RECTANGLE, action_mode="velocity")
+    # (no off-road limit: the cut across the infield takes more than its 5 s)
+    env = quiet_env(track=RECTANGLE, action_mode="velocity", off_road_limit=0)
     # reverse out of the start: arc length goes negative, progress stays 0
     env.reset(seed=0, options={"pose": (1.0, 0.0, math.pi), "speed": 8.0})
     rewards = []
@@ -366,7 +368,7 @@ def test_car_coasts_with_rolling_resistance_and_drag():
 
 def test_slow_steady_turn_matches_the_kinematic_bicycle_radius():
     """At walking pace the tyres barely slip: the radius is wheelbase / tan(delta)."""
-    env = quiet_env(track=RECTANGLE)
+    env = quiet_env(track=RECTANGLE, off_road_limit=0)  # the circle leaves the road for > 5 s
     env.reset(seed=0, options={"pose": (100.0, 0.0, 0.0), "speed": 3.0})
     p = env.car.params
     steer = -0.5  # left: wheel angle 0.5 * max_steer once the actuator has turned
