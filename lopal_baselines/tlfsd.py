@@ -15,10 +15,24 @@ GMM on ``[t; x]``; GMR gives per-step means and covariances, and the reproductio
 
 with both endpoints fixed. ``J`` is quadratic, so its minimum is one sparse (banded)
 linear solve; the released code's BFGS with numeric gradients and a 1e12 endpoint penalty
-is not reproduced. Where the failure term makes ``J`` unbounded below (or nearly so), the
-failure weights are scaled down, or K raised, until a curvature margin holds (see
-:func:`has_curvature_margin`), and the model records what was done. The LOPAL paper (Sec. IV-B/C) uses TLFSD as a baseline: with failed
+is not reproduced. The LOPAL paper (Sec. IV-B/C) uses TLFSD as a baseline: with failed
 demonstrations only it pushes away from them and often gets more penalties than they do.
+
+What is TLFSD's and what is this project's (``fit(..., preset=...)``):
+
+- **TLFSD's** (the paper and the released code, ``REFERENCES.md``): global success,
+  one GMM per set on ``[t; x]`` (3-8 components, reg 1e-5), GMR means and covariances,
+  the weights ``w_n``, the cost ``J`` with ``K``, the straight line between the
+  endpoints as the success mean when there are failures only, iterative generative
+  learning. The paper's failure metric is ``P_n = Sigma_f,n^-1``; the released code's is
+  ``Sigma_f,n`` (:data:`PRESETS` ``"released"``), which has no curvature handling (BFGS
+  on whatever ``J`` is) and a ``K`` hand-tuned per task (10 to 1e5 in its scripts).
+- **This project's extensions** (``preset=None``): the *curvature margin* (``J`` must
+  keep ``min_curvature`` of its curvature, :func:`has_curvature_margin`), the *weight
+  scaling* (or stiffening) that restores it (``on_indefinite``), the *straight-line
+  prior's covariance* (the isotropic ML variance of :func:`line_prior`; TLFSD gives the
+  line no covariance), the *spring-constant rule* ``K = 2 / sigma_s^2`` when ``K`` is
+  None, and resampling by arc length.
 
 Importing this module registers ``"tlfsd"``: ``lopal.fit(demos, "tlfsd", **params)``.
 """
@@ -44,6 +58,7 @@ from lopal.rotations import pose_dims, twist_from_poses, unwrap_rotvecs
 __all__ = [
     "IndefiniteCostError",
     "IndefiniteCostWarning",
+    "PRESETS",
     "TLFSDIteration",
     "TLFSDModel",
     "failure_weights",
@@ -58,6 +73,22 @@ __all__ = [
     "tlfsd_cost",
     "tlfsd_hessian",
 ]
+
+
+#: ``PRESETS[preset][name]``: the settings a preset gives the parameters of :func:`fit`
+#: left None. ``None``: the project's (TLFSD with its extensions: the paper's Mahalanobis
+#: metric, a curvature margin of one half kept by scaling the failure weights, resampling
+#: by arc length). ``"released"``: the released reference code's: the failure metric
+#: ``Sigma_f,n`` uninverted, no curvature handling (only an exact minimum is solved for:
+#: an indefinite ``J`` raises :class:`IndefiniteCostError`, where BFGS would descend
+#: without bound), demos resampled evenly in time (``t = linspace(0, 1, N)`` over the
+#: samples), and no ``K`` rule (``K`` must be given).
+PRESETS = {
+    None: {"failure_metric": "inverse", "on_indefinite": "scale_weights",
+           "min_curvature": 0.5, "resample_by": "arc_length"},
+    "released": {"failure_metric": "covariance", "on_indefinite": "raise",
+                 "min_curvature": 0.0, "resample_by": "time"},
+}
 
 
 class IndefiniteCostError(ValueError):
@@ -483,10 +514,10 @@ def _gmr_of_set(curves: np.ndarray, n_components, reg_covar, random_state, n_ini
     return condition(gmm, t[:, None], [0], list(range(1, d + 1)))
 
 
-def fit(demos: Sequence[Demonstration], *, n_points="auto", n_components: int = 8,
-        K: float | None = None, failure_metric: str = "inverse",
-        on_indefinite: str = "scale_weights", min_curvature: float = 0.5,
-        resample_by: str = "arc_length", endpoints: np.ndarray | None = None,
+def fit(demos: Sequence[Demonstration], *, preset: str | None = None, n_points="auto",
+        n_components: int = 8, K: float | None = None, failure_metric: str | None = None,
+        on_indefinite: str | None = None, min_curvature: float | None = None,
+        resample_by: str | None = None, endpoints: np.ndarray | None = None,
         reg_covar: float = 1e-5, n_init: int = 1, random_state: int | None = 0,
         dt: float | None = None,
         rotation_length: float = DEFAULT_ROTATION_LENGTH) -> TLFSDModel:
@@ -496,20 +527,25 @@ def fit(demos: Sequence[Demonstration], *, n_points="auto", n_components: int = 
     ----------
     demos : sequence of Demonstration
         Penalty-free ones form S, the others F (either may be empty, not both).
+    preset : {None, "released"}
+        The settings of ``failure_metric``, ``on_indefinite``, ``min_curvature`` and
+        ``resample_by`` left None (:data:`PRESETS`): None the project's, ``"released"``
+        the released reference code's (which also needs an explicit ``K``).
     n_points : int or "auto"
         N, points of every resampled demonstration and of the reproduction (>= 3);
         "auto" is the LOPAL variants' :func:`lopal.methods.default_n_samples` (median
-        demo length clipped to [100, 400]).
+        demo length clipped to [100, 200]).
     n_components : int
         Components of each set's GMM on [t; x] (TLFSD uses 3-8).
     K : float, optional
-        Spring constant, in 1 / (pose units)^2. Default: ``2 / sigma_s^2``, with
-        sigma_s^2 the mean per-dimension variance of the success prior, so that the
-        spring smooths over about one point whatever the units.
-    failure_metric : {"inverse", "covariance"}
-        ``P_n = Sigma_f,n^-1`` (the paper's Mahalanobis distance) or ``Sigma_f,n``
-        (what the released code does).
-    on_indefinite : {"scale_weights", "stiffen", "raise"}
+        Spring constant, in 1 / (pose units)^2. None (``preset=None`` only; a project
+        extension): ``2 / sigma_s^2``, with sigma_s^2 the mean per-dimension variance of
+        the success prior, so that the spring smooths over about one point whatever the
+        units.
+    failure_metric : {"inverse", "covariance"}, optional
+        ``P_n = Sigma_f,n^-1`` (the paper's Mahalanobis distance; ``preset=None``) or
+        ``Sigma_f,n`` (what the released code does; ``"released"``).
+    on_indefinite : {"scale_weights", "stiffen", "raise"}, optional
         What to do when the failure term leaves less than ``min_curvature`` of the
         curvature (:func:`has_curvature_margin`; with 0 this is "J's Hessian is not
         positive definite", J unbounded below): scale the failure weights down, or raise
@@ -517,14 +553,16 @@ def fit(demos: Sequence[Demonstration], *, n_points="auto", n_components: int = 
         what was done; ``model.adjustment``, ``model.K``, ``model.weight_scale`` record
         it), or raise :class:`IndefiniteCostError`. Scaling keeps the shape of the
         success prior; stiffening often needs K orders of magnitude larger, which pulls
-        the reproduction towards the straight line between the endpoints.
-    min_curvature : float
-        delta in [0, 1): require ``H >= delta H_s``, which bounds how far the failures
+        the reproduction towards the straight line between the endpoints. Default:
+        ``"scale_weights"`` (``"released"``: ``"raise"``).
+    min_curvature : float, optional
+        delta in [0, 1) (default 0.5, ``"released"``: 0): require ``H >= delta H_s``, which bounds how far the failures
         push the reproduction from their mean (at most ``1 / delta`` times as far as
         the success prior alone, see :func:`has_curvature_margin`). 0 only excludes
         an unbounded cost, and then a barely convex J can fling the solution away.
-    resample_by : {"arc_length", "time"}
-        How demonstrations are brought to N points (see :func:`resample`).
+    resample_by : {"arc_length", "time"}, optional
+        How demonstrations are brought to N points (see :func:`resample`); default
+        ``"arc_length"`` (``"released"``: ``"time"``).
     endpoints : ndarray, shape (2, d), optional
         Fixed first and last point. Default: the mean first and last resampled pose of S
         (of F when S is empty).
@@ -548,6 +586,18 @@ def fit(demos: Sequence[Demonstration], *, n_points="auto", n_components: int = 
         poses, bad parameters, or (``on_indefinite="raise"``, as
         :class:`IndefiniteCostError`) a cost without the curvature margin.
     """
+    if preset not in PRESETS:
+        raise ValueError(f"preset must be None or 'released', got {preset!r}")
+    chosen = {"failure_metric": failure_metric, "on_indefinite": on_indefinite,
+              "min_curvature": min_curvature, "resample_by": resample_by}
+    chosen = {name: PRESETS[preset][name] if value is None else value
+              for name, value in chosen.items()}
+    failure_metric, on_indefinite = chosen["failure_metric"], chosen["on_indefinite"]
+    min_curvature, resample_by = chosen["min_curvature"], chosen["resample_by"]
+    if preset == "released" and K is None:
+        raise ValueError("preset='released' needs K: the released code hand-tunes the "
+                         "spring constant per task (10 to 1e5 in its scripts), it has no "
+                         "rule for it")
     demos = _check_demos(demos)
     if n_points == "auto":
         n_points = default_n_samples([len(demo) for demo in demos])
@@ -631,7 +681,8 @@ def fit(demos: Sequence[Demonstration], *, n_points="auto", n_components: int = 
         adjustment=adjustment, failures_only=not successes,
         n_successes=len(successes), n_failures=len(failures),
         duration=float(np.mean(durations)),
-        params=dict(n_points=n, n_components=n_components, failure_metric=failure_metric,
+        params=dict(preset=preset, n_points=n, n_components=n_components,
+                    failure_metric=failure_metric,
                     on_indefinite=on_indefinite, min_curvature=min_curvature,
                     resample_by=resample_by, reg_covar=reg_covar, n_init=n_init,
                     random_state=random_state, rotation_length=rotation_length),
