@@ -27,6 +27,7 @@ from lopal_envs.experiments.lfd import (
     session_order,
 )
 from lopal_envs.experiments.metrics import METRICS, demo_set_metrics, penalty_metrics
+from lopal_envs.fingerprint import platform_summary
 from lopal_envs.rollout import rollout, twist_controller
 
 TESTS = Path(__file__).parent
@@ -110,6 +111,7 @@ def test_tiny_protocol_rows_match_direct_calls(tmp_path, demos):
             assert float(row["rollout_lap_time"]) == pytest.approx(len(episode) * fakes.LineEnv.dt)
             assert float(row["rollout_progress"]) == 1.0
         assert row["lopal_version"] == lopal.__version__
+        assert row["platform"] == platform_summary()  # the numerical platform of the row
         assert float(row["fit_time_s"]) >= 0.0
     # the training sets grow: each n_demos extends the previous order of its session
     for s in range(2):

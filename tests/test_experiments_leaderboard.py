@@ -119,7 +119,7 @@ def test_schema_takes_its_metrics_from_the_registry():
     schema = Schema.for_study("rlpd", ("env", "seed"))
     assert schema.columns[:2] == ["env", "seed"]
     assert "episodes_to_penalty_free" in schema.metric_columns
-    assert schema.columns[-2:] == ["lopal_version", "timestamp"]
+    assert schema.columns[-3:] == ["lopal_version", "platform", "timestamp"]
     with pytest.raises(KeyError, match="no metric is declared for study 'nope'"):
         Schema.for_study("nope", ())
 

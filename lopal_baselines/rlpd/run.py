@@ -32,7 +32,6 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 from tqdm import tqdm
 
-import lopal
 import lopal_envs  # noqa: F401  (registers the lopal/ envs, which --env names)
 from lopal import Demonstration
 from lopal.atomic import atomic_write
@@ -53,7 +52,7 @@ from lopal_baselines.rlpd.demos import (
 from lopal_baselines.rlpd.policies import StandardizedObservation
 from lopal_baselines.rlpd.sac import RLPD
 from lopal_envs.experiments.leaderboard import Leaderboard, Schema, format_value
-from lopal_envs.experiments.provenance import demo_set_hash
+from lopal_envs.experiments.provenance import demo_set_hash, row_provenance
 
 __all__ = ["EPISODE_COLUMNS", "EVAL_COLUMNS", "RESUME_FIXED", "SCHEMA", "check_resume",
            "config", "demo_buffer_kwargs", "evaluate", "hold_run_lock", "leaderboard_key",
@@ -411,7 +410,6 @@ def leaderboard_key(args, demos: list[Demonstration]) -> dict:
 
 
 def _leaderboard_row(args, model, state: dict, demos: list[Demonstration]) -> dict:
-    from datetime import datetime, timezone
 
     first = state["first_penalty_free"] or {}
     last = state["last_eval"] or {}
@@ -421,8 +419,7 @@ def _leaderboard_row(args, model, state: dict, demos: list[Demonstration]) -> di
         "steps_to_penalty_free": first.get("steps"),
         "episodes": state["episodes"], "steps": int(model.num_timesteps),
         "eval_return": last.get("return"), "eval_penalty": last.get("penalty"),
-        "eval_progress": last.get("progress"), "lopal_version": lopal.__version__,
-        "timestamp": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "eval_progress": last.get("progress"), **row_provenance(),
     }
 
 

@@ -44,8 +44,9 @@ __all__ = [
     "write_csv",
 ]
 
-#: Provenance of every row: the toolkit version and when the row was computed.
-INFO_COLUMNS = ("lopal_version", "timestamp")
+#: Provenance of every row: the toolkit version, the numerical platform and when the row
+#: was computed (:func:`lopal_envs.experiments.provenance.row_provenance`).
+INFO_COLUMNS = ("lopal_version", "platform", "timestamp")
 
 
 class LeaderboardError(ValueError):

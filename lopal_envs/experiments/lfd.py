@@ -30,7 +30,6 @@ import math
 import time
 import traceback
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
 from typing import Callable, Sequence
 
 import numpy as np
@@ -40,7 +39,7 @@ from lopal.gmm import shared_fits
 from lopal_envs.experiments import leaderboard
 from lopal_envs.experiments.contract import check_contract, make_study_env
 from lopal_envs.experiments.metrics import demo_set_metrics, penalty_metrics, rollout_metrics
-from lopal_envs.experiments.provenance import demo_set_hash
+from lopal_envs.experiments.provenance import demo_set_hash, row_provenance
 from lopal_envs.experiments.runner import run_study
 from lopal_envs.experiments.units import FileBytes, Unit, UnitFailure, UnitResult
 
@@ -449,9 +448,7 @@ def evaluate_unit(study: LfDStudy, session: int, n_demos: int,
                 metrics["train_demos"] = demo_set_hash(subset)
                 metrics.update({f"demo_penalty_{k}": v for k, v in demo_metrics.items()})
                 rows.append({**config.key(method, n_demos, session, study.demo_set),
-                             **metrics, "lopal_version": lopal.__version__,
-                             "timestamp": datetime.now(timezone.utc).isoformat(
-                                 timespec="seconds")})
+                             **metrics, **row_provenance()})
     finally:
         if own_envs:
             envs.close()

@@ -23,7 +23,6 @@ import math
 import sys
 import time
 from dataclasses import dataclass
-from datetime import datetime, timezone
 from pathlib import Path
 
 import gymnasium as gym
@@ -36,7 +35,7 @@ from lopal.teaching import teach
 from lopal_envs.experiments import leaderboard
 from lopal_envs.experiments.contract import make_study_env
 from lopal_envs.experiments.metrics import study_metrics, traced_without_penalty
-from lopal_envs.experiments.provenance import demo_hash
+from lopal_envs.experiments.provenance import demo_hash, row_provenance
 from lopal_envs.experiments.runner import run_study, study_rows
 from lopal_envs.experiments.teaching.config import (
     ENV_ID,
@@ -224,9 +223,7 @@ class TeachingStudy:
     def _row(self, mode, participant, trial, n_demos, values: dict) -> dict:
         row = {m.name: math.nan for m in study_metrics("teaching")}
         row.update(values)
-        row.update(self.key(mode, participant, trial), n_demos=n_demos,
-                   lopal_version=lopal.__version__,
-                   timestamp=datetime.now(timezone.utc).isoformat(timespec="seconds"))
+        row.update(self.key(mode, participant, trial), n_demos=n_demos, **row_provenance())
         return row
 
     def run(self, spec, todo: frozenset, context) -> UnitResult:
