@@ -148,6 +148,12 @@ declare("reference_time_s", "s", "wall time of model.reference and its scoring",
         timing=True)
 declare("rollout_time_s", "s", "wall time of the closed-loop episode", LFD, timing=True)
 
+# ------------------------------------------------------------ continuous quality (Sec. II-A)
+QUALITY = "quality"
+declare("ref_quality_path_mean", "", "mean continuous quality (the env's pose_quality, "
+        "info['quality'] of each point, 1 = perfect) along the reference's path, weighted "
+        "by path length as ref_penalty_path_fraction", QUALITY, compare=True, plot=True)
+
 # ------------------------------------------------------------ the teaching study (Sec. V)
 TEACHING = "teaching"
 declare("n_demos", "", "demonstrations the model was fitted on (1 + accepted trials)",
