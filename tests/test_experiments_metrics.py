@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from lopal_envs.experiments import metrics
-from lopal_envs.experiments.leaderboard import Schema
+from lopal_envs.experiments.leaderboard import INFO_COLUMNS, Schema
 from lopal_envs.experiments.metrics import (
     METRICS,
     declare,
@@ -18,8 +18,8 @@ from lopal_envs.experiments.metrics import (
 DOCS = Path(__file__).parents[1] / "docs"
 
 
-@pytest.mark.parametrize("doc, study", [("evaluate.md", "lfd"), ("teach.md", "teaching"),
-                                        ("baselines.md", "rlpd")])
+@pytest.mark.parametrize("doc, study", [("leaderboard.md", "lfd"), ("teach_outputs.md", "teaching"),
+                                        ("rlpd_train.md", "rlpd")])
 def test_the_docs_metric_tables_are_the_registry(doc, study):
     text = (DOCS / doc).read_text()
     assert f"<!-- metrics:{study} -->\n{markdown_table(study)}\n<!-- /metrics -->" in text, (
@@ -34,7 +34,8 @@ def test_a_metric_is_declared_once(monkeypatch):
         declare("rollout_penalty_path_fraction", "", "again", "lfd")
     declare("my_new_metric", "m", "what it means", ("lfd",), compare=True)
     assert study_metrics("lfd")[-1].name == "my_new_metric"
-    assert Schema.for_study("lfd", ("env",)).columns[-3] == "my_new_metric"
+    columns = Schema.for_study("lfd", ("env",)).columns
+    assert columns[-len(INFO_COLUMNS) - 1] == "my_new_metric"
     assert "| `my_new_metric` | m | what it means |" in markdown_table("lfd")
 
 
