@@ -3,7 +3,9 @@
 Prints, each as a ratio against a baseline measured in the same run:
 
 1. fitting with one BLAS thread (what the protocol does) vs the library default;
-2. the share of fit / reference / rollout in one unit on the shipped car demos;
+2. the share of fit / reference / rollout in one unit on the shipped car demos, and the
+   same unit with scikit-learn's EM (``em="sklearn"``, the engine of toolkit 0.2.0) vs
+   the batched EM (``lopal.em``, the default);
 3. the runner's overhead: the same units through :func:`run_study` (claims, key index,
    locked and fsynced appends, progress bar) vs calling ``evaluate_unit`` directly;
 4. a locked, fsynced, exactly-once leaderboard append vs a plain ``csv`` append;
@@ -27,6 +29,7 @@ from threadpoolctl import threadpool_limits
 
 import lopal
 import lopal_envs
+from lopal.methods import METHODS
 from lopal_envs.experiments.leaderboard import Leaderboard, read_rows
 from lopal_envs.experiments.lfd import SCHEMA, EnvCache, EvaluationConfig, LfDStudy, evaluate_unit
 from lopal_envs.experiments.local_backend import InProcessBackend, ProcessPoolBackend
@@ -72,6 +75,17 @@ def main() -> None:
     shares = ", ".join(f"{k[:-7]} {v:.2f} s ({v / unit:.0%})" for k, v in parts.items())
     print(f"one unit ({len(rows)} methods, n_demos {args.demos}): {unit:.2f} s = {shares}; "
           f"evaluate_unit overhead ratio {unit / sum(parts.values()):.3f}")
+
+    engines = {}
+    for em in ("sklearn", "batched"):
+        config = EvaluationConfig(env_id=ENV, sessions=1, max_demos=args.demos,
+                                  method_params={m: {"em": em} for m in METHODS})
+        with threadpool_limits(1):
+            engines[em] = best_of(lambda c=config: evaluate_unit(
+                LfDStudy(c, tuple(all_demos)), 0, args.demos, envs=envs), args.repeats)
+    print(f"one unit, n_demos {args.demos}: em='sklearn' (0.2.0) {engines['sklearn']:.2f} s, "
+          f"em='batched' {engines['batched']:.2f} s -> ratio "
+          f"{engines['batched'] / engines['sklearn']:.3f}x")
 
     # the same units with and without the runner (warm caches for both: the env is made)
     with threadpool_limits(1):
