@@ -322,9 +322,7 @@ def has_curvature_margin(prec_s, metric_f, w, K, min_curvature: float = 0.0) -> 
 def solve_trajectory(mu_s, prec_s, mu_f, metric_f, w, K, start, end) -> np.ndarray:
     """Minimise J exactly: one banded Cholesky solve of :func:`quadratic_system`.
 
-    Parameters
-    ----------
-    See :func:`quadratic_system`.
+    The parameters are those of :func:`quadratic_system`.
 
     Returns
     -------

@@ -16,7 +16,7 @@ Behaviours (seed 0 unless stated; every one starts at the start line, at rest):
 - leaving the map: the clean driver up to the first point of the centerline on its
   bounding box, then straight out of the playfield at 20 m/s.
 
-:func:`ordering_table` is the table of docs/car.md ("Return ordering"), between the
+:func:`ordering_table` is the table of docs/car_reward.md ("Return ordering"), between the
 markers :data:`BEGIN` and :data:`END`; ``--write-docs`` rewrites it there, and
 ``tests/test_car_reward.py`` fails when the two differ.
 """
@@ -41,7 +41,7 @@ BEHAVIOURS = ("clean lap", "lap with penalties", "part of a lap", "standing stil
               "leaving the road and staying there", "leaving the map")
 # the schemes in the table's columns, the default first
 SCHEMES = (DEFAULT_REWARD, *(r for r in REWARDS if r != DEFAULT_REWARD))
-DOC = Path(__file__).resolve().parents[1] / "docs" / "car.md"
+DOC = Path(__file__).resolve().parents[1] / "docs" / "car_reward.md"
 BEGIN = "<!-- car_reward_table: begin (python scripts/car_reward_table.py --write-docs) -->"
 END = "<!-- car_reward_table: end -->"
 TRACKS = (7, 3, 12)

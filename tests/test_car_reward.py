@@ -251,7 +251,7 @@ def test_is_ordered_needs_every_inequality(reward_table):
 def test_the_docs_ordering_table_is_the_generated_one(reward_table, ordering_rows):
     documented = reward_table.doc_table(reward_table.DOC.read_text())
     assert documented == reward_table.ordering_table(ordering_rows), (
-        "docs/car.md's return table is stale: python scripts/car_reward_table.py --write-docs")
+        "docs/car_reward.md's return table is stale: python scripts/car_reward_table.py --write-docs")
 
 
 def test_off_road_limit_ends_the_episode_at_the_limit_th_consecutive_penalty():

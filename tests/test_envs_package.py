@@ -1,5 +1,5 @@
 """The lopal_envs package as users meet it: import cost, the `lopal_envs:` id form under
-spawn-mode vector envs (the example of docs/car.md, run as written)."""
+spawn-mode vector envs (the example of docs/sb3.md, run as written)."""
 
 import re
 import subprocess
@@ -24,10 +24,10 @@ def test_import_is_cheap_and_lazy():
 
 
 def run_docs_example(name: str, tmp_path) -> str:
-    text = (DOCS / "car.md").read_text()
+    text = (DOCS / "sb3.md").read_text()
     block = re.search(rf"<!-- spawn example: {name}, run by tests/test_envs_package.py -->\s*"
                       r"```python\n(.*?)```", text, re.S)
-    assert block, f"docs/car.md lost its {name} spawn example"
+    assert block, f"docs/sb3.md lost its {name} spawn example"
     script = tmp_path / "spawn_example.py"
     script.write_text(block.group(1))
     # the script never imports lopal_envs: the workers must find it by the id alone

@@ -160,6 +160,8 @@ class PipeTraceEnv(gym.Env):
         Cut-off (Hz) of the 2nd-order Butterworth low-pass on the force-torque sensor,
         run at 1 kHz (Table I's ``f_c = 150``). None: the unfiltered reading.
 
+    Notes
+    -----
     Every argument is validated (``ValueError`` naming it). ``copy.deepcopy`` and
     ``pickle`` raise ``TypeError``: the env owns a PyBullet world, which a copy would
     share; make a second env instead (seeded resets are bit-exact).

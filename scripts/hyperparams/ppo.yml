@@ -1,7 +1,7 @@
 # Stock stable-baselines3 PPO on the car track (rl-baselines3-zoo format; see
 # scripts/train_sb3.py). Chosen on held-out track seeds 3 and 11 (never on the default
 # track 7) with the strict variant (the episode ends at the first step off the road):
-# docs/car.md, "Stock RL". The same settings serve every state-observation car id, so
+# docs/sb3.md, "Stock RL". The same settings serve every state-observation car id, so
 # the default --env (lopal/CarTrack-v0) trains as documented.
 lopal/CarTrackStrict-v0: &car
   n_envs: 8

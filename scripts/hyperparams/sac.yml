@@ -1,5 +1,5 @@
 # Stock stable-baselines3 SAC on the car track (rl-baselines3-zoo format; see
-# scripts/train_sb3.py and docs/car.md, "Stock RL"). SB3's defaults (one gradient step
+# scripts/train_sb3.py and docs/sb3.md, "Stock RL"). SB3's defaults (one gradient step
 # per env step, lr 3e-4, batch 256, automatic entropy) with a small network for CPU
 # speed; not tuned (compute). The same settings serve every state-observation car id.
 lopal/CarTrackStrict-v0: &car
