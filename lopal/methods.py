@@ -285,6 +285,9 @@ def fit_trajectory_model(demos, method: str, *, preset: str | None = None,
         Parameter set; explicit ``params`` override it. ``"paper"`` is the method as
         the paper writes it (Table I: K = 95, q = 3, l_th = 0.7; eq. 3 literal; the
         single-pass Butterworth; global nearest search).
+
+    Other Parameters
+    ----------------
     n_samples : int, "auto" or "median"
         Samples per demo after alignment; "auto" is :func:`default_n_samples`,
         "median" the median demo length.
@@ -329,7 +332,7 @@ def fit_trajectory_model(demos, method: str, *, preset: str | None = None,
         EM restarts.
     em : {"batched", "sklearn"}
         EM implementation (:func:`lopal.gmm.fit_gmm`).
-    search_window, k_ds_translation, k_ds_rotation, delta, s_min
+    search_window, k_ds_translation, k_ds_rotation, delta, s_min : see lopal.presets.PARAMETERS
         Policy parameters (eq. 5-6): kept as :attr:`TrajectoryModel.policy_params`.
 
     Returns
