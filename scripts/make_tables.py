@@ -1,0 +1,288 @@
+"""The results tables of README.md and docs/*.md, generated from the CSVs of docs/results/.
+
+    python scripts/make_tables.py            # rewrite every table between its markers
+    python scripts/make_tables.py --check    # exit 1 naming each doc whose table is stale
+    python scripts/make_tables.py --print car_protocol
+
+A table sits in a doc between ``<!-- table:NAME -->`` and ``<!-- /table -->``; NAME is a
+key of :data:`TABLES`, whose function reads ``docs/results/<csv>`` and returns Markdown
+(the table and a line naming the file it came from, the toolkit version, the demo set and
+the command that made the numbers). Every CSV row carries the columns of :data:`META`:
+``toolkit_version``, ``demo_set`` (the content hash of the demonstration set,
+``lopal_envs.experiments.provenance.demo_set_hash``), ``command`` and ``source`` (``rerun``
+for figures this CSV was written from, or ``transcribed from <doc> (...)`` for figures
+copied from the docs of an earlier release until a rerun replaces them).
+``tests/test_make_tables.py`` fails when a doc differs from what the CSVs give.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import re
+import statistics
+import sys
+from functools import partial
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "docs" / "results"
+META = ("toolkit_version", "demo_set", "command", "source")
+METHODS = (("gmr", "GMR"), ("p-gmr", "P-GMR"), ("lp-gmr", "LP-GMR"), ("lp-gmr+i", "LP-GMR+I"))
+BLOCK = re.compile(r"(<!-- table:([\w-]+) -->)\n(.*?)(<!-- /table -->)", re.S)
+
+
+def read(name: str) -> list[dict]:
+    """The rows of ``docs/results/<name>``; every row must carry the :data:`META` columns."""
+    with open(RESULTS / name, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        raise ValueError(f"docs/results/{name} has no rows")
+    missing = [c for c in META if c not in rows[0]]
+    if missing:
+        raise ValueError(f"docs/results/{name} lacks the columns {', '.join(missing)}")
+    return rows
+
+
+def provenance(name: str, rows: list[dict]) -> str:
+    """One line under a table: the CSV, its toolkit versions, demo sets, commands and
+    sources (the source column repeats the version and command in brackets: the doc
+    only is named)."""
+    def distinct(column, cut=False):
+        values = [r[column].split(" (")[0] if cut else r[column] for r in rows]
+        return list(dict.fromkeys(values))
+
+    commands = distinct("command")
+    command = (", ".join(f"`{c}`" for c in commands) if len(commands) <= 2
+               else "one command a row (its `command` column)")
+    demo_sets = ", ".join(f"`{d}`" for d in distinct("demo_set"))
+    return (f"*From `docs/results/{name}`: toolkit {', '.join(distinct('toolkit_version'))}; "
+            f"demo set {demo_sets}; {command}; {'; '.join(distinct('source', cut=True))}.*")
+
+
+def markdown(header: list[str], body: list[list[str]], align: list[str] | None = None) -> str:
+    align = align or ["---"] * len(header)
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(align) + "|"]
+    lines += ["| " + " | ".join(row) + " |" for row in body]
+    return "\n".join(lines)
+
+
+def fraction(value: float) -> str:
+    """A penalised fraction: 3 decimals, 4 below 0.001 (0 stays 0.000)."""
+    return f"{value:.4f}" if 0 < value < 0.001 else f"{value:.3f}"
+
+
+def bold_where(cells: list[str], values: list[float], best) -> list[str]:
+    """``cells`` with the first cell whose value is ``best(values)`` in bold."""
+    target = best(values)
+    index = values.index(target)
+    return [f"**{c}**" if i == index else c for i, c in enumerate(cells)]
+
+
+#: the training-set sizes the car protocol's table shows (its CSV holds every size)
+CAR_SIZES = (1, 2, 5, 10, 15)
+
+
+def car_protocol() -> str:
+    """README: the car protocol (50 sessions), penalised path fraction of the reference."""
+    name = "car_protocol.csv"
+    rows = read(name)
+    cell = {(int(r["n_demos"]), r["column"]): float(r["value"]) for r in rows}
+    body = []
+    for n in sorted(k for k in {k[0] for k in cell} if k in CAR_SIZES):
+        values = [cell[n, m] for m, _ in METHODS]
+        cells = bold_where([fraction(v) for v in values], [round(v, 4) for v in values], min)
+        body.append([str(n), *cells, fraction(cell[n, "demos_mean"]),
+                     fraction(cell[n, "demos_min"])])
+    header = ["n demos", *(label for _, label in METHODS), "demos mean", "demos min"]
+    return markdown(header, body) + "\n\n" + provenance(name, rows)
+
+
+def heldout() -> str:
+    """docs/fidelity_effects.md: the defaults on the held-out tracks, reference / closed loop."""
+    name = "heldout.csv"
+    rows = read(name)
+    body = []
+    for n in sorted({int(r["n_demos"]) for r in rows}):
+        group = {r["method"]: r for r in rows if int(r["n_demos"]) == n}
+        cells = [f"{float(group[m]['ref']):.3f} / {float(group[m]['closed']):.3f}"
+                 for m, _ in METHODS]
+        sums = [round(float(group[m]["ref"]), 3) + round(float(group[m]["closed"]), 3)
+                for m, _ in METHODS]
+        first = group[METHODS[0][0]]
+        body.append([str(n), f"{first['pairs']} (tracks {first['tracks']})",
+                     *bold_where(cells, sums, min), group["lp-gmr+i"]["note"]])
+    header = ["n demos", "pairs", *(label for _, label in METHODS),
+              "LP-GMR+I against the best other, closed loop"]
+    return markdown(header, body) + "\n\n" + provenance(name, rows)
+
+
+def pipe_lfd() -> str:
+    """docs/fidelity_effects.md: the pipe's LfD protocol, % of the pipe traced without penalty."""
+    name = "pipe_lfd.csv"
+    rows = read(name)
+    cell = {(int(r["n_demos"]), r["method"]): float(r["traced_without_penalty"]) for r in rows}
+    body = []
+    for n in sorted({k[0] for k in cell}):
+        values = [round(cell[n, m], 1) for m, _ in METHODS]
+        top = max(values)
+        cells = [f"**{v:.1f}**" if v == top else f"{v:.1f}" for v in values]
+        body.append([str(n), *cells, f"{cell[n, 'lp-gmr+i'] - cell[n, 'gmr']:+.1f}"])
+    header = ["n demos", *(label for _, label in METHODS), "LP-GMR+I - GMR"]
+    return markdown(header, body) + "\n\n" + provenance(name, rows)
+
+
+def teaching_claims() -> str:
+    """docs/teach_results.md: every Sec. V-C claim, without and with joint friction."""
+    name = "teaching_claims.csv"
+    rows = read(name)
+
+    def text(r):
+        return (f"{float(r['median_low']):.3g} / {float(r['median_high']):.3g}, "
+                f"r {float(r['r']):+.2f}, p {float(r['p']):.3f}")
+
+    claims = list(dict.fromkeys((r["group"], r["claim"], r["trial"]) for r in rows))
+    by = {(r["group"], r["claim"], r["trial"], r["condition"]): r for r in rows}
+    body = []
+    for key in claims:
+        plain, friction = by[(*key, "no_friction")], by[(*key, "friction")]
+        body.append([*key, text(plain), plain["holds"], text(friction),
+                     f"**{friction['holds']}**"])
+    header = ["group", "claim", "trial", "without friction: median low / high, r, p", "holds",
+              "with friction (default): median low / high, r, p", "holds"]
+    return markdown(header, body) + "\n\n" + provenance(name, rows)
+
+
+def teaching_protocol(condition: str) -> str:
+    """docs/teach_results.md: the default teaching protocol's means per mode."""
+    name = "teaching_protocol.csv"
+    rows = [r for r in read(name) if r["condition"] == condition]
+    if not rows:
+        raise ValueError(f"docs/results/{name} has no rows of condition {condition}")
+    body = [[r["mode"], " / ".join(f"{float(r[f'performance_t{t}']):.1f}" for t in range(4)),
+             f"{float(r['energy_mean']):.2f} ({float(r['energy_median']):.2f})",
+             f"{float(r['impulse']):.1f}", f"{float(r['force_sq']):.0f}",
+             f"{float(r['peak_force_t1']):.1f}", f"{float(r['correction_time']):.1f}",
+             f"{float(r['corrections']):.1f}"] for r in rows]
+    header = ["mode", "autonomous performance % trial 0 / 1 / 2 / 3", "user energy J",
+              "impulse N s", "force^2 integral N^2 s", "peak force trial 1 N",
+              "correction time s", "corrections"]
+    return markdown(header, body) + "\n\n" + provenance(name, rows)
+
+
+#: RLPD on the paper's car task (its Sec. IV): episodes and env steps to penalty-free driving
+PAPER_RLPD = ("430 +- 140", "129,013 +- 46,852")
+
+
+def rlpd() -> str:
+    """docs/results.md: RLPD's first penalty-free lap per seed, their mean and the paper's."""
+    name = "rlpd.csv"
+    rows = read(name)
+    body = [[r["seed"], r["episode"], f"{int(r['env_steps']):,}",
+             f"{int(r['budget_steps']):,} steps ({r['wall_min']} min on 2 cores)"] for r in rows]
+    seeds = markdown(["seed", "first penalty-free lap: episode", "env steps", "budget used"],
+                     body)
+    episodes = [int(r["episode"]) for r in rows]
+    steps = [int(r["env_steps"]) for r in rows]
+    spread = len(rows) > 1
+    mean_e = f"{statistics.mean(episodes):.0f}" + (
+        f" +- {statistics.stdev(episodes):.1f}" if spread else "")
+    mean_s = f"{statistics.mean(steps):,.0f}" + (
+        f" +- {statistics.stdev(steps):,.0f}" if spread else "")
+    over = "seeds " + " and ".join(r["seed"] for r in rows)
+    summary = markdown(["first penalty-free lap", "episodes", "env steps", "over"],
+                       [["the paper (RLPD, Sec. IV)", *PAPER_RLPD, "its runs"],
+                        ["measured here, mean +- std (ddof 1)", mean_e, mean_s, over]])
+    return seeds + "\n\n" + summary + "\n\n" + provenance(name, rows)
+
+
+def benchmarks() -> str:
+    """README: one line per benchmark script (its headline; the CSV holds the measured
+    figures and the baseline of the same run, docs/benchmarks.md every figure)."""
+    name = "benchmarks.csv"
+    rows = read(name)
+    body = [[f"`{r['benchmark']}`", r["headline"]] for r in rows]
+    return markdown(["benchmark", "headline (ratio: against a baseline of the same run)"],
+                    body) + "\n\n" + provenance(name, rows)
+
+
+TABLES = {
+    "car_protocol": car_protocol,
+    "heldout": heldout,
+    "pipe_lfd": pipe_lfd,
+    "teaching_claims": teaching_claims,
+    "teaching_protocol": partial(teaching_protocol, "friction"),
+    "teaching_protocol_no_friction": partial(teaching_protocol, "no_friction"),
+    "rlpd": rlpd,
+    "benchmarks": benchmarks,
+}
+
+
+def shown(path: Path) -> str:
+    """``path`` relative to the repository where it is inside it."""
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+
+
+def docs() -> list[Path]:
+    """README.md and every docs page."""
+    return [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
+
+
+def sync(text: str, cache: dict | None = None) -> str:
+    """``text`` with every table block regenerated (an unknown NAME raises ``KeyError``)."""
+    cache = {} if cache is None else cache
+
+    def table(match):
+        name = match.group(2)
+        if name not in TABLES:
+            raise KeyError(f"unknown table {name}; tables: {', '.join(TABLES)}")
+        if name not in cache:
+            cache[name] = TABLES[name]()
+        return f"{match.group(1)}\n{cache[name]}\n{match.group(4)}"
+
+    return BLOCK.sub(table, text)
+
+
+def stale(paths=None) -> list[str]:
+    """The docs (relative paths) whose tables differ from the CSVs'."""
+    cache: dict = {}
+    out = []
+    for path in paths or docs():
+        text = path.read_text()
+        if sync(text, cache) != text:
+            out.append(shown(path))
+    return out
+
+
+def used_tables(paths=None) -> set[str]:
+    """The table names the docs have markers for."""
+    return {m.group(2) for p in paths or docs() for m in BLOCK.finditer(p.read_text())}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--check", action="store_true",
+                        help="rewrite nothing; exit 1 naming each doc whose tables are stale")
+    parser.add_argument("--print", dest="show", metavar="TABLE", choices=sorted(TABLES),
+                        help="print one table and exit")
+    args = parser.parse_args(argv)
+    if args.show:
+        print(TABLES[args.show]())
+        return 0
+    if args.check:
+        bad = stale()
+        for doc in bad:
+            print(f"{doc}: stale table(s); run python scripts/make_tables.py", file=sys.stderr)
+        return 1 if bad else 0
+    cache: dict = {}
+    for path in docs():
+        text = path.read_text()
+        new = sync(text, cache)
+        if new != text:
+            path.write_text(new)
+            print(f"rewrote {shown(path)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
