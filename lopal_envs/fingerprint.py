@@ -93,7 +93,7 @@ def platform_summary(fingerprint: dict | None = None) -> str:
 #: pipe rewards 5.8e-6, with the same actions and penalties.
 REGENERATION_TOLERANCE = {"poses": 1e-5, "rtol": 1e-4, "atol": 1e-4}
 
-_ARRAYS = ("poses", "penalties", "actions", "observations", "rewards")
+_ARRAYS = ("poses", "penalties", "quality", "actions", "observations", "rewards")
 
 
 def regeneration_differences(new, old) -> list[str]:

@@ -43,7 +43,8 @@ def test_registry_flags_drive_the_cli_defaults():
     from lopal_envs.cli.evaluate import build_parser
 
     args = build_parser().parse_args([])
-    assert args.stat_metrics == ["ref_penalty_path_fraction", "rollout_penalty_path_fraction"]
+    assert args.stat_metrics == ["ref_penalty_path_fraction", "rollout_penalty_path_fraction",
+                                 "ref_quality_path_mean"]
     assert all(METRICS[m].compare for m in args.stat_metrics)
     timing = {m.name for m in study_metrics("lfd") if m.timing}
     assert timing == {"fit_time_s", "reference_time_s", "rollout_time_s"}

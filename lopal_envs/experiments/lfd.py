@@ -38,7 +38,12 @@ import lopal
 from lopal.gmm import shared_fits
 from lopal_envs.experiments import leaderboard
 from lopal_envs.experiments.contract import check_contract, make_study_env
-from lopal_envs.experiments.metrics import demo_set_metrics, penalty_metrics, rollout_metrics
+from lopal_envs.experiments.metrics import (
+    demo_set_metrics,
+    path_penalty_fraction,
+    penalty_metrics,
+    rollout_metrics,
+)
 from lopal_envs.experiments.provenance import demo_set_hash, row_provenance
 from lopal_envs.experiments.runner import run_study
 from lopal_envs.experiments.units import FileBytes, Unit, UnitFailure, UnitResult
@@ -320,6 +325,10 @@ def _evaluate_method(config: EvaluationConfig, subset, method: str, envs: EnvCac
                    ref_penalty_fraction=m["fraction"],
                    ref_penalty_path_fraction=m["path_fraction"],
                    ref_path_length=m["path_length"])
+        pose_quality = getattr(contract, "pose_quality", None)
+        if pose_quality is not None:  # the path-weighted mean of the continuous quality
+            out["ref_quality_path_mean"] = path_penalty_fraction(ref.poses,
+                                                                 pose_quality(ref.poses))
     if config.rollout and hasattr(model, "policy"):
         start = time.perf_counter()
         r = _closed_loop(model, config.policy_params.get(method, {}), envs, seed,

@@ -152,7 +152,8 @@ declare("rollout_time_s", "s", "wall time of the closed-loop episode", LFD, timi
 QUALITY = "quality"
 declare("ref_quality_path_mean", "", "mean continuous quality (the env's pose_quality, "
         "info['quality'] of each point, 1 = perfect) along the reference's path, weighted "
-        "by path length as ref_penalty_path_fraction", QUALITY, compare=True, plot=True)
+        "by path length as ref_penalty_path_fraction; nan for an env without a quality",
+        (LFD, QUALITY), compare=True, plot=True)
 
 # ------------------------------------------------------------ the teaching study (Sec. V)
 TEACHING = "teaching"

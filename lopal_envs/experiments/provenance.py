@@ -3,7 +3,8 @@
 A row's key holds the hash of the whole demo set (so rows of a changed set are keyed
 apart, never mixed with the old ones) and its metrics the hash of the training subset.
 The hash covers every data field of :class:`lopal.Demonstration` (arrays as float64 with
-their shapes, ``dt``, the episode flags, ``env_id``), not ``meta``: two files with the
+their shapes, the continuous ``quality`` where recorded, ``dt``, the episode flags,
+``env_id``), not ``meta``: two files with the
 same data and other notes hash the same.
 
 :func:`row_provenance` is every row's ``INFO_COLUMNS``: the toolkit version (a release
@@ -41,6 +42,8 @@ def demo_hash(demo) -> str:
         array = np.ascontiguousarray(value, dtype=np.float64)
         h.update(f"{name}:{array.shape};".encode())
         h.update(array.tobytes())
+    if getattr(demo, "quality", None) is not None:  # absent: the hash of older files
+        h.update(b"quality;" + np.ascontiguousarray(demo.quality, dtype=np.float64).tobytes())
     h.update(repr((demo.dt, bool(demo.terminated), bool(demo.truncated),
                    demo.env_id)).encode())
     return h.hexdigest()[:HASH_LENGTH]
