@@ -50,6 +50,7 @@ import re
 import tempfile
 from itertools import chain
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pybullet
@@ -624,133 +625,48 @@ class FR3Probe:
         the robot's mechanics, not the controller). The force-torque sensor is sampled
         after every physics step and, with a cut-off, filtered at that rate.
         """
-        uid, model, dt, fast = self.uid, self.model_uid, self.physics_dt, self._fast
-        get_joint_states, jacobian = fast["getJointStates"], fast["calculateJacobian"]
-        inverse_dynamics, link_state = fast["calculateInverseDynamics"], fast["getLinkState"]
-        set_torques, physics_step = fast["setJointMotorControlArray"], fast["stepSimulation"]
-        torque_mode = pybullet.TORQUE_CONTROL
-        key = (compliance, math.copysign(1.0, compliance))  # -0.0 is not 0.0 here
-        if key != self._impedance_key:
-            self._impedance_key, self._impedance = key, stiffness_damping(compliance)
-        k, d = self._impedance
-        kn = POSTURE_STIFFNESS * compliance
-        friction = self.joint_friction
-        # GC on a robot with friction: only the mechanics resist (the paper's "robot
-        # remains passive"); without friction the damping stands in for it, as before
-        dn = POSTURE_DAMPING * compliance if friction else POSTURE_DAMPING
-        if friction:
-            drop_neg, inv_vs2_neg, viscous = _DROP_NEG, _INV_VS2_NEG, FRICTION_VISCOUS
-            dissipated = 0.0
-        sensing = self._ft_filter is not None
-        samples = self._ft_samples
+        uid, dt, fast = self.uid, self.physics_dt, self._fast
+        physics_step = fast["stepSimulation"]
+        set_torques, torque_mode = fast["setJointMotorControlArray"], pybullet.TORQUE_CONTROL
+        gains = self._gains(compliance, twist_d)
+        friction, sensing = self.joint_friction, self._ft_filter is not None
         queried = ARM_JOINTS + [FT_JOINT] if sensing else ARM_JOINTS
-        zeros7, joints, tip, origin = self._zeros7, ARM_JOINTS, TIP_LINK, [0.0, 0.0, 0.0]
-        vx, vy, vz = [float(v) * dt for v in twist_d[:3]]
-        half = 0.5 * dt * np.asarray(twist_d[3:], dtype=np.float64)
-        angle = math.sqrt(float(half.dot(half)))  # what np.linalg.norm computes, less overhead
-        sa = math.sin(angle) / angle if angle > 1e-12 else 1.0
-        # plain floats from here on: numpy scalars would make the 1 kHz quaternion math
-        # several times slower (same IEEE operations, same results)
-        hx, hy, hz = half.tolist()
-        dqx, dqy, dqz, dqw = hx * sa, hy * sa, hz * sa, math.cos(angle)
-        tx, ty, tz, tw = map(float, target_quat)
-        px, py, pz = map(float, target_pos)
-        d_vd = d * twist_d
-        k0, k1, k2, k3, k4, k5 = k.tolist()
-        d0, d1, d2, d3, d4, d5 = d.tolist()
-        b0, b1, b2, b3, b4, b5 = d_vd.tolist()
-        q_posture, n_proj = self.q_posture, self._n
+        step = _twist_increment(twist_d, dt)
+        target = (*map(float, target_pos), *map(float, target_quat))
         torque_max, torque_min = TORQUE_MAX, TORQUE_MIN
-        tank, released = self.tank, self.tank_released
-        q_now, qd_now = self._q_last, self._qd_last
+        tank, released, dissipated = self.tank, self.tank_released, 0.0
+        n_proj = self._n
         # within one policy step a joint moves < 0.05 rad and gains < 1.2 rad/s (12 Nm on
         # the wrist's 0.1 kg m^2): checking the limits once per step is enough
-        near_limit = bool((q_now < NEAR_LOWER).any() or (q_now > NEAR_UPPER).any()
-                          or (np.abs(qd_now) > NEAR_VELOCITY).any())
+        near_limit = _near_limits(self._q_last, self._qd_last)
         user_energy = 0.0
         if user_wrench is not None:
             force = [float(f) for f in user_wrench[:3]]
-            fx, fy, fz = force
             torque = [float(t) for t in user_wrench[3:]]
-            apply_force, apply_torque = fast["applyExternalForce"], fast["applyExternalTorque"]
-            world = pybullet.WORLD_FRAME
+        # bound once: attribute look-ups cost at 1 kHz
+        measure, push_handle = self._measure, self._push_handle
         for i in range(n_substeps):
-            states = get_joint_states(uid, queried)
-            if sensing:
-                if i > 0:  # the reading of the last physics step (the first: see below)
-                    samples.append(states[7][2])
-                states = states[:7]
-            ql, qdl, _, motor = zip(*states, strict=True)
-            x = np.array(ql + qdl)
+            # the F/T reading of the last physics step (the first: see _sense_wrench)
+            x, motor, jac, base, ls = measure(queried, sensing and i > 0)
             qd = x[7:]
-            lin, ang = jacobian(model, tip, origin, ql, qdl, zeros7)
-            jac = np.fromiter(chain.from_iterable(lin + ang), np.float64, 42).reshape(6, 7)
-            base = np.array(inverse_dynamics(model, ql, qdl, zeros7))
-            ls = link_state(uid, tip, computeForwardKinematics=1)
-            (ox, oy, oz), (x1, y1, z1, w1) = ls[4], ls[5]
-            if i == 0:
-                # kinematic nullspace projector, refreshed at the policy rate;
-                # posture torque N (kn (q0 - q) - dn qd) = null_0 + null_x @ [q, qd]
-                # (damped pseudo-inverse: well defined near singularities)
-                n_proj = EYE7 - jac.T @ np.linalg.solve(jac @ jac.T + DLS_DAMPING, jac)
-                null_x = np.concatenate([-kn * n_proj, -dn * n_proj], axis=1)
-                null_0 = kn * (n_proj @ q_posture)
+            if i == 0:  # the posture task and the handle's lever, at the policy rate
+                n_proj, null_x, null_0 = _posture_terms(jac, gains.kn, gains.dn,
+                                                        self.q_posture)
                 if user_wrench is not None:
-                    # handle position relative to the tip, and the handle wrench moved to
-                    # the tip (its power is then tip_wrench . [v, omega])
-                    rx, ry, rz = (quat_to_matrix(ls[5]) @ HANDLE_OFFSET).tolist()
-                    tip_wrench = np.array([fx, fy, fz, torque[0] + ry * fz - rz * fy,
-                                           torque[1] + rz * fx - rx * fz,
-                                           torque[2] + rx * fy - ry * fx])
-            # integrate the desired pose (position, then orientation: dq * q_d)
-            px += vx
-            py += vy
-            pz += vz
-            tx, ty, tz, tw = (dqw * tx + dqx * tw + dqy * tz - dqz * ty,
-                              dqw * ty - dqx * tz + dqy * tw + dqz * tx,
-                              dqw * tz + dqx * ty - dqy * tx + dqz * tw,
-                              dqw * tw - dqx * tx - dqy * ty - dqz * tz)
-            # quat_error((tx, ty, tz, tw), ls[5]) written out (a call per substep costs)
-            x1, y1, z1 = -x1, -y1, -z1
-            ew = tw * w1 - tx * x1 - ty * y1 - tz * z1
-            ex = tw * x1 + tx * w1 + ty * z1 - tz * y1
-            ey = tw * y1 - tx * z1 + ty * w1 + tz * x1
-            ez = tw * z1 + tx * y1 - ty * x1 + tz * w1
-            if ew < 0.0:
-                ew, ex, ey, ez = -ew, -ex, -ey, -ez
-            s = math.sqrt(ex * ex + ey * ey + ez * ez)
-            f = 2.0 if s < 1e-12 else 2.0 * math.atan2(s, ew) / s
-            e = (px - ox, py - oy, pz - oz, f * ex, f * ey, f * ez)
+                    lever, tip_wrench = _handle_wrench(ls[5], force, torque)
+            target, e = _track_target(target, step, ls[4], ls[5])
             v = jac @ qd
-            # tau = base + ctrl, ctrl = jac^T (k e - d v + d v_d) + null_0 + null_x [q, qd]:
-            # the wrench k e - d v + d v_d elementwise in floats, the sums in place, all in
-            # the order of the formula (numpy's elementwise ops are the same IEEE ops)
-            v0, v1, v2, v3, v4, v5 = v.tolist()
-            tau = jac.T @ np.array([k0 * e[0] - d0 * v0 + b0, k1 * e[1] - d1 * v1 + b1,
-                                    k2 * e[2] - d2 * v2 + b2, k3 * e[3] - d3 * v3 + b3,
-                                    k4 * e[4] - d4 * v4 + b4, k5 * e[5] - d5 * v5 + b5])
-            tau += null_0
-            tau += null_x @ x
+            tau = _impedance_torque(jac, e, v, gains, null_0, null_x, x)
             if near_limit:
-                base += limit_torques(x[:7], qd)
-                base = np.minimum(np.maximum(base, torque_min), torque_max)
+                base = np.minimum(np.maximum(base + limit_torques(x[:7], qd), torque_min),
+                                  torque_max)
             tau += base
             # clip the sum; base is within limits, so base + s * ctrl stays within them too
             np.maximum(tau, torque_min, out=tau)
             np.minimum(tau, torque_max, out=tau)
             power = float((tau - base) @ qd)
             if tank - dt * power < TANK_MIN:
-                # tank low: switch off the non-passive part first (beta), keep damping
-                w_active = k * np.array(e) + d_vd
-                tau_null = kn * (n_proj @ (q_posture - x[:7]))
-                nqd = n_proj @ qd
-                p_active = float(w_active @ v + tau_null @ qd)
-                p_diss = float(d @ (v * v) + dn * (qd @ nqd))
-                beta = tank_gain(tank, p_active, p_diss, dt)
-                self.beta_min = min(self.beta_min, beta)
-                ctrl = jac.T @ (beta * w_active - d * v) + beta * tau_null - dn * nqd
-                tau = np.minimum(np.maximum(base + ctrl, torque_min), torque_max)
-                power = float((tau - base) @ qd)
+                tau, power = self._passive_torque(tank, jac, base, e, v, x, n_proj, gains)
             tank, scale = tank_update(tank, power, dt)
             if scale < 1.0:
                 tau = base + scale * (tau - base)
@@ -758,35 +674,216 @@ class FR3Probe:
             if power > 0.0:
                 released += power * dt
             if friction:
-                # the motors resist with F_s while sliding: give back F_s - F_c faded in
-                # over the Stribeck velocity (zero at rest), take the viscous part
-                tau_f = np.copysign(drop_neg * np.expm1(qd * qd * inv_vs2_neg), qd)
-                tau_f -= viscous * qd
-                tau += tau_f
-                # the command stays within the FR3's limits (the friction rarely meets them)
-                np.maximum(tau, torque_min, out=tau)
-                np.minimum(tau, torque_max, out=tau)
-                # this step: tau_f; the last step: the motors' torque at their end speed
-                dissipated -= float((tau_f + motor) @ qd)
-            set_torques(uid, joints, torque_mode, forces=tau.tolist())
+                dissipated += _add_friction(tau, qd, motor)
+            set_torques(uid, ARM_JOINTS, torque_mode, forces=tau.tolist())
             if user_wrench is not None:
-                apply_force(uid, HANDLE_LINK, force, [ox + rx, oy + ry, oz + rz], world)
-                apply_torque(uid, HANDLE_LINK, torque, world)
-                p_user = float(tip_wrench @ v)
-                if p_user > 0.0:
-                    user_energy += p_user * dt
+                user_energy += push_handle(force, torque, ls[4], lever, tip_wrench, v)
             physics_step()
         self.tank, self.tank_released = tank, released
         if friction:
             self.friction_energy += dissipated * dt
-        reaction = fast["getJointState"](uid, FT_JOINT)[2]
-        if sensing:
+        self._sense_wrench()
+        self._n = n_proj
+        self._q_last, self._qd_last = x[:7], qd
+        return np.array(target[:3]), target[3:], user_energy
+
+    def _gains(self, compliance: float, twist_d: np.ndarray) -> _Gains:
+        """The impedance and posture gains of a step with ``compliance`` (cached)."""
+        key = (compliance, math.copysign(1.0, compliance))  # -0.0 is not 0.0 here
+        if key != self._impedance_key:
+            self._impedance_key, self._impedance = key, stiffness_damping(compliance)
+        k, d = self._impedance
+        d_vd = d * twist_d
+        # GC on a robot with friction: only the mechanics resist (the paper's "robot
+        # remains passive"); without friction the damping stands in for it, as before
+        dn = POSTURE_DAMPING * compliance if self.joint_friction else POSTURE_DAMPING
+        # plain floats for the 1 kHz wrench: numpy scalars would make it several times
+        # slower (same IEEE operations, same results)
+        return _Gains(k, d, d_vd, POSTURE_STIFFNESS * compliance, dn,
+                      tuple(k.tolist()), tuple(d.tolist()), tuple(d_vd.tolist()))
+
+    def _measure(self, queried: list, sample: bool) -> tuple:
+        """The arm's state and the model's terms at it, for one substep.
+
+        Returns ``[q, qd]`` (14,), the velocity motors' torques (7,), the tip Jacobian
+        (6, 7), the model's gravity + Coriolis torque (7,) and the tip's link state. With
+        ``sample`` the force-torque reading of the last physics step goes to the sensor
+        filter's samples.
+        """
+        fast, uid, model, zeros7 = self._fast, self.uid, self.model_uid, self._zeros7
+        states = fast["getJointStates"](uid, queried)
+        if sample:
+            self._ft_samples.append(states[7][2])
+        ql, qdl, _, motor = zip(*states[:7], strict=True)
+        lin, ang = fast["calculateJacobian"](model, TIP_LINK, _ORIGIN, ql, qdl, zeros7)
+        jac = np.fromiter(chain.from_iterable(lin + ang), np.float64, 42).reshape(6, 7)
+        base = np.array(fast["calculateInverseDynamics"](model, ql, qdl, zeros7))
+        ls = fast["getLinkState"](uid, TIP_LINK, computeForwardKinematics=1)
+        return np.array(ql + qdl), motor, jac, base, ls
+
+    def _passive_torque(self, tank: float, jac: np.ndarray, base: np.ndarray, e: tuple,
+                        v: np.ndarray, x: np.ndarray, n_proj: np.ndarray, gains: _Gains,
+                        ) -> tuple[np.ndarray, float]:
+        """Torque and its power with the non-passive part scaled by the tank gain.
+
+        The tank is low: the stiffness and the feed-forward damping are switched off
+        first (``beta``), the damping is kept.
+        """
+        k, d, dn, qd, dt = gains.k, gains.d, gains.dn, x[7:], self.physics_dt
+        w_active = k * np.array(e) + gains.d_vd
+        tau_null = gains.kn * (n_proj @ (self.q_posture - x[:7]))
+        nqd = n_proj @ qd
+        p_active = float(w_active @ v + tau_null @ qd)
+        p_diss = float(d @ (v * v) + dn * (qd @ nqd))
+        beta = tank_gain(tank, p_active, p_diss, dt)
+        self.beta_min = min(self.beta_min, beta)
+        ctrl = jac.T @ (beta * w_active - d * v) + beta * tau_null - dn * nqd
+        tau = np.minimum(np.maximum(base + ctrl, TORQUE_MIN), TORQUE_MAX)
+        return tau, float((tau - base) @ qd)
+
+    def _push_handle(self, force: list, torque: list, tip: tuple, lever: tuple,
+                     tip_wrench: np.ndarray, v: np.ndarray) -> float:
+        """Apply the user's wrench at the handle; the energy it puts in this substep (J)."""
+        point = [tip[0] + lever[0], tip[1] + lever[1], tip[2] + lever[2]]
+        self._fast["applyExternalForce"](self.uid, HANDLE_LINK, force, point,
+                                         pybullet.WORLD_FRAME)
+        self._fast["applyExternalTorque"](self.uid, HANDLE_LINK, torque, pybullet.WORLD_FRAME)
+        p_user = float(tip_wrench @ v)
+        return p_user * self.physics_dt if p_user > 0.0 else 0.0
+
+    def _sense_wrench(self) -> None:
+        """Read the force-torque sensor after a step and run its filter over the samples."""
+        reaction = self._fast["getJointState"](self.uid, FT_JOINT)[2]
+        if self._ft_filter is not None:
+            samples = self._ft_samples
             samples.append(reaction)
             out, self._ft_zi = scipy.signal.lfilter(*self._ft_filter, samples, axis=0,
                                                     zi=self._ft_zi)
             self._ft_value = out[-1]
             samples.clear()
         self._ft_raw = np.array(reaction)
-        self._n = n_proj
-        self._q_last, self._qd_last = x[:7], qd
-        return np.array([px, py, pz]), (tx, ty, tz, tw), user_energy
+
+
+# ------------------------------------------------------------- the control loop's steps
+_ORIGIN = [0.0, 0.0, 0.0]
+
+
+class _Gains(NamedTuple):
+    """Gains of one policy step: arrays for the rare paths, floats for the 1 kHz wrench."""
+
+    k: np.ndarray
+    d: np.ndarray
+    d_vd: np.ndarray
+    kn: float
+    dn: float
+    k_floats: tuple
+    d_floats: tuple
+    d_vd_floats: tuple
+
+
+def _near_limits(q: np.ndarray, qd: np.ndarray) -> bool:
+    """Whether joints at ``q``, ``qd`` may reach the limit repulsion within a step."""
+    return bool((q < NEAR_LOWER).any() or (q > NEAR_UPPER).any()
+                or (np.abs(qd) > NEAR_VELOCITY).any())
+
+
+def _twist_increment(twist_d: np.ndarray, dt: float) -> tuple[float, ...]:
+    """The desired pose's change per substep: ``(dx, dy, dz, qx, qy, qz, qw)``."""
+    vx, vy, vz = [float(v) * dt for v in twist_d[:3]]
+    half = 0.5 * dt * np.asarray(twist_d[3:], dtype=np.float64)
+    angle = math.sqrt(float(half.dot(half)))  # what np.linalg.norm computes, less overhead
+    sa = math.sin(angle) / angle if angle > 1e-12 else 1.0
+    hx, hy, hz = half.tolist()
+    return vx, vy, vz, hx * sa, hy * sa, hz * sa, math.cos(angle)
+
+
+def _posture_terms(jac: np.ndarray, kn: float, dn: float, q_posture: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nullspace projector ``N`` and the posture torque's terms ``null_x``, ``null_0``.
+
+    ``N (kn (q0 - q) - dn qd) = null_0 + null_x @ [q, qd]``, with the damped
+    pseudo-inverse (well defined near singularities).
+    """
+    n_proj = EYE7 - jac.T @ np.linalg.solve(jac @ jac.T + DLS_DAMPING, jac)
+    null_x = np.concatenate([-kn * n_proj, -dn * n_proj], axis=1)
+    return n_proj, null_x, kn * (n_proj @ q_posture)
+
+
+def _handle_wrench(tip_quat: tuple, force: list, torque: list) -> tuple[tuple, np.ndarray]:
+    """The handle's position relative to the tip, and the handle wrench moved to the tip.
+
+    The moved wrench's power is ``tip_wrench . [v, omega]``.
+    """
+    rx, ry, rz = (quat_to_matrix(tip_quat) @ HANDLE_OFFSET).tolist()
+    fx, fy, fz = force
+    return (rx, ry, rz), np.array([fx, fy, fz, torque[0] + ry * fz - rz * fy,
+                                   torque[1] + rz * fx - rx * fz,
+                                   torque[2] + rx * fy - ry * fx])
+
+
+def _track_target(target: tuple, step: tuple, position: tuple, quat: tuple
+                  ) -> tuple[tuple, tuple]:
+    """Move the desired pose one substep on; its error from the tip's pose.
+
+    ``target`` is ``(x, y, z, qx, qy, qz, qw)``, moved by ``step``
+    (:func:`_twist_increment`): the position, then the orientation ``dq * q_d``. The
+    error (6,) of the tip at ``position``, ``quat`` is :func:`quat_error` written out in
+    floats (it runs at 1 kHz).
+    """
+    px, py, pz, tx, ty, tz, tw = target
+    vx, vy, vz, dqx, dqy, dqz, dqw = step
+    px += vx
+    py += vy
+    pz += vz
+    tx, ty, tz, tw = (dqw * tx + dqx * tw + dqy * tz - dqz * ty,
+                      dqw * ty - dqx * tz + dqy * tw + dqz * tx,
+                      dqw * tz + dqx * ty - dqy * tx + dqz * tw,
+                      dqw * tw - dqx * tx - dqy * ty - dqz * tz)
+    x1, y1, z1, w1 = quat
+    x1, y1, z1 = -x1, -y1, -z1
+    ew = tw * w1 - tx * x1 - ty * y1 - tz * z1
+    ex = tw * x1 + tx * w1 + ty * z1 - tz * y1
+    ey = tw * y1 - tx * z1 + ty * w1 + tz * x1
+    ez = tw * z1 + tx * y1 - ty * x1 + tz * w1
+    if ew < 0.0:
+        ew, ex, ey, ez = -ew, -ex, -ey, -ez
+    s = math.sqrt(ex * ex + ey * ey + ez * ez)
+    f = 2.0 if s < 1e-12 else 2.0 * math.atan2(s, ew) / s
+    return ((px, py, pz, tx, ty, tz, tw),
+            (px - position[0], py - position[1], pz - position[2], f * ex, f * ey, f * ez))
+
+
+def _impedance_torque(jac: np.ndarray, e: tuple, v: np.ndarray, gains: _Gains,
+                      null_0: np.ndarray, null_x: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Controller torque ``jac^T (k e - d v + d v_d) + null_0 + null_x [q, qd]`` (7,).
+
+    The wrench elementwise in floats, the sums in place, all in the order of the
+    formula (numpy's elementwise ops are the same IEEE operations).
+    """
+    k0, k1, k2, k3, k4, k5 = gains.k_floats
+    d0, d1, d2, d3, d4, d5 = gains.d_floats
+    b0, b1, b2, b3, b4, b5 = gains.d_vd_floats
+    e0, e1, e2, e3, e4, e5 = e
+    v0, v1, v2, v3, v4, v5 = v.tolist()
+    wrench = [k0 * e0 - d0 * v0 + b0, k1 * e1 - d1 * v1 + b1, k2 * e2 - d2 * v2 + b2,
+              k3 * e3 - d3 * v3 + b3, k4 * e4 - d4 * v4 + b4, k5 * e5 - d5 * v5 + b5]
+    tau = jac.T @ np.array(wrench)
+    tau += null_0
+    tau += null_x @ x
+    return tau
+
+
+def _add_friction(tau: np.ndarray, qd: np.ndarray, motor: tuple) -> float:
+    """Add the joint friction beyond the motors' static part to ``tau``, in place.
+
+    The motors resist with ``F_s`` while sliding: give back ``F_s - F_c`` faded in over
+    the Stribeck velocity (zero at rest), take the viscous part; the command stays within
+    the FR3's limits (the friction rarely meets them). Returns the power the friction
+    dissipates: this step's ``tau_f`` and the motors' torque at the last step's end speed.
+    """
+    tau_f = np.copysign(_DROP_NEG * np.expm1(qd * qd * _INV_VS2_NEG), qd)
+    tau_f -= FRICTION_VISCOUS * qd
+    tau += tau_f
+    np.maximum(tau, TORQUE_MIN, out=tau)
+    np.minimum(tau, TORQUE_MAX, out=tau)
+    return -float((tau_f + motor) @ qd)
