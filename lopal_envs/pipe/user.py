@@ -301,87 +301,136 @@ class SimulatedUser:
         self.time += dt
         if p.mode == "auto" and compliance > 0.0:
             self.kinesthetic = False
-        self.history.append((position, twist))  # the env hands over fresh arrays
-        seen_pos, seen_twist = self.history[0]  # what the user perceives: reaction delay
-
-        gap_dist, arc = self.pipe.project_point(seen_pos)
-        gap = gap_dist - (PIPE_RADIUS + TIP_RADIUS)
-        self.arc = max(self.arc, arc) if gap < 0.03 else arc
-
+        seen_pos, seen_twist, gap = self._perceive(position, twist)
         strength = 1.0 / (1.0 + p.fatigue * self.time)
         self._update_lapse(strength)
         self._update_tremor()
-
-        cocontraction = 1.0  # stiffness factor from escalation
+        in_contact = gap <= self.pipe.contact_tolerance
         if self.kinesthetic:
-            self.correcting = True
-            # stiffen while the probe is off the pipe, relax while it is on
-            in_contact = gap <= self.pipe.contact_tolerance
-            if in_contact:
-                self.correcting_for *= math.exp(-dt / p.relax_time) if p.relax_time > 0 else 0.0
-            else:
-                self.correcting_for = min(self.correcting_for + dt, p.escalation_time)
-            if p.escalation_time > 0:
-                ramp = min(self.correcting_for / p.escalation_time, 1.0)
-            else:
-                ramp = 0.0 if in_contact else 1.0
-            cocontraction = 1.0 + (p.escalation - 1.0) * ramp
+            cocontraction = self._kinesthetic_cocontraction(in_contact)
         else:
-            in_contact = gap <= self.pipe.contact_tolerance
-            self.in_contact_for = self.in_contact_for + dt if in_contact else 0.0
-            told = speed_scale < p.led_threshold
-            if gap > p.correction_gap or told:
-                self.correcting = True
-            elif self.correcting and self.in_contact_for >= p.release_time:
-                self.correcting = False
-            # effort builds up while the probe stays off the pipe, holds once it is back
-            # on, and is gone when the user lets go
-            if not self.correcting:
-                self.correcting_for = 0.0
-            elif not in_contact:
-                self.correcting_for += dt
-            if p.escalation_time > 0:
-                ramp = min(self.correcting_for / p.escalation_time, 1.0)
-            else:
-                ramp = 1.0
-            cocontraction = 1.0 + (p.escalation - 1.0) * ramp
+            cocontraction = self._corrective_cocontraction(gap, in_contact, speed_scale)
         self.cocontraction = cocontraction if self.correcting else 1.0
         if not self.correcting:
             self.push, self.steer = 0.0, np.zeros(3)
             return np.zeros(6)
+        target_arc, target, tangent, speed = self._hand_target()
+        if self.kinesthetic or compliance < p.drive_compliance:
+            self._update_voluntary(seen_pos, seen_twist, target_arc, target, tangent, speed,
+                                   strength)
+        else:
+            self.push, self.steer = 0.0, np.zeros(3)
+        return self._hand_wrench(position, rotation, twist, target, tangent, speed, strength,
+                                 cocontraction)
 
-        # the voluntary part (from the delayed percept): where the hand should go -- a
-        # point on the pipe's top surface ahead of the perceived probe, so the target is
-        # bounded by the pipe geometry -- and how stiff the hand is (escalation)
-        pipe = self.pipe
+    def _perceive(self, position: np.ndarray, twist: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, float]:
+        """The probe's pose as the user perceives it (reaction delay) and its gap (m).
+
+        Also moves the user's arc along the pipe: it only advances while the perceived
+        probe is near the pipe.
+        """
+        self.history.append((position, twist))  # the env hands over fresh arrays
+        seen_pos, seen_twist = self.history[0]
+        gap_dist, arc = self.pipe.project_point(seen_pos)
+        gap = gap_dist - (PIPE_RADIUS + TIP_RADIUS)
+        self.arc = max(self.arc, arc) if gap < 0.03 else arc
+        return seen_pos, seen_twist, gap
+
+    def _kinesthetic_cocontraction(self, in_contact: bool) -> float:
+        """Stiffness factor while teaching kinesthetically (the user always corrects).
+
+        The hand stiffens while the probe is off the pipe and relaxes while it is on.
+        """
+        p, dt = self.params, self.dt
+        self.correcting = True
+        if in_contact:
+            self.correcting_for *= math.exp(-dt / p.relax_time) if p.relax_time > 0 else 0.0
+        else:
+            self.correcting_for = min(self.correcting_for + dt, p.escalation_time)
+        if p.escalation_time > 0:
+            ramp = min(self.correcting_for / p.escalation_time, 1.0)
+        else:
+            ramp = 0.0 if in_contact else 1.0
+        return 1.0 + (p.escalation - 1.0) * ramp
+
+    def _corrective_cocontraction(self, gap: float, in_contact: bool, speed_scale: float
+                               ) -> float:
+        """Stiffness factor in corrective mode: whether and how hard the user corrects.
+
+        The user takes over when the probe is ``correction_gap`` off the pipe or the LED
+        turns red (``speed_scale`` below ``led_threshold``) and lets go after
+        ``release_time`` back in contact.
+        """
+        p, dt = self.params, self.dt
+        self.in_contact_for = self.in_contact_for + dt if in_contact else 0.0
+        told = speed_scale < p.led_threshold
+        if gap > p.correction_gap or told:
+            self.correcting = True
+        elif self.correcting and self.in_contact_for >= p.release_time:
+            self.correcting = False
+        # effort builds up while the probe stays off the pipe, holds once it is back
+        # on, and is gone when the user lets go
+        if not self.correcting:
+            self.correcting_for = 0.0
+        elif not in_contact:
+            self.correcting_for += dt
+        if p.escalation_time > 0:
+            ramp = min(self.correcting_for / p.escalation_time, 1.0)
+        else:
+            ramp = 1.0
+        return 1.0 + (p.escalation - 1.0) * ramp
+
+    def _hand_target(self) -> tuple[float, np.ndarray, np.ndarray, float]:
+        """Where the hand should go: its arc, point, the pipe's tangent and the speed.
+
+        A point on the pipe's top surface ahead of the perceived probe (so the target is
+        bounded by the pipe geometry), plus the lapse's offset; the speed drops to 0 at
+        the pipe's end.
+        """
+        p, pipe = self.params, self.pipe
         target_arc = min(self.arc + p.lookahead, pipe.length)
         tangent = pipe.tangent(self.arc)
         target = (pipe.at(target_arc)
                   + pipe.top_normal(target_arc) * (PIPE_RADIUS + TIP_RADIUS - p.press_depth)
                   + self.lapse_offset)
         speed = p.speed if self.arc < self.pipe.length - 1e-3 else 0.0
-        # the voluntary push along the pipe and steering across it, adapted to what the
-        # user perceives: the speed shortfall, the offset from the pipe's top line
-        if self.kinesthetic or compliance < p.drive_compliance:
-            shortfall = speed - float(seen_twist[:3] @ tangent)
-            limit = strength * p.max_force
-            self.push = min(max(self.push + dt * p.push_gain * shortfall, 0.0), limit)
-            normal = pipe.top_normal(target_arc)
-            offset = target - seen_pos + p.press_depth * normal  # to the surface, not into it
-            offset -= (offset @ tangent) * tangent
-            down = float(offset @ normal)
-            if down > 0.0:  # the probe is on (or in) the surface: never lift it
-                offset -= down * normal
-            self.steer += dt * (p.steer_gain * offset - self.steer / p.steer_leak)
-            size = math.sqrt(float(self.steer @ self.steer))
-            if size > limit:
-                self.steer *= limit / size
-        else:
-            self.push, self.steer = 0.0, np.zeros(3)
-        # the intrinsic part: the hand holds the handle, so its muscle stiffness and
-        # viscosity act on the handle's *current* state without neural delay (a delayed
-        # spring on a compliant arm oscillates); co-contraction raises the damping with
-        # the stiffness (constant damping ratio)
+        return target_arc, target, tangent, speed
+
+    def _update_voluntary(self, seen_pos: np.ndarray, seen_twist: np.ndarray,
+                          target_arc: float, target: np.ndarray, tangent: np.ndarray,
+                          speed: float, strength: float) -> None:
+        """Adapt the voluntary push along the pipe and the steering across it.
+
+        Both follow what the user perceives: the speed shortfall, the offset from the
+        pipe's top line; both within the user's strength.
+        """
+        p, dt = self.params, self.dt
+        shortfall = speed - float(seen_twist[:3] @ tangent)
+        limit = strength * p.max_force
+        self.push = min(max(self.push + dt * p.push_gain * shortfall, 0.0), limit)
+        normal = self.pipe.top_normal(target_arc)
+        offset = target - seen_pos + p.press_depth * normal  # to the surface, not into it
+        offset -= (offset @ tangent) * tangent
+        down = float(offset @ normal)
+        if down > 0.0:  # the probe is on (or in) the surface: never lift it
+            offset -= down * normal
+        self.steer += dt * (p.steer_gain * offset - self.steer / p.steer_leak)
+        size = math.sqrt(float(self.steer @ self.steer))
+        if size > limit:
+            self.steer *= limit / size
+
+    def _hand_wrench(self, position: np.ndarray, rotation: np.ndarray, twist: np.ndarray,
+                     target: np.ndarray, tangent: np.ndarray, speed: float, strength: float,
+                     cocontraction: float) -> np.ndarray:
+        """The hand's wrench (6,): the voluntary push and steer on its intrinsic impedance.
+
+        The hand holds the handle, so its muscle stiffness and viscosity act on the
+        handle's *current* state without neural delay (a delayed spring on a compliant
+        arm oscillates); co-contraction raises the damping with the stiffness (constant
+        damping ratio).
+        """
+        p = self.params
         error = target - position
         error -= (error @ tangent) * tangent  # progress is driven by velocity, not position
         gain = strength * p.stiffness * cocontraction
