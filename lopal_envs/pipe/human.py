@@ -267,73 +267,103 @@ def run_human_trial(env, policy=None, *, seed: int | None = None,
     ParticipantQuit
         The person pressed q / Esc or closed the window.
     """
-    from lopal import Demonstration
-    from lopal_envs.rollout import shared_autonomy_controller
-
     unwrapped = env.unwrapped
-    viewer = unwrapped.viewer
-    user = unwrapped.user
+    viewer, user = unwrapped.viewer, unwrapped.user
     if viewer is None or not isinstance(user, MouseUser):
         raise ValueError("run_human_trial needs the env of human_env() (render_mode='human' "
                          "and a MouseUser)")
     mode = mode or ("gc" if policy is None else "shared")
     viewer.wait_ready()
-    dt = unwrapped.dt
+    attempt = None
+    while attempt is None:  # a restart begins a new attempt
+        attempt = _attempt(env, policy, seed=seed, max_steps=max_steps, countdown=countdown,
+                           mode=mode, on_reset=on_reset, on_step=on_step)
+    viewer.set_hud(_hud(mode, "done", attempt.info, len(attempt.actions), unwrapped.dt, user))
+    return attempt.demonstration(unwrapped, mode, seed, meta)
 
-    while True:  # one attempt per pass; a restart begins a new one
-        obs, info = env.reset(seed=seed)
-        if on_reset is not None:
-            on_reset(obs, info)
-        controller = shared_autonomy_controller(env, policy)
-        observations = [np.asarray(obs, dtype=np.float64)]
-        poses, penalties, actions, rewards = [], [], [], []
-        terminated = truncated = restart = False
-        paused = False
-        start = time.monotonic() + countdown
-        viewer.take_keys()  # keys pressed before the start do not count
-        while not (terminated or truncated):
-            keys = set(viewer.take_keys())
-            if viewer.closed or keys & _QUIT:
-                raise ParticipantQuit("the participant quit")
-            if keys & _RESTART:
-                restart = True
-                break
-            if keys & _SAVE and actions:
-                truncated = True
-                break
-            if keys & _PAUSE and time.monotonic() >= start:
-                paused = not paused
-            waiting = start - time.monotonic()
-            if waiting > 0 or paused:
-                state = f"starts in {math.ceil(waiting)}" if waiting > 0 else "PAUSED (space)"
-                viewer.set_hud(_hud(mode, state, info, len(actions), dt, user))
-                time.sleep(0.02)
-                continue
-            action = controller(obs, info)
-            obs, reward, terminated, truncated, info = env.step(action)
-            observations.append(np.asarray(obs, dtype=np.float64))
-            actions.append(np.asarray(action, dtype=np.float64).ravel())
-            rewards.append(float(reward))
-            poses.append(np.asarray(info["pose"], dtype=np.float64))
-            penalties.append(float(info["penalty"]))
-            if max_steps is not None and len(actions) >= max_steps:
-                truncated = True
-            if on_step is not None:
-                on_step(obs, reward, terminated, truncated, info)
-            if len(actions) % 25 == 0:  # the viewer draws it at HUD_RATE at most
-                viewer.set_hud(_hud(mode, "recording", info, len(actions), dt, user))
-        if not restart:
+
+class _Attempt:
+    """What one attempt of a trial has recorded, step by step."""
+
+    def __init__(self, observation, info: dict):
+        self.observations = [np.asarray(observation, dtype=np.float64)]
+        self.poses, self.penalties, self.actions, self.rewards = [], [], [], []
+        self.info = info
+        self.terminated = self.truncated = False
+
+    def record(self, action, observation, reward, terminated, truncated, info) -> None:
+        """Add one step."""
+        self.observations.append(np.asarray(observation, dtype=np.float64))
+        self.actions.append(np.asarray(action, dtype=np.float64).ravel())
+        self.rewards.append(float(reward))
+        self.poses.append(np.asarray(info["pose"], dtype=np.float64))
+        self.penalties.append(float(info["penalty"]))
+        self.terminated, self.truncated, self.info = terminated, truncated, info
+
+    def demonstration(self, unwrapped, mode: str, seed: int | None, meta: dict | None):
+        """The attempt as a :class:`~lopal.Demonstration` (see :func:`run_human_trial`)."""
+        from lopal import Demonstration
+
+        info = self.info
+        user_meta = {k: float(info[k]) for k in ("user_energy", "user_peak_force",
+                                                 "user_correction_time")}
+        return Demonstration(
+            poses=np.array(self.poses), penalties=np.array(self.penalties),
+            actions=np.array(self.actions), observations=np.array(self.observations),
+            rewards=np.array(self.rewards), terminated=bool(self.terminated),
+            truncated=bool(self.truncated), dt=unwrapped.dt, env_id=ENV_ID,
+            meta={"demonstrator": "human (mouse)", "mode": mode, "seed": seed,
+                  "pipe": unwrapped.pipe_seed, "camera": dict(unwrapped.viewer.camera_pose),
+                  **user_meta, **(meta or {})})
+
+
+def _attempt(env, policy, *, seed: int | None, max_steps: int | None, countdown: float,
+             mode: str, on_reset: Callable | None, on_step: Callable | None
+             ) -> _Attempt | None:
+    """Run one attempt of :func:`run_human_trial` (same arguments) until it ends.
+
+    Returns None when the person restarts it (r / Backspace); the keys are read between
+    steps, and the robot stands still during the countdown and while paused.
+    """
+    from lopal_envs.rollout import shared_autonomy_controller
+
+    unwrapped = env.unwrapped
+    viewer, user, dt = unwrapped.viewer, unwrapped.user, unwrapped.dt
+    obs, info = env.reset(seed=seed)
+    if on_reset is not None:
+        on_reset(obs, info)
+    controller = shared_autonomy_controller(env, policy)
+    attempt = _Attempt(obs, info)
+    paused = False
+    start = time.monotonic() + countdown
+    viewer.take_keys()  # keys pressed before the start do not count
+    while not (attempt.terminated or attempt.truncated):
+        keys = set(viewer.take_keys())
+        if viewer.closed or keys & _QUIT:
+            raise ParticipantQuit("the participant quit")
+        if keys & _RESTART:
+            return None
+        if keys & _SAVE and attempt.actions:
+            attempt.truncated = True
             break
-    viewer.set_hud(_hud(mode, "done", info, len(actions), dt, user))
-    user_meta = {k: float(info[k]) for k in ("user_energy", "user_peak_force",
-                                             "user_correction_time")}
-    return Demonstration(
-        poses=np.array(poses), penalties=np.array(penalties), actions=np.array(actions),
-        observations=np.array(observations), rewards=np.array(rewards),
-        terminated=bool(terminated), truncated=bool(truncated), dt=dt, env_id=ENV_ID,
-        meta={"demonstrator": "human (mouse)", "mode": mode, "seed": seed,
-              "pipe": unwrapped.pipe_seed, "camera": dict(viewer.camera_pose),
-              **user_meta, **(meta or {})})
+        if keys & _PAUSE and time.monotonic() >= start:
+            paused = not paused
+        waiting = start - time.monotonic()
+        if waiting > 0 or paused:
+            state = f"starts in {math.ceil(waiting)}" if waiting > 0 else "PAUSED (space)"
+            viewer.set_hud(_hud(mode, state, info, len(attempt.actions), dt, user))
+            time.sleep(0.02)
+            continue
+        action = controller(obs, info)
+        obs, reward, terminated, truncated, info = env.step(action)
+        if max_steps is not None and len(attempt.actions) + 1 >= max_steps:
+            truncated = True
+        attempt.record(action, obs, reward, terminated, truncated, info)
+        if on_step is not None:
+            on_step(obs, reward, terminated, truncated, info)
+        if len(attempt.actions) % 25 == 0:  # the viewer draws it at HUD_RATE at most
+            viewer.set_hud(_hud(mode, "recording", info, len(attempt.actions), dt, user))
+    return attempt
 
 
 # ---------------------------------------------------------------------- command line

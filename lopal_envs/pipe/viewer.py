@@ -243,26 +243,71 @@ def _camera_of(c) -> dict:
 
 
 def _viewer_main(conn) -> None:
+    """The viewer process: open the window, then mirror and forward until told to stop."""
     import pybullet
-    from pybullet_utils.bullet_client import BulletClient
-
-    from lopal_envs.pipe.robot import ARM_JOINTS, FR3Probe
-    from lopal_envs.pipe.sim import PipeSim
 
     try:
-        pipe, q0, size, camera_pose = conn.recv()
+        window = _Window(*conn.recv())
+        conn.send(("ready", window.camera))
+    except Exception as exc:  # no display, no OpenGL: the env reports it
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        return
+    try:
+        window.serve(conn)
+    except (EOFError, OSError, BrokenPipeError):
+        return  # the env process is gone
+    except pybullet.error:
+        pass  # the window was closed
+    else:
+        return  # the env said quit
+    try:
+        conn.send(("closed",))
+    except (OSError, BrokenPipeError):
+        pass
+
+
+class _Window:
+    """The viewer's GUI client: the scene and robot drawn, and what is left to draw.
+
+    Parameters
+    ----------
+    pipe, q0, size, camera_pose
+        As :class:`PipeViewer` sends them: the pipe, the robot's joint positions, the
+        window size (pixels) and ``resetDebugVisualizerCamera``'s arguments.
+    """
+
+    def __init__(self, pipe, q0, size, camera_pose: dict):
+        import pybullet
+        from pybullet_utils.bullet_client import BulletClient
+
+        from lopal_envs.pipe.robot import FR3Probe
+        from lopal_envs.pipe.sim import PipeSim
+
         c = BulletClient(connection_mode=pybullet.GUI,
                          options=f"--width={size[0]} --height={size[1]}")
         c.configureDebugVisualizer(pybullet.COV_ENABLE_RENDERING, 0)
         for flag in (pybullet.COV_ENABLE_GUI, pybullet.COV_ENABLE_MOUSE_PICKING,
                      pybullet.COV_ENABLE_KEYBOARD_SHORTCUTS, pybullet.COV_ENABLE_SHADOWS):
             c.configureDebugVisualizer(flag, 0)
-        scene = PipeSim(client=c)
-        scene.build(pipe)
-        robot = FR3Probe(c)
-        robot.load(scene.table_uid, q0)
+        self.c = c
+        self.scene = PipeSim(client=c)
+        self.scene.build(pipe)
+        self.robot = FR3Probe(c)
+        self.robot.load(self.scene.table_uid, q0)
         c.resetDebugVisualizerCamera(**camera_pose)
         c.configureDebugVisualizer(pybullet.COV_ENABLE_RENDERING, 1)
+        self.camera = self._settled_camera(size, camera_pose)
+        self.hud_drawn: list = []
+        self.hud_camera = self.camera
+        self.drag_id = -1
+        self.down = False
+        self.held: set[int] = set()  # keys seen going down, not yet up
+        self.hud = self.drag = None  # the newest not yet drawn
+        self.last = {"hud": -np.inf, "drag": -np.inf, "keys": -np.inf}
+
+    def _settled_camera(self, size, camera_pose: dict) -> dict:
+        """The window's camera once the GUI shows ``camera_pose``."""
+        c = self.c
         # the GUI takes the new camera at a later frame: wait until it reports it, so
         # that the camera sent (pixels of points, rays of clicks) is the one shown
         wanted = [camera_pose[k] for k in ("cameraYaw", "cameraPitch", "cameraDistance")]
@@ -279,80 +324,96 @@ def _viewer_main(conn) -> None:
         camera["view"] = list(c.computeViewMatrixFromYawPitchRoll(
             camera_pose["cameraTargetPosition"], camera_pose["cameraDistance"],
             camera_pose["cameraYaw"], camera_pose["cameraPitch"], 0.0, 2))
-        conn.send(("ready", camera))
-    except Exception as exc:  # no display, no OpenGL: the env reports it
-        conn.send(("error", f"{type(exc).__name__}: {exc}"))
-        return
-    hud_drawn: list = []
-    hud_camera = camera
-    drag_id = -1
-    down = False
-    held: set[int] = set()  # keys seen going down, not yet up
-    hud = drag = None  # the newest not yet drawn
-    last = {"hud": -np.inf, "drag": -np.inf, "keys": -np.inf}
-    try:
+        return camera
+
+    def serve(self, conn) -> None:
+        """Mirror the env's messages and forward the person's input until ``None``."""
         while True:
-            robot_msg = None
-            while conn.poll():
-                msg = conn.recv()
-                if msg is None:
-                    return
-                if msg[0] == "robot":
-                    robot_msg = msg
-                elif msg[0] == "hud":
-                    hud = msg[1]
-                else:
-                    drag = msg
+            robot_msg, quit_ = self._take_messages(conn)
+            if quit_:
+                return
             if robot_msg is not None:  # cheap: the physics thread answers it
-                c.resetJointStatesMultiDof(robot.uid, ARM_JOINTS, [[v] for v in robot_msg[1]])
-                scene.set_led(robot_msg[2])
+                self.mirror(robot_msg[1], robot_msg[2])
             # every other request waits for a drawn frame: text, the rubber band and the
             # keyboard are served at a few Hz, the mouse on every pass
             now = time.monotonic()
-            if hud is not None and now - last["hud"] >= 1.0 / HUD_RATE:
-                if camera["view"] != hud_camera["view"]:  # the view turned: lines move
-                    for _, uid in hud_drawn:
-                        c.removeUserDebugItem(uid)
-                    hud_drawn, hud_camera = [], camera
-                hud_drawn, hud, last["hud"] = _draw_hud(c, hud, camera, hud_drawn), None, now
-            if drag is not None and now - last["drag"] >= 1.0 / DRAG_RATE:
-                drag_id, drag, last["drag"] = _draw_drag(c, drag[1], drag[2], drag_id), None, now
+            self._draw_pending(now)
             keys = {}
-            if now - last["keys"] >= 1.0 / KEY_RATE:
-                keys, last["keys"] = c.getKeyboardEvents(), now  # PyBullet keeps them
-            events = c.getMouseEvents()
-            for code, state in keys.items():
-                # a key pressed and released between two polls shows only "released"
-                if state & KEY_TRIGGERED or (state & KEY_RELEASED and code not in held):
-                    conn.send(("key", code))
-                if state & KEY_RELEASED:
-                    held.discard(code)
-                elif state & KEY_TRIGGERED:
-                    held.add(code)
-            for event_type, x, y, button, state in events:
-                if event_type == MOUSE_BUTTON and button == 0 and state & KEY_TRIGGERED:
-                    camera = _camera_of(c)  # the person may have turned the view
-                    origin, direction = pixel_ray(x, y, camera)
-                    hit = c.rayTest(origin.tolist(), (origin + 5.0 * direction).tolist())[0]
-                    conn.send(("press", origin, direction, np.asarray(camera["forward"]),
-                               hit[0] == robot.uid, np.asarray(hit[3])))
-                    down = True
-                if event_type == MOUSE_MOVE and down:
-                    origin, direction = pixel_ray(x, y, camera)
-                    conn.send(("move", origin, direction, np.asarray(camera["forward"])))
-                if event_type == MOUSE_BUTTON and button == 0 and state & KEY_RELEASED and down:
-                    conn.send(("release",))
-                    down = False
+            if now - self.last["keys"] >= 1.0 / KEY_RATE:
+                keys, self.last["keys"] = self.c.getKeyboardEvents(), now  # PyBullet keeps them
+            events = self.c.getMouseEvents()
+            self._forward_keys(conn, keys)
+            self._forward_mouse(conn, events)
             if not events and not keys and robot_msg is None:
                 time.sleep(0.002)
-    except (EOFError, OSError, BrokenPipeError):
-        return  # the env process is gone
-    except pybullet.error:
-        pass  # the window was closed
-    try:
-        conn.send(("closed",))
-    except (OSError, BrokenPipeError):
-        pass
+
+    def _take_messages(self, conn) -> tuple[tuple | None, bool]:
+        """Read every waiting message: the newest robot state, and whether to quit.
+
+        HUD lines and the rubber band are kept (the newest) until drawn.
+        """
+        robot_msg = None
+        while conn.poll():
+            msg = conn.recv()
+            if msg is None:
+                return robot_msg, True
+            if msg[0] == "robot":
+                robot_msg = msg
+            elif msg[0] == "hud":
+                self.hud = msg[1]
+            else:
+                self.drag = msg
+        return robot_msg, False
+
+    def mirror(self, q, led: str) -> None:
+        """Show the robot at joint positions ``q`` and the LED's colour."""
+        from lopal_envs.pipe.robot import ARM_JOINTS
+
+        self.c.resetJointStatesMultiDof(self.robot.uid, ARM_JOINTS, [[v] for v in q])
+        self.scene.set_led(led)
+
+    def _draw_pending(self, now: float) -> None:
+        """Draw the newest HUD lines and rubber band, each at its rate at most."""
+        last = self.last
+        if self.hud is not None and now - last["hud"] >= 1.0 / HUD_RATE:
+            if self.camera["view"] != self.hud_camera["view"]:  # the view turned: lines move
+                for _, uid in self.hud_drawn:
+                    self.c.removeUserDebugItem(uid)
+                self.hud_drawn, self.hud_camera = [], self.camera
+            self.hud_drawn = _draw_hud(self.c, self.hud, self.camera, self.hud_drawn)
+            self.hud, last["hud"] = None, now
+        if self.drag is not None and now - last["drag"] >= 1.0 / DRAG_RATE:
+            self.drag_id = _draw_drag(self.c, self.drag[1], self.drag[2], self.drag_id)
+            self.drag, last["drag"] = None, now
+
+    def _forward_keys(self, conn, keys: dict) -> None:
+        """Send each key press once."""
+        for code, state in keys.items():
+            # a key pressed and released between two polls shows only "released"
+            if state & KEY_TRIGGERED or (state & KEY_RELEASED and code not in self.held):
+                conn.send(("key", code))
+            if state & KEY_RELEASED:
+                self.held.discard(code)
+            elif state & KEY_TRIGGERED:
+                self.held.add(code)
+
+    def _forward_mouse(self, conn, events) -> None:
+        """Send the left button's press (a ray, what it hit), drag moves and release."""
+        for event_type, x, y, button, state in events:
+            if event_type == MOUSE_BUTTON and button == 0 and state & KEY_TRIGGERED:
+                self.camera = camera = _camera_of(self.c)  # the person may have turned the view
+                origin, direction = pixel_ray(x, y, camera)
+                hit = self.c.rayTest(origin.tolist(), (origin + 5.0 * direction).tolist())[0]
+                conn.send(("press", origin, direction, np.asarray(camera["forward"]),
+                           hit[0] == self.robot.uid, np.asarray(hit[3])))
+                self.down = True
+            if event_type == MOUSE_MOVE and self.down:
+                origin, direction = pixel_ray(x, y, self.camera)
+                conn.send(("move", origin, direction, np.asarray(self.camera["forward"])))
+            if (event_type == MOUSE_BUTTON and button == 0 and state & KEY_RELEASED
+                    and self.down):
+                conn.send(("release",))
+                self.down = False
 
 
 def _draw_hud(c, lines, camera, drawn) -> list:
