@@ -147,13 +147,52 @@ def export_minari(source, dataset_id: str, *, env_kwargs: dict | None = None,
     DatasetExportError
         What one Minari dataset cannot express (nothing is written then).
     """
-    import gymnasium as gym
-
     import lopal_envs  # noqa: F401  (registers the env ids)
-    from lopal import Demonstration, DemonstrationError
 
     minari = _import_minari()
-    from minari.data_collector import EpisodeBuffer
+    paths, demos = _read_demos(source)
+    names = [p.name for p in paths]
+    env_ids = sorted({d.env_id for d in demos})
+    if len(env_ids) > 1:
+        raise DatasetExportError(f"the demonstrations come from several envs {env_ids}; "
+                                 "a Minari dataset holds one")
+    env_id = env_ids[0]
+    per_episode = [_episode_kwargs(d, n, dict(env_kwargs or {}))
+                   for d, n in zip(demos, names, strict=True)]
+    spec, obs_space, act_space = _dataset_env(env_id, per_episode)
+    buffers, metadata = zip(*(_episode(i, demo, name, kwargs, obs_space, act_space)
+                              for i, (demo, name, kwargs)
+                              in enumerate(zip(demos, names, per_episode, strict=True))),
+                            strict=True)
+    demonstrators = sorted({str(d.meta.get("demonstrator", "unknown")) for d in demos})
+    with _datasets_root(datasets_root):
+        from minari.storage.datasets_root_dir import get_dataset_path
+
+        target = get_dataset_path(dataset_id)
+        if target.exists():
+            if not overwrite:
+                raise DatasetExportError(f"a Minari dataset '{dataset_id}' exists in "
+                                         f"{target.parent}; pass overwrite=True (--overwrite)")
+            shutil.rmtree(target)
+        try:
+            dataset = minari.create_dataset_from_buffers(
+                dataset_id, list(buffers), env=spec, eval_env=spec,
+                algorithm_name=", ".join(demonstrators), author=author,
+                author_email=author_email, code_permalink=code_permalink,
+                description=description or (
+                    f"{len(demos)} demonstrations of {env_id} exported by lopal-export-minari "
+                    f"from {', '.join(sorted({str(p.parent) for p in paths}))}"),
+                requirements=["lopal"], observation_space=obs_space, action_space=act_space)
+            dataset.storage.update_episode_metadata(list(metadata), range(len(metadata)))
+        except BaseException:
+            shutil.rmtree(target, ignore_errors=True)  # nothing partial is left behind
+            raise
+    return dataset
+
+
+def _read_demos(source) -> tuple[list[Path], list]:
+    """The files of ``source`` (a folder or files) and their demonstrations, checked."""
+    from lopal import Demonstration, DemonstrationError
 
     if isinstance(source, (str, os.PathLike)) and Path(source).is_dir():
         paths = sorted(Path(source).glob("*.npz"))
@@ -163,20 +202,21 @@ def export_minari(source, dataset_id: str, *, env_kwargs: dict | None = None,
         paths = [Path(source)] if isinstance(source, (str, os.PathLike)) else [
             Path(p) for p in source]
     demos = [Demonstration.load(p) for p in paths]
-    names = [p.name for p in paths]
-    for demo, name in zip(demos, names, strict=True):
-        _check_fields(demo, name)
-    env_ids = sorted({d.env_id for d in demos})
-    if len(env_ids) > 1:
-        raise DatasetExportError(f"the demonstrations come from several envs {env_ids}; "
-                                 "a Minari dataset holds one")
-    env_id = env_ids[0]
-    per_episode = [_episode_kwargs(d, n, dict(env_kwargs or {}))
-                   for d, n in zip(demos, names, strict=True)]
+    for demo, path in zip(demos, paths, strict=True):
+        _check_fields(demo, path.name)
+    return paths, demos
+
+
+def _dataset_env(env_id: str, per_episode: list[dict]) -> tuple:
+    """The dataset's env spec and the observation / action spaces every episode shares.
+
+    The spec is made with the kwargs all episodes share; an episode whose own kwargs
+    give other spaces raises :class:`DatasetExportError` (one dataset, one pair).
+    """
+    import gymnasium as gym
+
     common = {k: v for k, v in per_episode[0].items()
               if all(k in kw and kw[k] == v for kw in per_episode)}
-
-    # the dataset's env and the spaces every episode's env must share
     env = gym.make(env_id, **common)
     spec, obs_space, act_space = env.spec, env.observation_space, env.action_space
     env.close()
@@ -197,53 +237,38 @@ def export_minari(source, dataset_id: str, *, env_kwargs: dict | None = None,
                 f"episodes recorded with {kwargs} have other observation / action spaces than "
                 f"with {common}; one Minari dataset has one pair of spaces: export them "
                 "separately")
+    return spec, obs_space, act_space
 
-    buffers, metadata = [], []
-    for i, (demo, name, kwargs) in enumerate(zip(demos, names, per_episode, strict=True)):
-        n = len(demo)
-        terminations = np.zeros(n, dtype=bool)
-        truncations = np.zeros(n, dtype=bool)
-        terminations[-1], truncations[-1] = demo.terminated, demo.truncated
-        if not (demo.terminated or demo.truncated):
-            truncations[-1] = True  # an episode cut short by the recorder
-        nan_row = np.full((1, demo.poses.shape[1]), np.nan)
-        seed = demo.meta.get("seed")
-        buffers.append(EpisodeBuffer(
-            id=i, seed=int(seed) if isinstance(seed, int) else None,
-            observations=_space_values(demo.observations, obs_space, "observations", name),
-            actions=_space_values(demo.actions, act_space, "actions", name),
-            rewards=demo.rewards.tolist(), terminations=terminations.tolist(),
-            truncations=truncations.tolist(),
-            infos={"pose": np.concatenate([nan_row, demo.poses]),
-                   "penalty": np.concatenate([[np.nan], demo.penalties])}))
-        metadata.append({"env_kwargs": json.dumps(kwargs, sort_keys=True),
-                         "lopal_meta": json.dumps(demo.meta, sort_keys=True),
-                         "source": name, "dt": float(demo.dt or np.nan)})
 
-    with _datasets_root(datasets_root):
-        from minari.storage.datasets_root_dir import get_dataset_path
+def _episode(index: int, demo, name: str, kwargs: dict, obs_space, act_space
+             ) -> tuple[object, dict]:
+    """Minari's episode buffer of one demonstration, and the episode's metadata.
 
-        target = get_dataset_path(dataset_id)
-        if target.exists():
-            if not overwrite:
-                raise DatasetExportError(f"a Minari dataset '{dataset_id}' exists in "
-                                         f"{target.parent}; pass overwrite=True (--overwrite)")
-            shutil.rmtree(target)
-        demonstrators = sorted({str(d.meta.get("demonstrator", "unknown")) for d in demos})
-        try:
-            dataset = minari.create_dataset_from_buffers(
-                dataset_id, buffers, env=spec, eval_env=spec,
-                algorithm_name=", ".join(demonstrators), author=author,
-                author_email=author_email, code_permalink=code_permalink,
-                description=description or (
-                    f"{len(demos)} demonstrations of {env_id} exported by lopal-export-minari "
-                    f"from {', '.join(sorted({str(p.parent) for p in paths}))}"),
-                requirements=["lopal"], observation_space=obs_space, action_space=act_space)
-            dataset.storage.update_episode_metadata(metadata, range(len(metadata)))
-        except BaseException:
-            shutil.rmtree(target, ignore_errors=True)  # nothing partial is left behind
-            raise
-    return dataset
+    Poses and penalties go to the infos (NaN at the reset); an episode the recorder cut
+    short (neither terminated nor truncated) is marked truncated.
+    """
+    from minari.data_collector import EpisodeBuffer
+
+    n = len(demo)
+    terminations = np.zeros(n, dtype=bool)
+    truncations = np.zeros(n, dtype=bool)
+    terminations[-1], truncations[-1] = demo.terminated, demo.truncated
+    if not (demo.terminated or demo.truncated):
+        truncations[-1] = True
+    nan_row = np.full((1, demo.poses.shape[1]), np.nan)
+    seed = demo.meta.get("seed")
+    buffer = EpisodeBuffer(
+        id=index, seed=int(seed) if isinstance(seed, int) else None,
+        observations=_space_values(demo.observations, obs_space, "observations", name),
+        actions=_space_values(demo.actions, act_space, "actions", name),
+        rewards=demo.rewards.tolist(), terminations=terminations.tolist(),
+        truncations=truncations.tolist(),
+        infos={"pose": np.concatenate([nan_row, demo.poses]),
+               "penalty": np.concatenate([[np.nan], demo.penalties])})
+    metadata = {"env_kwargs": json.dumps(kwargs, sort_keys=True),
+                "lopal_meta": json.dumps(demo.meta, sort_keys=True),
+                "source": name, "dt": float(demo.dt or np.nan)}
+    return buffer, metadata
 
 
 def episode_env_kwargs(dataset, index: int) -> dict:
