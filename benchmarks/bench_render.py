@@ -33,7 +33,13 @@ from _timing import best_of
 from threadpoolctl import threadpool_limits
 
 import lopal_envs
-from lopal_envs.experiments.lfd import EnvCache, EvaluationConfig, LfDStudy, evaluate_unit
+from lopal_envs.experiments.lfd import (
+    EnvCache,
+    EvaluationConfig,
+    LfDStudy,
+    VideoOptions,
+    evaluate_unit,
+)
 from lopal_envs.pipe.render import DETAILS
 from lopal_envs.video import episode_painter
 
@@ -112,8 +118,8 @@ def video_cost(name: str, n_demos: int, repeats: int) -> None:
     envs = EnvCache(env_id, {})
     with threadpool_limits(1), tempfile.TemporaryDirectory() as tmp:  # as the workers run
         for fps, speed, detail in SETTINGS[name]:
-            study = LfDStudy(EvaluationConfig(env_id=env_id, sessions=1, video_fps=fps,
-                                              video_speed=speed, video_detail=detail), demos)
+            videos = VideoOptions(fps=fps, speed=speed, detail=detail)
+            study = LfDStudy(EvaluationConfig(env_id=env_id, sessions=1, videos=videos), demos)
             evaluate_unit(study, 0, n_demos, envs=envs, video_dir=Path(tmp))  # warm-up
             off, off_cpu = _timed(lambda s=study: evaluate_unit(s, 0, n_demos, envs=envs),
                                   repeats)

@@ -58,9 +58,10 @@ def test_videos_are_one_flag_away_and_change_no_row(tmp_path):
     assert main(argv + ["--out", str(filmed), "--videos", "1"]) == 0
     wall = {"fit_time_s", "reference_time_s", "rollout_time_s", "timestamp"}
 
-    def rows(folder):
-        return [{k: v for k, v in r.items() if k not in wall}
-                for r in leaderboard.read_rows(folder / "leaderboard.csv")]
+    def rows(folder):  # in key order: two workers finish the units in either order
+        return sorted(({k: v for k, v in r.items() if k not in wall}
+                       for r in leaderboard.read_rows(folder / "leaderboard.csv")),
+                      key=lambda r: (r["method"], r["session"], r["n_demos"]))
 
     assert rows(plain) == rows(filmed)  # filming changes no episode
     videos = sorted(p.name for p in (filmed / "videos").glob("*.mp4"))

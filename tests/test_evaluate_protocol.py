@@ -387,3 +387,40 @@ def test_a_release_that_changes_defaults_keys_its_rows_apart(monkeypatch):
     assert after[1]["params"] != before[1]["params"]
     assert {k: v for k, v in after[0].items() if k != "settings"} == \
         {k: v for k, v in before[0].items() if k != "settings"}
+
+
+def test_video_options_are_no_part_of_the_key():
+    from lopal_envs.experiments.lfd import VideoOptions
+
+    plain = _config()
+    filmed = _config(videos=VideoOptions(units=2, fps=5.0, speed=2.0, detail="full"))
+    assert filmed.key("fake-mean", 1, 0, "set") == plain.key("fake-mean", 1, 0, "set")
+    # the key of the default config, as the leaderboards on disk hold it
+    assert EvaluationConfig().key("gmr", 2, 1, "set") == {
+        "env": "lopal/CarTrack-v0", "env_kwargs": "{}", "demos": "default",
+        "demo_set": "set", "method": "gmr", "params": '{"fit":{},"policy":{}}',
+        "settings": '{"dataset_size":null,"lopal":"' + lopal.__version__
+                    + '","ref_points":1000,"rollout":true,"rollout_max_steps":null}',
+        "n_demos": 2, "session": 1, "seed": 0}
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"units": -1}, "videos must be an integer >= 0"),
+    ({"fps": 0.0}, "video_fps must be a positive number"),
+    ({"speed": float("nan")}, "video_speed must be a positive number"),
+    ({"detail": "best"}, "video_detail must be one of"),
+])
+def test_bad_video_options_name_the_option(kwargs, message):
+    from lopal_envs.experiments.lfd import VideoOptions
+
+    with pytest.raises(ValueError, match=message):
+        VideoOptions(**kwargs)
+
+
+def test_videos_need_the_closed_loop_episode():
+    from lopal_envs.experiments.lfd import VideoOptions
+
+    with pytest.raises(ValueError, match="they need rollout=True"):
+        _config(rollout=False, videos=VideoOptions(units=1))
+    with pytest.raises(TypeError, match="VideoOptions"):
+        _config(videos=1)

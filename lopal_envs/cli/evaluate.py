@@ -48,6 +48,7 @@ from lopal_envs.experiments.lfd import (
     DEFAULT_METHODS,
     EvaluationConfig,
     LfDStudy,
+    VideoOptions,
     import_plugins,
     session_order,
 )
@@ -336,9 +337,9 @@ def _validate(args, parser) -> tuple[LfDStudy, list[str]]:
             policy_params=policy_params,
             ref_points=args.ref_points, rollout=not args.no_rollout,
             rollout_max_steps=args.rollout_max_steps, demos_label=label,
-            dataset_size=args.dataset_size, videos=args.videos, video_fps=args.video_fps,
-            video_speed=args.video_speed, video_detail=args.video_detail,
-            plugins=tuple(args.plugin))
+            dataset_size=args.dataset_size, plugins=tuple(args.plugin),
+            videos=VideoOptions(units=args.videos, fps=args.video_fps,
+                                speed=args.video_speed, detail=args.video_detail))
         study = LfDStudy(config, tuple(demos))
     except ValueError as exc:
         parser.error(one_line(exc))

@@ -55,6 +55,7 @@ __all__ = [
     "EnvCache",
     "EvaluationConfig",
     "LfDStudy",
+    "VideoOptions",
     "evaluate_unit",
     "import_plugins",
     "rollout_seed",
@@ -86,8 +87,46 @@ def import_plugins(modules: Sequence[str]) -> None:
 
 
 @dataclass(frozen=True)
+class VideoOptions:
+    """Which closed-loop episodes of a protocol run are filmed, and how.
+
+    No result depends on them: they are not part of the leaderboard's key.
+
+    Parameters
+    ----------
+    units : int
+        Film every method's closed-loop episode of the first ``units`` units (in plan
+        order) to ``videos/<method>_session<s>_n<n>.mp4``; 0: none.
+    fps, speed : float
+        Frame rate and playback speed (x real time) of the videos.
+    detail : {"fast", "full"}
+        The pipe's frames (:func:`lopal_envs.video.episode_painter`).
+    """
+
+    units: int = 0
+    fps: float = 10.0
+    speed: float = 8.0
+    detail: str = "fast"
+
+    def __post_init__(self):
+        if int(self.units) != self.units or self.units < 0:
+            raise ValueError(f"videos must be an integer >= 0, got {self.units}")
+        for name in ("fps", "speed"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ValueError(f"video_{name} must be a positive number, got "
+                                 f"{getattr(self, name)}")
+        from lopal_envs.pipe.render import DETAILS
+
+        if self.detail not in DETAILS:
+            raise ValueError(f"video_detail must be one of {DETAILS}, got {self.detail!r}")
+
+
+@dataclass(frozen=True)
 class EvaluationConfig:
-    """Everything that determines the results of a protocol run.
+    """Everything that determines the results of a protocol run, and its videos.
+
+    The protocol's fields make the leaderboard's key (:meth:`key`); ``videos`` (which
+    episodes are filmed) changes no result.
 
     Parameters
     ----------
@@ -117,16 +156,11 @@ class EvaluationConfig:
     dataset_size : int or None
         None: every session orders all demos. k: disjoint datasets of k demos (the
         pipe study's six datasets of four).
-    videos : int
-        Film every method's closed-loop episode of the first ``videos`` units (in plan
-        order) to ``videos/<method>_session<s>_n<n>.mp4``; results do not change.
-    video_fps, video_speed : float
-        Frame rate and playback speed (x real time) of the videos.
-    video_detail : {"fast", "full"}
-        The pipe's frames (:func:`lopal_envs.video.episode_painter`).
     plugins : tuple of str
         Modules imported before fitting, in this process and in every worker: they
         register extra methods or envs (``lopal.register_method``, ``gym.register``).
+    videos : VideoOptions
+        The closed-loop episodes filmed (default: none).
     """
 
     env_id: str = "lopal/CarTrack-v0"
@@ -142,11 +176,8 @@ class EvaluationConfig:
     rollout_max_steps: int | None = None
     demos_label: str = "default"
     dataset_size: int | None = None
-    videos: int = 0
-    video_fps: float = 10.0
-    video_speed: float = 8.0
-    video_detail: str = "fast"
     plugins: tuple = ()
+    videos: VideoOptions = field(default_factory=VideoOptions)
 
     def __post_init__(self):
         for name in ("sessions", "max_demos", "dataset_size", "rollout_max_steps"):
@@ -157,19 +188,10 @@ class EvaluationConfig:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed}")
         if int(self.ref_points) != self.ref_points or self.ref_points < 2:
             raise ValueError(f"ref_points must be an integer >= 2, got {self.ref_points}")
-        if int(self.videos) != self.videos or self.videos < 0:
-            raise ValueError(f"videos must be an integer >= 0, got {self.videos}")
-        if self.videos and not self.rollout:
+        if not isinstance(self.videos, VideoOptions):
+            raise TypeError(f"videos must be a VideoOptions, got {self.videos!r}")
+        if self.videos.units and not self.rollout:
             raise ValueError("videos film the closed-loop episodes: they need rollout=True")
-        for name in ("video_fps", "video_speed"):
-            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
-                raise ValueError(f"{name} must be a positive number, got "
-                                 f"{getattr(self, name)}")
-        from lopal_envs.pipe.render import DETAILS
-
-        if self.video_detail not in DETAILS:
-            raise ValueError(f"video_detail must be one of {DETAILS}, got "
-                             f"{self.video_detail!r}")
         if not self.methods:
             raise ValueError("no method to evaluate")
         if len(set(self.methods)) != len(self.methods):
@@ -369,7 +391,7 @@ class LfDStudy:
         return [Unit(f"session {s}, n_demos {k}",
                      tuple(self.row_key(m, k, s) for m in self.config.methods), (s, k),
                      tuple(video_path(m, s, k) for m in self.config.methods)
-                     if index < self.config.videos else ())
+                     if index < self.config.videos.units else ())
                 for index, (s, k) in enumerate(units)]
 
     def open(self) -> EnvCache:
@@ -385,7 +407,7 @@ class LfDStudy:
         methods = [m for m in self.config.methods
                    if self.row_key(m, n_demos, session) in todo]
         index = next(i for i, u in enumerate(self.plan()) if u.spec == spec)
-        if index >= self.config.videos:
+        if index >= self.config.videos.units:
             rows, failures = evaluate_unit(self, session, n_demos, methods, context)
             return UnitResult(rows=rows, failures=failures)
         # films are made here and sent back as bytes: the driver writes every file
@@ -444,8 +466,8 @@ def evaluate_unit(study: LfDStudy, session: int, n_demos: int,
                 video = None if video_dir is None else {
                     "path": f"{video_dir}/{method}_session{session}_n{n_demos}.mp4",
                     "title": f"{method}, session {session}, {n_demos} demo(s)",
-                    "fps": config.video_fps, "speed": config.video_speed,
-                    "detail": config.video_detail}
+                    "fps": config.videos.fps, "speed": config.videos.speed,
+                    "detail": config.videos.detail}
                 try:
                     metrics = _evaluate_method(config, subset, method, envs, seed, video)
                 except Exception as exc:  # one failing method must not stop the others
