@@ -30,10 +30,14 @@ try:
 except ImportError:  # Windows: the pipe keeps its size
     fcntl = None
 
-__all__ = ["VideoWriter", "episode_painter", "frame_stride", "record_policy_video",
-           "replay_video", "save_png"]
+__all__ = ["VideoError", "VideoWriter", "episode_painter", "frame_stride",
+           "record_policy_video", "replay_video", "save_png"]
 
 ENVS = ("lopal/CarTrack-v0", "lopal/PipeTrace-v0")
+
+
+class VideoError(RuntimeError):
+    """ffmpeg stopped or failed writing a video (a full disk, say); names the file."""
 
 
 class VideoWriter:
@@ -149,7 +153,7 @@ class VideoWriter:
             self._proc.stdin.write(np.ascontiguousarray(frame).data)
         except OSError as exc:  # ffmpeg quit
             said = self._ffmpeg_said(self._proc.wait())
-            raise RuntimeError(f"{self.path}: ffmpeg stopped: {said}") from exc
+            raise VideoError(f"{self.path}: ffmpeg stopped: {said}") from exc
         self.frames += 1
 
     def _finish(self, kill: bool = False) -> None:
@@ -166,7 +170,7 @@ class VideoWriter:
                 pass
             status = proc.wait()
             if status != 0 and not kill:
-                raise RuntimeError(f"{self.path}: ffmpeg failed: {self._ffmpeg_said(status)}")
+                raise VideoError(f"{self.path}: ffmpeg failed: {self._ffmpeg_said(status)}")
         finally:
             self._log.close()
 

@@ -313,3 +313,151 @@ def test_rlpd_sigterm_is_one_line_and_keeps_the_last_checkpoint(rlpd_demos, tmp_
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
     assert "interrupted" in err and "--resume" in err
     assert not list((out / "checkpoints").glob(".tmp_*"))
+
+
+# ------------------------------------------------ Ctrl-C and SIGTERM, one table
+def _subprocess_env() -> dict:
+    return {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS),
+                                                         os.environ.get("PYTHONPATH", "")])}
+
+
+def _rows_so_far(out: Path) -> bool:
+    from lopal_envs.experiments import leaderboard
+
+    board = out / "leaderboard.csv"
+    return board.exists() and len(leaderboard.read_rows(board)) > 0
+
+
+def _laps_so_far(out: Path) -> bool:
+    return out.is_dir() and any(out.glob("lap_*.npz"))
+
+
+def _rows_intact(out: Path) -> None:
+    from lopal_envs.experiments import leaderboard
+
+    rows = leaderboard.read_rows(out / "leaderboard.csv")
+    columns = set(rows[0])
+    assert rows and all(set(r) == columns and r["method"] for r in rows), rows
+
+
+def _laps_intact(out: Path) -> None:
+    import lopal
+
+    laps = sorted(out.glob("lap_*.npz"))
+    assert laps and all(len(lopal.Demonstration.load(p)) > 0 for p in laps), laps
+
+
+# (command, what shows the run is under way, what must be intact afterwards): each long
+# enough to be interrupted mid-run; the evaluate units sleep (the fake method's delay)
+INTERRUPT_CASES = {
+    "lopal-evaluate": (["lopal_envs.cli.evaluate", "--plugin", "test_evaluate_fakes", "--env",
+                        "lopal_test/Line-v0", "--demos", "{demos}", "--methods", "fake-mean",
+                        "fake-raw", "--sessions", "20", "--param", "fake-mean.delay=0.3",
+                        "--jobs", "1", "--no-plots", "--no-progress",
+                        "--bootstrap-resamples", "20"],
+                       _rows_so_far, _rows_intact),
+    "lopal-teach": (["lopal_envs.cli.teach", "--modes", "gc", "lopal", "--participants", "P1",
+                     "P2", "P3", "--trials", "3", "--max-steps", "100", "--param",
+                     "lp-gmr+i.n_components=4", "--param", "lp-gmr+i.n_samples=50",
+                     "--jobs", "1", "--no-plots", "--no-progress",
+                     "--bootstrap-resamples", "20"],
+                    _rows_so_far, _rows_intact),
+    "lopal-collect": (["lopal_envs.cli.collect", "-n", "200", "--prefix", "lap",
+                       "--driver", "mixed", "--no-progress"], _laps_so_far, _laps_intact),
+}
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+@pytest.mark.parametrize("prog", list(INTERRUPT_CASES))
+def test_an_interrupt_is_one_line_and_keeps_what_was_written(prog, sig, tmp_path):
+    import test_evaluate_fakes as fakes
+
+    import lopal
+
+    command, under_way, intact = INTERRUPT_CASES[prog]
+    if "{demos}" in command:
+        lopal.save_demos(fakes.make_demos(4), tmp_path / "demos")
+        command = [str(tmp_path / "demos") if c == "{demos}" else c for c in command]
+    out = tmp_path / "out"
+    # Ctrl-C in a terminal signals the whole process group (a backend's workers too)
+    proc = subprocess.Popen([sys.executable, "-m", *command, "--out", str(out)],
+                            env=_subprocess_env(), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 180
+        while not under_way(out):
+            assert proc.poll() is None, proc.communicate()[1]
+            assert time.monotonic() < deadline, f"{prog} wrote nothing in 180 s"
+            time.sleep(0.1)
+        if sig == signal.SIGINT:
+            os.killpg(proc.pid, sig)
+        else:
+            proc.send_signal(sig)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert err.startswith(f"{prog}: interrupted; "), err
+    intact(out)
+    assert not list(out.rglob("*.tmp")) and not list(out.rglob(".*.npz.*")), \
+        "a temporary file was left behind"
+
+
+# ------------------------------------------- disk full / read-only: collect, replay
+@pytest.mark.parametrize("fault, code, text", [
+    ("fsync", errno.ENOSPC, "No space left on device"),
+    ("mkstemp", errno.EROFS, "Read-only file system"),
+])
+def test_collect_disk_full_or_read_only_is_one_line(fault, code, text, tmp_path, capsys,
+                                                    monkeypatch):
+    import tempfile
+
+    from lopal_envs.cli.collect import main
+
+    out = tmp_path / "out"
+    target = out / "lap_000.npz"
+
+    def fail(*a, **k):
+        raise OSError(code, os.strerror(code), str(target))
+
+    monkeypatch.setattr(os if fault == "fsync" else tempfile, fault, fail)
+    rc, err = _run(main, ["-n", "1", "--prefix", "lap", "--max-steps", "50", "--no-progress",
+                          "--out", str(out)], capsys)
+    assert rc == 1 and "Traceback" not in err and len(err.splitlines()) == 1, err
+    assert err.startswith(f"lopal-collect: error: {target}: {text}"), err
+    assert not target.exists() and not list(out.rglob("*.tmp"))
+
+
+def _ffmpeg_that_finds_the_disk_full(folder: Path) -> str:
+    """A stand-in for ffmpeg that reads every frame, then fails as on a full disk."""
+    script = folder / "ffmpeg"
+    script.write_text("#!/bin/sh\ncat > /dev/null\n"
+                      "echo 'Error writing trailer: No space left on device' >&2\nexit 1\n")
+    script.chmod(0o755)
+    return str(script)
+
+
+@pytest.mark.parametrize("fault", ["disk full", "read-only"])
+def test_replay_disk_full_or_read_only_is_one_line(fault, tmp_path, capsys, monkeypatch):
+    pytest.importorskip("imageio_ffmpeg")
+    import tempfile
+
+    import imageio_ffmpeg
+
+    from lopal_envs.cli.replay import main
+
+    video = tmp_path / "lap.mp4"
+    if fault == "disk full":
+        fake = _ffmpeg_that_finds_the_disk_full(tmp_path)
+        monkeypatch.setattr(imageio_ffmpeg, "get_ffmpeg_exe", lambda: fake)
+    else:
+        def read_only(*a, **k):
+            raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(video))
+        monkeypatch.setattr(tempfile, "mkstemp", read_only)
+    rc, err = _run(main, [str(CAR[0]), "--video", str(video), "--speed", "50"], capsys)
+    assert rc == 1 and "Traceback" not in err and len(err.splitlines()) == 1, err
+    assert err.startswith("lopal-replay: error: ") and str(video) in err, err
+    assert ("No space left on device" if fault == "disk full" else "Read-only") in err, err
+    assert not video.exists() and not list(tmp_path.glob(".lap.mp4.*"))

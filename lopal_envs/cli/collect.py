@@ -1,7 +1,9 @@
 """``lopal-collect``: record car demonstrations, scripted or from a person at the keyboard.
 
 Each lap is saved as ``OUT/PREFIX_###.npz`` (a :class:`lopal.Demonstration`) as soon as
-it ends, atomically, so an interrupted session keeps every finished lap.
+it ends, atomically, so an interrupted session keeps every finished lap: Ctrl-C or
+SIGTERM is one line (exit status 130), a full disk or read-only folder one line naming
+the file (:mod:`lopal_envs.cli.faults`).
 
 Examples::
 
@@ -25,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from lopal_envs.cli.arguments import OneLineParser, folder_path
+from lopal_envs.cli.faults import one_line_faults
 
 __all__ = ["KEYS", "KeyboardSession", "LapRecorder", "keys_to_action", "main"]
 
@@ -294,6 +297,8 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--prefix", default="demo", help="file name prefix")
     parser.add_argument("--overwrite", action="store_true",
                         help="replace existing files of the same names")
+    parser.add_argument("--no-progress", action="store_true",
+                        help="no progress bar (scripted laps)")
     parser.add_argument("--keyboard", action="store_true",
                         help="a person drives in a window (keys below; needs pygame: "
                              'pip install "lopal[teleop]")')
@@ -338,6 +343,7 @@ def _check_args(parser, args) -> None:
         parser.error(f"--out {args.out}: cannot write in {parent}")
 
 
+@one_line_faults("lopal-collect", interrupted="every lap saved so far is kept")
 def main(argv=None) -> int:
     """Entry point of ``lopal-collect``; returns the exit status."""
     parser = _parser()
@@ -379,7 +385,7 @@ def _collect_scripted(args, paths, env) -> int:
     from lopal_envs.car.demonstrator import DRIVERS, record_demo
 
     names = list(DRIVERS)
-    bar = tqdm(total=len(paths), desc="laps", unit="lap")
+    bar = tqdm(total=len(paths), desc="laps", unit="lap", disable=args.no_progress)
     try:
         for i, path in enumerate(paths):
             driver = names[i % len(names)] if args.driver == "mixed" else args.driver

@@ -8,7 +8,9 @@ Examples::
 
 Works for ``lopal/CarTrack-v0`` and ``lopal/PipeTrace-v0`` demonstrations (the env id
 stored in the file); the track / pipe seed comes from the file's ``meta`` and can be
-overridden with ``--env-kwarg``. Needs ``pip install "lopal[video]"``.
+overridden with ``--env-kwarg``. Needs ``pip install "lopal[video]"``. Files are written
+atomically: Ctrl-C, SIGTERM, a full disk or a read-only folder is one line and leaves no
+file half-written (:mod:`lopal_envs.cli.faults`).
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ import argparse
 import math
 import sys
 from pathlib import Path
+
+from lopal_envs.cli.faults import one_line_faults
 
 __all__ = ["main"]
 
@@ -79,6 +83,7 @@ def _check(parser, args) -> list[Path]:
     return [args.source]
 
 
+@one_line_faults("lopal-replay")
 def main(argv=None) -> int:
     """Entry point of ``lopal-replay``; returns the exit status."""
     parser = _parser()
@@ -88,7 +93,7 @@ def main(argv=None) -> int:
     from gymnasium.error import DependencyNotInstalled
 
     from lopal import Demonstration, DemonstrationError
-    from lopal_envs.video import replay_video
+    from lopal_envs.video import VideoError, replay_video
 
     try:
         demos = [Demonstration.load(p) for p in paths]
@@ -99,7 +104,7 @@ def main(argv=None) -> int:
         frames = replay_video(demos, args.video, env_kwargs=dict(args.env_kwarg),
                               fps=args.fps, speed=args.speed, titles=[p.name for p in paths],
                               still=args.still, detail=args.detail)
-    except (ValueError, TypeError, DependencyNotInstalled) as exc:
+    except (ValueError, TypeError, VideoError, DependencyNotInstalled) as exc:
         print(f"lopal-replay: error: {exc}", file=sys.stderr)
         return 1
     written = [str(p) for p in (args.video, args.still) if p is not None]
