@@ -27,8 +27,8 @@ def test_registered_with_the_spaces_of_carracing():
     assert env.action_space == gym.make("lopal/CarTrack-v0").action_space
     obs, info = env.reset(seed=0)
     assert obs.dtype == np.uint8 and obs in env.observation_space
-    assert set(info) == {"penalty", "pose", "progress", "is_success", "lap_time", "speed",
-                         "lateral_offset"}
+    state_info = gym.make("lopal/CarTrack-v0").reset(seed=0)[1]
+    assert set(info) == set(state_info) >= {"penalty", "pose", "progress", "is_success"}
 
 
 def test_same_rewards_penalties_and_motion_as_the_state_variant():

@@ -43,8 +43,8 @@ class CarTrackPixelsEnv(CarTrackEnv):
                    default reward), or the first penalty with
                    ``terminate_on_penalty=True``.
     Truncation     ``max_episode_steps`` of the registration (5000).
-    info           the state variant's: ``penalty``, ``pose``, ``progress``,
-                   ``is_success``, ``lap_time``, ``speed``, ``lateral_offset``.
+    info           the state variant's (``penalty``, ``pose``, ``progress``,
+                   ``is_success``, ``lap_time``, ``speed``, ...).
     ============== ===============================================================
 
     Every keyword argument is :class:`~lopal_envs.car.env.CarTrackEnv`'s (``track``,
