@@ -8,23 +8,34 @@ env's ``info["pose"]``, the contract of :mod:`lopal_envs.experiments.contract`),
 within :data:`POSE_BOUND`, and, for a method that learns from transitions (RLPD), the
 observation and action sizes and the actions inside the action space. Every error is a
 :class:`~lopal.DemonstrationError` naming the file.
+
+:func:`task_differences` only reports: demonstrations recorded on another task (another
+track or pipe, :data:`TASK_KWARGS`) than the env's are still demonstrations of the env,
+and scoring a method taught on one track on another is a study of its own; their own
+penalties, though, describe their track.
 """
 
 from __future__ import annotations
 
+import json
 from typing import Mapping, Sequence
 
 import numpy as np
 
 from lopal.demonstration import Demonstration, DemonstrationError
 
-__all__ = ["POSE_BOUND", "check_demos_for_env"]
+__all__ = ["POSE_BOUND", "TASK_KWARGS", "check_demos_for_env", "task_differences"]
 
 # Largest |pose component| accepted (metres, radians): every lopal env's workspace lies
 # within a few hundred metres of its origin, so a pose beyond 10 km is a unit or
 # recording error, not a demonstration (1e6 m off the track would otherwise give rows
 # with the penalties the file claims).
 POSE_BOUND = 1e4
+
+# The env kwargs that make the task a demonstration's penalties were measured on: the
+# car's track and road width, the pipe's centerline. Demonstrations record them in
+# ``meta`` (top level, or in ``meta["env_kwargs"]``).
+TASK_KWARGS = ("track", "track_width", "pipe")
 
 
 def _name(demo: Demonstration, index: int) -> str:
@@ -98,3 +109,62 @@ def _check_transitions(demo: Demonstration, where: str, spec_id: str, obs_space,
                             or np.any(demo.actions > high + 1e-6)):
         raise DemonstrationError(f"{where}: actions outside {spec_id}'s action space "
                                  f"[{np.min(low):g}, {np.max(high):g}]")
+
+
+def task_differences(demos: Sequence[Demonstration], env_id: str,
+                     env_kwargs: Mapping | None = None) -> list[str]:
+    """The task kwargs the demonstrations were recorded with that the env does not have.
+
+    Parameters
+    ----------
+    demos : sequence of Demonstration
+    env_id : str
+        A registered id (already imported, as after :func:`check_demos_for_env`).
+    env_kwargs : mapping, optional
+        The env's kwargs; a :data:`TASK_KWARGS` name not among them has the value of the
+        registration, else the env's default.
+
+    Returns
+    -------
+    list of str
+        One ``"track 7, the env's 3"`` per differing kwarg (recorded values joined by
+        ``/``); empty when every demonstration was recorded on the env's task or records
+        none of them.
+    """
+    env = _task_of_env(env_id, dict(env_kwargs or {}))
+    recorded: dict[str, set] = {}
+    for demo in demos:
+        kwargs = {**dict(demo.meta.get("env_kwargs") or {}),
+                  **{k: demo.meta[k] for k in TASK_KWARGS if k in demo.meta}}
+        for key in TASK_KWARGS:
+            if key in kwargs and key in env and _text(kwargs[key]) != _text(env[key]):
+                recorded.setdefault(key, set()).add(_text(kwargs[key]))
+    return [f"{key} {'/'.join(sorted(values))}, the env's {_text(env[key])}"
+            for key, values in recorded.items()]
+
+
+def _task_of_env(env_id: str, env_kwargs: dict) -> dict:
+    """The :data:`TASK_KWARGS` values of ``gym.make(env_id, **env_kwargs)``."""
+    import inspect
+
+    import gymnasium as gym
+    from gymnasium.envs.registration import load_env_creator
+
+    spec = gym.spec(env_id.split(":", 1)[-1])
+    creator = (load_env_creator(spec.entry_point) if isinstance(spec.entry_point, str)
+               else spec.entry_point)
+    try:
+        parameters = inspect.signature(creator).parameters
+    except (TypeError, ValueError):  # a builtin or C creator: only what is given
+        parameters = {}
+    defaults = {name: p.default for name, p in parameters.items()
+                if p.default is not inspect.Parameter.empty}
+    task = {**defaults, **dict(spec.kwargs), **env_kwargs}
+    return {k: task[k] for k in TASK_KWARGS if k in task}
+
+
+def _text(value) -> str:
+    """A kwarg's value as compact JSON (a centerline array as nested lists)."""
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    return json.dumps(value, separators=(",", ":"))

@@ -315,11 +315,32 @@ def test_cli_warns_when_demos_were_recorded_on_another_track(tmp_path, demos, ca
             "1", "--max-demos", "1", "--no-plots", "--no-progress", "--bootstrap-resamples",
             "50", "--out", str(tmp_path / "out")]
     assert _cli(argv + ["--track", "3"]) == 0
-    assert "recorded on track(s) 7, not on --track 3" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "recorded on another task than the env's (track 7, the env's 3)" in err, err
+    assert len(err.splitlines()) == 1 and err.startswith("warning: "), err
     assert _cli(argv + ["--track", "7"]) == 0
-    assert "recorded on track" not in capsys.readouterr().err
+    assert "another task" not in capsys.readouterr().err
+    # no --track: the env's default track (0) is not theirs either
+    assert _cli(argv) == 0
+    assert "(track 7, the env's 0)" in capsys.readouterr().err
     rows = leaderboard.read_rows(tmp_path / "out" / "leaderboard.csv")
-    assert sorted(r["env_kwargs"] for r in rows) == ['{"track":3}', '{"track":7}']
+    assert sorted(r["env_kwargs"] for r in rows) == ['{"track":3}', '{"track":7}', '{}']
+
+
+def test_task_differences_read_the_recorded_task_of_both_envs():
+    import lopal_envs
+    from lopal_envs.demo_checks import task_differences
+
+    car = lopal_envs.default_demos("lopal/CarTrack-v0")  # recorded on track 7
+    assert task_differences(car, "lopal/CarTrack-v0") == []
+    assert task_differences(car, "lopal/CarTrack-v0", {"track": 3}) == ["track 7, the env's 3"]
+    wider = [lopal.Demonstration(poses=d.poses, penalties=d.penalties,
+                                 meta={**d.meta, "env_kwargs": {"track_width": 14.0}})
+             for d in car[:2]]
+    assert task_differences(wider, "lopal/CarTrack-v0") == ["track_width 14.0, the env's 10.0"]
+    pipe = lopal_envs.default_demos("lopal/PipeTrace-v0")  # pipe 0, with user P1
+    assert task_differences(pipe, "lopal/PipeTrace-v0") == []  # the user is no task kwarg
+    assert task_differences(pipe, "lopal/PipeTrace-v0", {"pipe": 4}) == ["pipe 0, the env's 4"]
 
 
 def test_list_methods(capsys):

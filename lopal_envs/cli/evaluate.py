@@ -42,7 +42,7 @@ from lopal_envs.cli.arguments import (
 from lopal_envs.cli.backend import add_backend_options, backend_session, open_backend
 from lopal_envs.cli.faults import one_line_faults
 from lopal_envs.cli.params import check_method_params
-from lopal_envs.demo_checks import check_demos_for_env
+from lopal_envs.demo_checks import check_demos_for_env, task_differences
 from lopal_envs.experiments import leaderboard, statistics
 from lopal_envs.experiments.lfd import (
     DEFAULT_METHODS,
@@ -320,11 +320,11 @@ def _validate(args, parser) -> tuple[LfDStudy, list[str]]:
         check_demos(demos)
     except lopal.DemonstrationError as exc:
         parser.error(f"--demos: {one_line(exc)}")
-    recorded = {json.dumps(d.meta["track"]) for d in demos if "track" in d.meta}
-    if "track" in env_kwargs and recorded and recorded != {json.dumps(env_kwargs["track"])}:
-        print(f"warning: the demonstrations were recorded on track(s) {', '.join(recorded)}, "
-              f"not on --track {json.dumps(env_kwargs['track'])}: their penalties do not "
-              "describe this track", file=sys.stderr)
+    differences = task_differences(demos, args.env, env_kwargs)
+    if differences:  # a study of its own (taught on one track, scored on another): go on
+        print(f"warning: the demonstrations were recorded on another task than the env's "
+              f"({'; '.join(differences)}): the methods are scored on the env's, the "
+              "demonstrations' own penalties describe theirs", file=sys.stderr)
     method_params = _per_method(args.param, methods, parser, "--param")
     policy_params = _per_method(args.policy_param, methods, parser, "--policy-param")
     check_method_params(parser, "--param", method_params)
