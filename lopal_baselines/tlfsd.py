@@ -584,19 +584,66 @@ def fit(demos: Sequence[Demonstration], *, preset: str | None = None, n_points="
         poses, bad parameters, or (``on_indefinite="raise"``, as
         :class:`IndefiniteCostError`) a cost without the curvature margin.
     """
+    settings = _resolve_settings(preset, K, failure_metric=failure_metric,
+                                 on_indefinite=on_indefinite, min_curvature=min_curvature,
+                                 resample_by=resample_by)
+    failure_metric, on_indefinite = settings["failure_metric"], settings["on_indefinite"]
+    min_curvature, resample_by = settings["min_curvature"], settings["resample_by"]
+    demos = _check_demos(demos)
+    n = _check_params(demos, n_points, failure_metric, K, on_indefinite, dt, min_curvature)
+    d = demos[0].poses.shape[1]
+    successes, failures = split_by_success(demos)
+    curves = _resampled_sets(demos, successes, failures, n, resample_by, rotation_length)
+    start, end = _endpoints(curves, endpoints, d)
+    gmr = {name: _gmr_of_set(c, n_components, reg_covar, random_state, n_init, name)
+           for name, c in curves.items()}
+    mu_f, cov_f = gmr.get("failed", (None, None))
+    mu_s, cov_s = gmr["successful"] if successes else _line_prior_of(curves, start, end,
+                                                                       mu_f, cov_f)
+    prec_s = np.linalg.inv(cov_s)
+    if failures:
+        repel_from = mu_f
+        metric_f = np.linalg.inv(cov_f) if failure_metric == "inverse" else cov_f
+        w = failure_weights(mu_s, mu_f)
+    else:  # nothing to push away from
+        repel_from, metric_f, w = mu_s, np.zeros_like(cov_s), np.zeros(n)
+    if K is None:
+        K = 2.0 / (np.mean(np.trace(cov_s, axis1=1, axis2=2)) / d)
+    X, K_used, scale, adjustment = _solve_with_margin(
+        mu_s, prec_s, repel_from, metric_f, w, float(K), start, end, min_curvature,
+        on_indefinite)
+
+    durations = [len(demo) * (dt or demo.dt or DEFAULT_DT) for demo in demos]
+    return TLFSDModel(
+        trajectory=X, mu_s=mu_s, cov_s=cov_s, mu_f=mu_f, cov_f=cov_f,
+        weights=scale * w, K=K_used, K_requested=float(K), weight_scale=scale,
+        adjustment=adjustment, failures_only=not successes,
+        n_successes=len(successes), n_failures=len(failures),
+        duration=float(np.mean(durations)),
+        params=dict(preset=preset, n_points=n, n_components=n_components,
+                    failure_metric=failure_metric,
+                    on_indefinite=on_indefinite, min_curvature=min_curvature,
+                    resample_by=resample_by, reg_covar=reg_covar, n_init=n_init,
+                    random_state=random_state, rotation_length=rotation_length),
+    )
+
+
+def _resolve_settings(preset: str | None, K: float | None, **given) -> dict:
+    """The :data:`PRESETS` settings of ``preset`` for the parameters ``given`` as None."""
     if preset not in PRESETS:
         raise ValueError(f"preset must be None or 'released', got {preset!r}")
-    chosen = {"failure_metric": failure_metric, "on_indefinite": on_indefinite,
-              "min_curvature": min_curvature, "resample_by": resample_by}
     chosen = {name: PRESETS[preset][name] if value is None else value
-              for name, value in chosen.items()}
-    failure_metric, on_indefinite = chosen["failure_metric"], chosen["on_indefinite"]
-    min_curvature, resample_by = chosen["min_curvature"], chosen["resample_by"]
+              for name, value in given.items()}
     if preset == "released" and K is None:
         raise ValueError("preset='released' needs K: the released code hand-tunes the "
                          "spring constant per task (10 to 1e5 in its scripts), it has no "
                          "rule for it")
-    demos = _check_demos(demos)
+    return chosen
+
+
+def _check_params(demos, n_points, failure_metric, K, on_indefinite, dt, min_curvature
+                  ) -> int:
+    """Check :func:`fit`'s parameters; the number of points N ("auto" resolved)."""
     if n_points == "auto":
         n_points = default_n_samples([len(demo) for demo in demos])
     if not isinstance(n_points, (int, np.integer)) or n_points < 3:
@@ -613,8 +660,13 @@ def fit(demos: Sequence[Demonstration], *, preset: str | None = None, n_points="
         raise ValueError(f"dt must be a positive number, got {dt}")
     if not 0.0 <= min_curvature < 1.0:
         raise ValueError(f"min_curvature must lie in [0, 1), got {min_curvature}")
-    n, d = int(n_points), demos[0].poses.shape[1]
-    _, rotation = pose_dims(d)
+    return int(n_points)
+
+
+def _resampled_sets(demos, successes, failures, n: int, resample_by: str,
+                    rotation_length: float) -> dict[str, np.ndarray]:
+    """``{"successful": (S, N, d), "failed": (F, N, d)}``, the non-empty sets resampled."""
+    _, rotation = pose_dims(demos[0].poses.shape[1])
     start_rotvec = demos[0].poses[0, rotation]
 
     def curve(demo):
@@ -623,45 +675,48 @@ def fit(demos: Sequence[Demonstration], *, preset: str | None = None, n_points="
             poses[:, rotation] = unwrap_rotvecs(poses[:, rotation], start=start_rotvec)
         return resample(poses, n, resample_by, rotation_length)
 
-    successes, failures = split_by_success(demos)
-    curves = {name: np.stack([curve(demo) for demo in group])
-              for name, group in (("successful", successes), ("failed", failures)) if group}
+    return {name: np.stack([curve(demo) for demo in group])
+            for name, group in (("successful", successes), ("failed", failures)) if group}
+
+
+def _endpoints(curves: dict, endpoints, d: int) -> tuple[np.ndarray, np.ndarray]:
+    """The fixed first and last point: given, or the mean of S's (of F's without S)."""
     anchor = curves.get("successful", curves.get("failed"))
     if endpoints is None:
-        start, end = anchor[:, 0].mean(axis=0), anchor[:, -1].mean(axis=0)
-    else:
-        endpoints = np.asarray(endpoints, dtype=np.float64)
-        if endpoints.shape != (2, d) or not np.all(np.isfinite(endpoints)):
-            raise ValueError(f"endpoints must be a finite array of shape (2, {d}), "
-                             f"got shape {endpoints.shape}")
-        start, end = endpoints
-    gmr = {name: _gmr_of_set(c, n_components, reg_covar, random_state, n_init, name)
-           for name, c in curves.items()}
+        return anchor[:, 0].mean(axis=0), anchor[:, -1].mean(axis=0)
+    endpoints = np.asarray(endpoints, dtype=np.float64)
+    if endpoints.shape != (2, d) or not np.all(np.isfinite(endpoints)):
+        raise ValueError(f"endpoints must be a finite array of shape (2, {d}), "
+                         f"got shape {endpoints.shape}")
+    return endpoints[0], endpoints[1]
 
-    mu_f, cov_f = gmr.get("failed", (None, None))
-    if successes:
-        mu_s, cov_s = gmr["successful"]
-    else:
-        mu_s, cov_s = line_prior(start, end, mu_f, cov_f)
-        path = np.linalg.norm(np.diff(curves["failed"], axis=1), axis=2).sum(axis=1).mean()
-        if np.linalg.norm(end - start) < 0.05 * path:
-            warnings.warn(
-                f"TLFSD with failed demonstrations only: the first and last points are "
-                f"{np.linalg.norm(end - start):.3g} apart on paths of {path:.3g} (a closed "
-                f"loop?), so the straight-line success prior is nearly a single point",
-                DegenerateDataWarning, stacklevel=2)
-    prec_s = np.linalg.inv(cov_s)
-    if failures:
-        repel_from = mu_f
-        metric_f = np.linalg.inv(cov_f) if failure_metric == "inverse" else cov_f
-        w = failure_weights(mu_s, mu_f)
-    else:  # nothing to push away from
-        repel_from, metric_f, w = mu_s, np.zeros_like(cov_s), np.zeros(n)
-    if K is None:
-        K = 2.0 / (np.mean(np.trace(cov_s, axis1=1, axis2=2)) / d)
 
-    K_used, scale = _adjust_for_margin(prec_s, metric_f, w, float(K), min_curvature,
-                                       on_indefinite)
+def _line_prior_of(curves: dict, start, end, mu_f, cov_f):
+    """The straight-line success prior of failures only (:func:`line_prior`).
+
+    Warns (``DegenerateDataWarning``, at :func:`fit`'s caller) when the endpoints are
+    close on the failures' paths: the prior is then nearly a single point.
+    """
+    mu_s, cov_s = line_prior(start, end, mu_f, cov_f)
+    path = np.linalg.norm(np.diff(curves["failed"], axis=1), axis=2).sum(axis=1).mean()
+    if np.linalg.norm(end - start) < 0.05 * path:
+        warnings.warn(
+            f"TLFSD with failed demonstrations only: the first and last points are "
+            f"{np.linalg.norm(end - start):.3g} apart on paths of {path:.3g} (a closed "
+            f"loop?), so the straight-line success prior is nearly a single point",
+            DegenerateDataWarning, stacklevel=3)
+    return mu_s, cov_s
+
+
+def _solve_with_margin(mu_s, prec_s, repel_from, metric_f, w, K: float, start, end,
+                       min_curvature: float, on_indefinite: str) -> tuple:
+    """The reproduction with the curvature margin held (:func:`_adjust_for_margin`).
+
+    Returns the trajectory, the K used, the failure weights' scale and what was adjusted
+    (None: nothing), which also goes out as an ``IndefiniteCostWarning`` at :func:`fit`'s
+    caller.
+    """
+    K_used, scale = _adjust_for_margin(prec_s, metric_f, w, K, min_curvature, on_indefinite)
     X = solve_trajectory(mu_s, prec_s, repel_from, metric_f, scale * w, K_used, start, end)
     adjustment = None
     if K_used != K or scale != 1.0:
@@ -670,21 +725,8 @@ def fit(demos: Sequence[Demonstration], *, preset: str | None = None, n_points="
         adjustment = (f"TLFSD: with K={K:g} the failure term left less than "
                       f"{min_curvature:.0%} of the cost's curvature (or made it unbounded "
                       f"below); {done}")
-        warnings.warn(adjustment, IndefiniteCostWarning, stacklevel=2)
-
-    durations = [len(demo) * (dt or demo.dt or DEFAULT_DT) for demo in demos]
-    return TLFSDModel(
-        trajectory=X, mu_s=mu_s, cov_s=cov_s, mu_f=mu_f, cov_f=cov_f,
-        weights=scale * w, K=K_used, K_requested=float(K), weight_scale=scale,
-        adjustment=adjustment, failures_only=not successes,
-        n_successes=len(successes), n_failures=len(failures),
-        duration=float(np.mean(durations)),
-        params=dict(preset=preset, n_points=n, n_components=n_components,
-                    failure_metric=failure_metric,
-                    on_indefinite=on_indefinite, min_curvature=min_curvature,
-                    resample_by=resample_by, reg_covar=reg_covar, n_init=n_init,
-                    random_state=random_state, rotation_length=rotation_length),
-    )
+        warnings.warn(adjustment, IndefiniteCostWarning, stacklevel=3)
+    return X, K_used, scale, adjustment
 
 
 # --------------------------------------------------------------------------- iterate
