@@ -39,8 +39,9 @@ def _write(path: Path, fields: dict) -> None:
 
 def _cut(fields: dict, n: int) -> dict:
     out = dict(fields)
-    for name in ("poses", "penalties", "actions", "rewards"):
-        out[name] = fields[name][:n]
+    for name in ("poses", "penalties", "quality", "actions", "rewards"):
+        if name in fields:  # quality: in files recorded since it exists
+            out[name] = fields[name][:n]
     out["observations"] = fields["observations"][: n + 1]
     return out
 
