@@ -35,15 +35,18 @@ __all__ = [
     "DegenerateDataWarning",
     "EQ3_MODES",
     "METHODS",
+    "NORMALIZE_MODES",
     "TrajectoryModel",
     "condition_pose_on_performance",
     "default_n_components",
     "default_n_samples",
     "fit_trajectory_model",
+    "normalize_data",
 ]
 
 METHODS = ("gmr", "p-gmr", "lp-gmr", "lp-gmr+i")
 EQ3_MODES = ("paper", "clip", "widen")
+NORMALIZE_MODES = ("all", "all-but-l", "none", "range")
 _DEFAULT = PRESETS["default"]
 DEFAULT_DT = 1.0 / 50.0
 DEFAULT_M = 1000
@@ -84,6 +87,51 @@ def default_n_components(n_samples: int, pose_dim: int) -> int:
     if pose_dim <= 3:
         return TABLE_I_K
     return int(np.clip(n_samples // 5, 4, 40))
+
+
+def normalize_data(data: np.ndarray, normalize: str, has_l: bool):
+    """Algorithm 1's NormalizeData: what is done to each column before EM.
+
+    Parameters
+    ----------
+    data : ndarray, shape (N, D)
+        ``[phase, l, pose...]`` (``has_l``) or ``[phase, pose...]``.
+    normalize : {"all", "all-but-l", "none", "range"}
+        ``"all"``: z-score every column (in :func:`lopal.gmm.fit_gmm`); ``"all-but-l"``:
+        every column but ``l`` (column 1); ``"none"``: none; ``"range"``: every pose
+        column min-max scaled to [0, 1], phase and ``l`` (already in [0, 1]) as they
+        are.
+
+    Returns
+    -------
+    scaled : ndarray, shape (N, D)
+        The data EM is given, before ``fit_gmm``'s own z-scoring.
+    offset, scale : ndarray, shape (D,)
+        ``data = scaled * scale + offset`` (identity but for ``"range"``).
+    standardize : ndarray of bool, shape (D,)
+        The columns ``fit_gmm`` z-scores.
+    """
+    if normalize not in NORMALIZE_MODES:
+        raise ValueError(f"normalize must be one of {NORMALIZE_MODES}, got {normalize!r}")
+    d = data.shape[1]
+    offset, scale = np.zeros(d), np.ones(d)
+    standardize = np.full(d, normalize in ("all", "all-but-l"))
+    if normalize == "all-but-l" and has_l:
+        standardize[1] = False
+    if normalize == "range":
+        first = 2 if has_l else 1
+        low, span = data[:, first:].min(axis=0), np.ptp(data[:, first:], axis=0)
+        offset[first:] = low
+        scale[first:] = np.where(span > 0, span, 1.0)
+    return (data - offset) / scale, offset, scale, standardize
+
+
+def _unscale(gmm: GMM, offset: np.ndarray, scale: np.ndarray) -> GMM:
+    """``gmm`` of ``(x - offset) / scale`` as a GMM of ``x``."""
+    if not offset.any() and np.all(scale == 1.0):
+        return gmm  # the shared fit itself (LP-GMR and LP-GMR+I hold one GMM)
+    return GMM(gmm.weights, gmm.means * scale + offset,
+               gmm.covariances * scale[None, :, None] * scale[None, None, :])
 
 
 def condition_pose_on_performance(gmm: GMM, phi, l_ref, pose_out, eq3: str = "paper",
@@ -250,6 +298,9 @@ def _check_params(p: dict) -> None:
         raise ValueError(f"cutoff_hz must be positive, got {p['cutoff_hz']}")
     if p["eq3"] not in EQ3_MODES:
         raise ValueError(f"eq3 must be one of {EQ3_MODES}, got {p['eq3']!r}")
+    if p["normalize"] not in NORMALIZE_MODES:
+        raise ValueError(f"normalize must be one of {NORMALIZE_MODES}, got "
+                         f"{p['normalize']!r}")
     if p["em"] not in EM_ENGINES:
         raise ValueError(f"em must be one of {EM_ENGINES}, got {p['em']!r}")
     if p["performance_source"] not in PERFORMANCE_SOURCES:
@@ -302,8 +353,13 @@ def fit_trajectory_model(demos, method: str, *, preset: str | None = None,
         Eq. 1's ``p`` (:func:`lopal.performance.performance_penalties`): the demos'
         penalties, or ``1 - quality`` (every demo needs its ``quality``). P-GMR prunes
         by the same ``p``.
+    normalize : {"all", "all-but-l", "none", "range"}
+        Algorithm 1's NormalizeData (:func:`normalize_data`): which columns are
+        z-scored before EM.
     reg_covar : float
-        EM covariance floor, relative to each dimension's variance (standardized data).
+        EM covariance floor: relative to each z-scored column's variance, in data units
+        squared for the others (``"none"``: 1e-4 is a standard deviation of 0.01 in
+        phase and ``l``, 1 cm for the car's metres and the pipe's, 0.01 rad).
     eq3 : {"paper", "clip", "widen"}
         What eq. 3 conditions the pose on (lp-gmr, lp-gmr+i); see
         :func:`condition_pose_on_performance`.
@@ -384,8 +440,11 @@ def fit_trajectory_model(demos, method: str, *, preset: str | None = None,
     if n_components == "auto":
         n_components = default_n_components(n_samples, pose_dim)
     n_components = min(int(n_components), data.shape[0])
-    gmm = fit_gmm(data, n_components, reg_covar=p["reg_covar"],
-                  random_state=p["random_state"], n_init=p["n_init"], em=p["em"])
+    scaled, offset, scale, standardize = normalize_data(
+        data, p["normalize"], method in ("lp-gmr", "lp-gmr+i"))
+    gmm = _unscale(fit_gmm(scaled, n_components, reg_covar=p["reg_covar"],
+                           random_state=p["random_state"], n_init=p["n_init"],
+                           standardize=standardize, em=p["em"]), offset, scale)
     dt = p["dt"]
     durations = [len(d) * (dt if dt is not None else (d.dt or DEFAULT_DT)) for d in demos]
     lowpass_rate = p["lowpass_rate"]
