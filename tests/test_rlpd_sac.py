@@ -134,7 +134,7 @@ def _critic_inputs(model, seed=0):
 # torch's own compiler stack imports a deprecated torch.jit helper
 @pytest.mark.filterwarnings("ignore:`torch.jit.script_method` is deprecated:DeprecationWarning")
 def test_compiled_critic_loss_and_gradients_equal_the_eager_ones(demos):
-    model = _small(demos, compile_critic=True)
+    model = _small(demos, compile_critic="loss")
     inputs = _critic_inputs(model)
     grads = []
     for fn in (model._critic_loss, model._critic_loss_fn):
@@ -157,7 +157,7 @@ def test_compile_failure_falls_back_to_eager_with_a_warning(demos, monkeypatch):
         return run
 
     monkeypatch.setattr(th, "compile", broken_compile)
-    model = _small(demos, compile_critic=True)
+    model = _small(demos, compile_critic="loss")
     inputs = _critic_inputs(model)
     with pytest.warns(RuntimeWarning, match="no C.. compiler"):
         loss = model._critic_loss_fn(*inputs)
@@ -165,3 +165,16 @@ def test_compile_failure_falls_back_to_eager_with_a_warning(demos, monkeypatch):
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # warned once, then eager without retrying
         model._critic_loss_fn(*inputs)
+
+
+def test_compiled_step_failure_falls_back_to_the_eager_step(demos, monkeypatch):
+    def broken_compile(fn, **kwargs):
+        def run(*args):
+            raise RuntimeError("no C++ compiler")
+        return run
+
+    monkeypatch.setattr(th, "compile", broken_compile)
+    model = _small(demos, compile_critic=True, learning_starts=10, utd=2)
+    with pytest.warns(RuntimeWarning, match="no C.. compiler"):
+        model.learn(11)
+    assert model._critic_step_fn.compiled is None and model._n_updates == 2

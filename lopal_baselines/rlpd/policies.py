@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 import math
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 import torch as th
@@ -33,6 +33,7 @@ __all__ = [
     "EnsembleMLP",
     "RLPDPolicy",
     "StandardizedObservation",
+    "ensemble_mlp",
     "load_policy",
     "policy_file",
     "save_policy",
@@ -44,6 +45,53 @@ POLICY_VERSION = 2  # 1: SB3's policy.save (pickled spaces and classes)
 # Project default for low-dimensional state; the official RLPD code uses [256, 256]
 # (pass ``net_arch=[256, 256]``). See benchmarks/bench_rlpd.py for the throughput.
 DEFAULT_NET_ARCH = [64, 64]
+
+
+def _member_rows(param: th.Tensor, members: th.Tensor | None) -> th.Tensor:
+    return param if members is None else param[members]
+
+
+def _batched_linear(x, weight, bias, members):
+    return th.baddbmm(_member_rows(bias, members), x, _member_rows(weight, members))
+
+
+def _batched_layer_norm(x, scale, shift, members, eps):
+    normed = F.layer_norm(x, x.shape[-1:], eps=eps)
+    return th.addcmul(_member_rows(shift, members), normed, _member_rows(scale, members))
+
+
+def ensemble_mlp(params: Sequence[th.Tensor], x: th.Tensor, members: th.Tensor | None = None,
+                 activation: Callable[[th.Tensor], th.Tensor] = F.relu,
+                 eps: float = 1e-5) -> th.Tensor:
+    """:class:`EnsembleMLP`'s forward as a pure function of its parameters.
+
+    A function of tensors only, so that ``torch.compile`` guards on tensors and not on
+    a tree of modules (:func:`~lopal_baselines.rlpd.sac.critic_step` calls it).
+
+    Parameters
+    ----------
+    params : sequence of Tensor
+        :meth:`EnsembleMLP.layer_parameters`: per hidden layer the dense weight
+        (E, in, out) and bias (E, 1, out) and the layer norm's scale and shift
+        (E, 1, out); then the head's weight (E, in, 1) and bias (E, 1, 1).
+    x : Tensor, shape (B, input_dim)
+    members : LongTensor, shape (E',), optional
+        Which members to apply (all when ``None``).
+    activation : callable
+    eps : float
+        The layer norms' epsilon.
+
+    Returns
+    -------
+    Tensor, shape (E', B, 1)
+    """
+    n = params[0].shape[0] if members is None else members.shape[0]
+    h = x.unsqueeze(0).expand(n, *x.shape)
+    for i in range(0, len(params) - 2, 4):
+        weight, bias, scale, shift = params[i:i + 4]
+        h = activation(_batched_layer_norm(_batched_linear(h, weight, bias, members), scale,
+                                           shift, members, eps))
+    return _batched_linear(h, params[-2], params[-1], members)
 
 
 class BatchedLinear(nn.Module):
@@ -75,9 +123,7 @@ class BatchedLinear(nn.Module):
         -------
         Tensor, shape (E', B, out_features)
         """
-        if members is None:
-            return th.baddbmm(self.bias, x, self.weight)
-        return th.baddbmm(self.bias[members], x, self.weight[members])
+        return _batched_linear(x, self.weight, self.bias, members)
 
 
 class BatchedLayerNorm(nn.Module):
@@ -91,10 +137,7 @@ class BatchedLayerNorm(nn.Module):
 
     def forward(self, x: th.Tensor, members: th.Tensor | None = None) -> th.Tensor:
         """Normalise ``x`` (E', B, F) and apply the members' scale and shift."""
-        normed = F.layer_norm(x, x.shape[-1:], eps=self.eps)
-        if members is None:
-            return th.addcmul(self.bias, normed, self.weight)
-        return th.addcmul(self.bias[members], normed, self.weight[members])
+        return _batched_layer_norm(x, self.weight, self.bias, members, self.eps)
 
 
 class EnsembleMLP(nn.Module):
@@ -117,7 +160,8 @@ class EnsembleMLP(nn.Module):
         self.linears = nn.ModuleList(
             BatchedLinear(n_members, a, b) for a, b in zip(sizes[:-1], sizes[1:], strict=True)
         )
-        self.norms = nn.ModuleList(BatchedLayerNorm(n_members, b) for b in net_arch)
+        self.eps = 1e-5  # the layer norms' (nn.LayerNorm's default)
+        self.norms = nn.ModuleList(BatchedLayerNorm(n_members, b, self.eps) for b in net_arch)
         self.activation = activation_fn()
         self.head = BatchedLinear(n_members, sizes[-1], 1)
 
@@ -133,11 +177,14 @@ class EnsembleMLP(nn.Module):
         -------
         Tensor, shape (E', B, 1)
         """
-        n = self.n_members if members is None else members.shape[0]
-        h = x.unsqueeze(0).expand(n, *x.shape)
+        return ensemble_mlp(self.layer_parameters(), x, members, self.activation, self.eps)
+
+    def layer_parameters(self) -> list[nn.Parameter]:
+        """The parameters in :func:`ensemble_mlp`'s order."""
+        params = []
         for linear, norm in zip(self.linears, self.norms, strict=True):
-            h = self.activation(norm(linear(h, members), members))
-        return self.head(h, members)
+            params += [linear.weight, linear.bias, norm.weight, norm.bias]
+        return [*params, self.head.weight, self.head.bias]
 
     @th.no_grad()
     def load_members(self, mlps: Sequence[nn.Sequential]) -> None:
