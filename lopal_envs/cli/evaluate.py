@@ -136,6 +136,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_backend_options(g)
     g.add_argument("--out", type=folder_path, default=Path("results"), metavar="DIR",
                    help="output folder")
+    g.add_argument("--benchmark", choices=("imperfection",), default=None,
+                   help="run a registered benchmark into --out instead of the protocol on "
+                        "--demos (imperfection: docs/imperfection.md; uses --out, --jobs, "
+                        "--backend, --no-progress)")
     g.add_argument("--no-plots", action="store_true", help="write no figures")
     g.add_argument("--videos", type=nonnegative_int, default=0, metavar="N",
                    help="film every method's closed-loop episode of the first N units to "
@@ -373,6 +377,13 @@ def main(argv=None) -> int:
             parser.error(one_line(exc))
         print("\n".join(lopal.available_methods()))
         return 0
+    if args.benchmark == "imperfection":
+        from lopal_envs.experiments.imperfection import study as imperfection
+
+        backend = open_backend(parser, args.backend, jobs=args.jobs, address=args.address)
+        with backend_session(backend):
+            return imperfection.main(args.out, backend=backend,
+                                     progress=not args.no_progress)
     study, methods = _validate(args, parser)
     config, demos = study.config, study.demos
     backend = open_backend(parser, args.backend, jobs=args.jobs, address=args.address)
