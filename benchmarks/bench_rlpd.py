@@ -1,23 +1,31 @@
-"""RLPD training throughput: batched critic ensemble vs critics in a Python loop.
+"""RLPD training throughput against the matmul bound: the update paths in the same run.
 
 Env steps per second at UTD 20 with 10 critics (batch 256), after the random warm-up,
-for three variants measured in the same run:
+for these variants (``--variants``, default the first three), measured in the same run:
 
-- ``batched``: :class:`lopal_baselines.rlpd.RLPD` (one batched LayerNorm ensemble);
-- ``compiled``: the same with ``compile_critic=True`` (critic loss through
-  ``torch.compile``; its compilation happens in the warm-up, outside the timing);
-- ``loop``: the same RLPD update with 10 separate LayerNorm ``nn.Sequential`` critics
+- ``eager``: :class:`lopal_baselines.rlpd.RLPD` with ``compile_critic=False`` (the
+  default: autograd, fused Adam, ``_foreach`` Polyak update; the batched ensemble);
+- ``loss``: ``compile_critic="loss"``, what ``--compile`` did before issue 24 (the
+  critic loss's forward and backward through ``torch.compile``; the old path);
+- ``step``: ``compile_critic=True`` (each critic update, loss, gradients, Adam and
+  Polyak, one compiled :func:`~lopal_baselines.rlpd.sac.critic_step`; the new path);
+- ``loop``: the eager update with 10 separate LayerNorm ``nn.Sequential`` critics
   evaluated in a Python loop (isolates the batching);
 - ``sb3``: stock SB3 ``SAC`` with ``n_critics=10, gradient_steps=20`` (its default
   critic loop; note it also updates the actor 20 times per env step).
 
-It also prints the **matmul bound**: the env steps/s that the ensemble's matrix
-products alone allow (20 critic updates, each: forward of all members and of the
-target pair, weight gradients of every layer, input gradients of all but the first,
-timed as ``torch.bmm`` on tensors of those shapes; no layer norm, activations, optimizer,
-actor or env). No implementation of this update on this CPU can exceed it.
+The **matmul bound** is the env steps/s that the ensemble's matrix products alone allow
+(20 critic updates, each: forward of all members and of the target pair, weight
+gradients of every layer, input gradients of all but the first, timed as ``torch.bmm``
+on tensors of those shapes; no layer norm, activations, optimizer, actor or env). No
+implementation of this update on this CPU can exceed it. It is measured before and after
+every variant and the best is used (the machines are shared: a busy neighbour slows the
+matrix products more than the rest), and each rate is the best of ``--repeats`` timed
+chunks; the ratios to the bound are what to compare across machines. ``first update``
+is the CPU time of the warm-up's first update, which includes compiling.
 
-Run: ``python benchmarks/bench_rlpd.py [--steps 20] [--arch 256 256 --arch 64 64]``.
+Run: ``python benchmarks/bench_rlpd.py [--steps 20] [--arch 64 64 --arch 256 256]
+[--variants eager loss step loop sb3]``.
 """
 
 from __future__ import annotations
@@ -84,22 +92,36 @@ def _demos(env_id: str, n: int, seed: int):
     return demos
 
 
-def steps_per_second(make_model, warmup: int, steps: int) -> tuple[float, float]:
+def steps_per_second(make_model, warmup: int, steps: int, repeats: int
+                     ) -> tuple[float, float, float]:
     """Env steps per second of process CPU time and of wall time, after the warm-up.
 
-    CPU time is what the ratios use: it does not count the time other processes take
-    the cores (the project machines are shared), wall time does.
+    The best of ``repeats`` chunks of ``steps`` env steps each; also the CPU seconds of
+    the warm-up's first update (compilation included). CPU time is what the ratios use:
+    it does not count the time other processes take the cores (the project machines are
+    shared), wall time does.
     """
     model = make_model()
-    model.learn(warmup + 1)  # random steps, then the first update (allocations, caches)
-    cpu, wall = time.process_time(), time.perf_counter()
-    model.learn(steps, reset_num_timesteps=False)
-    return steps / (time.process_time() - cpu), steps / (time.perf_counter() - wall)
+    model.learn(warmup)  # random steps only
+    cpu = time.process_time()
+    model.learn(1, reset_num_timesteps=False)  # the first update (allocations, compiling)
+    first = time.process_time() - cpu
+    best_cpu = best_wall = 0.0
+    for _ in range(repeats):
+        cpu, wall = time.process_time(), time.perf_counter()
+        model.learn(steps, reset_num_timesteps=False)
+        best_cpu = max(best_cpu, steps / (time.process_time() - cpu))
+        best_wall = max(best_wall, steps / (time.perf_counter() - wall))
+    return best_cpu, best_wall, first
 
 
 def matmul_bound(arch, obs_dim: int, act_dim: int, batch: int = 256, n_critics: int = 10,
                  n_target: int = 2, utd: int = 20, repeats: int = 20) -> float:
-    """Env steps/s allowed by the critic updates' batched matmuls alone (best of 3)."""
+    """Env steps/s allowed by the critic updates' batched matmuls alone (best of 3).
+
+    Per second of process CPU time, as the variants' rates (wall time would count the
+    other processes on a shared machine against the bound only).
+    """
     sizes = [obs_dim + act_dim, *arch, 1]
     calls = []  # (batch of matrices, rows, inner, cols) of each product of one update
     for e in (n_critics, n_target):  # forward: online members, target pair
@@ -110,56 +132,66 @@ def matmul_bound(arch, obs_dim: int, act_dim: int, batch: int = 256, n_critics: 
     operands = [(th.randn(e, m, k), th.randn(e, k, n)) for e, m, k, n in calls]
     best = float("inf")
     for _ in range(3):
-        start = time.perf_counter()
+        start = time.process_time()
         for _ in range(repeats):
             for x, w in operands:
                 th.bmm(x, w)
-        best = min(best, (time.perf_counter() - start) / repeats)
+        best = min(best, (time.process_time() - start) / repeats)
     return 1.0 / (utd * best)
 
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--env", default="lopal/CarTrack-v0", help="env id")
-    parser.add_argument("--steps", type=int, default=20, help="timed env steps per variant")
+    parser.add_argument("--steps", type=int, default=20, help="timed env steps per chunk")
+    parser.add_argument("--repeats", type=int, default=3, help="timed chunks per variant (best)")
     parser.add_argument("--warmup", type=int, default=300, help="random steps before timing")
     parser.add_argument("--arch", type=int, nargs="+", action="append",
-                        help="hidden sizes (repeatable); default: 256 256 and the project default")
+                        help="hidden sizes (repeatable); default: the project default and 256 256")
+    parser.add_argument("--variants", nargs="+", default=["eager", "loss", "step"],
+                        choices=["eager", "loss", "step", "loop", "sb3"], help="what to time")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     args = parser.parse_args(argv)
     th.set_num_threads(args.threads)
-    archs = args.arch or [[256, 256], list(DEFAULT_NET_ARCH)]
+    archs = args.arch or [list(DEFAULT_NET_ARCH), [256, 256]]
     demos = _demos(args.env, 2, seed=0)
     common = dict(learning_starts=args.warmup, batch_size=256, buffer_size=20_000, seed=0,
                   device="cpu")
-
-    print(f"env {args.env}, UTD 20, 10 critics, batch 256, {args.steps} timed steps, "
-          f"{args.threads} torch thread(s)")
-    print(f"{'net_arch':>10} {'batched':>9} {'compiled':>9} {'loop':>9} {'sb3':>9} "
-          f"{'matmul bound':>13} {'compiled/batched':>17} {'batched/loop':>13} "
-          f"{'batched/sb3':>12} {'compiled/bound':>15}   (env steps per CPU second; wall)")
     space = gym.make(args.env)
     obs_dim, act_dim = space.observation_space.shape[0], space.action_space.shape[0]
     rlpd_kwargs = dict(common, utd=20, replay_buffer_kwargs={"demos": demos})
+    print(f"env {args.env}, UTD 20, 10 critics, batch 256, best of {args.repeats} x "
+          f"{args.steps} timed steps, {args.threads} torch thread(s); env steps per CPU "
+          "second, its ratio to the matmul bound, the first update's CPU seconds")
     for arch in archs:
         policy_kwargs = {"net_arch": arch, "n_critics": 10}
-        variants = (
-            partial(RLPD, RLPDPolicy, gym.make(args.env), policy_kwargs=policy_kwargs,
-                    **rlpd_kwargs),
-            partial(RLPD, RLPDPolicy, gym.make(args.env), policy_kwargs=policy_kwargs,
-                    compile_critic=True, **rlpd_kwargs),
-            partial(RLPD, LoopPolicy, gym.make(args.env), policy_kwargs=policy_kwargs,
-                    **rlpd_kwargs),
-            partial(SAC, "MlpPolicy", gym.make(args.env), train_freq=1, gradient_steps=20,
-                    policy_kwargs=policy_kwargs, **common),
-        )
-        cpu, wall = zip(*(steps_per_second(make, args.warmup, args.steps) for make in variants),
-                        strict=True)
-        bound = matmul_bound(arch, obs_dim, act_dim)
-        print(f"{'x'.join(map(str, arch)):>10} {cpu[0]:9.2f} {cpu[1]:9.2f} {cpu[2]:9.2f} "
-              f"{cpu[3]:9.2f} {bound:13.2f} {cpu[1] / cpu[0]:17.2f} {cpu[0] / cpu[2]:13.2f} "
-              f"{cpu[0] / cpu[3]:12.2f} {cpu[1] / bound:15.2f}   (wall: "
-              + " ".join(f"{w:.2f}" for w in wall) + " steps/s)")
+        makers = {
+            "eager": partial(RLPD, RLPDPolicy, gym.make(args.env), policy_kwargs=policy_kwargs,
+                             **rlpd_kwargs),
+            "loss": partial(RLPD, RLPDPolicy, gym.make(args.env), policy_kwargs=policy_kwargs,
+                            compile_critic="loss", **rlpd_kwargs),
+            "step": partial(RLPD, RLPDPolicy, gym.make(args.env), policy_kwargs=policy_kwargs,
+                            compile_critic=True, **rlpd_kwargs),
+            "loop": partial(RLPD, LoopPolicy, gym.make(args.env), policy_kwargs=policy_kwargs,
+                            **rlpd_kwargs),
+            "sb3": partial(SAC, "MlpPolicy", gym.make(args.env), train_freq=1,
+                           gradient_steps=20, policy_kwargs=policy_kwargs, **common),
+        }
+        bounds = [matmul_bound(arch, obs_dim, act_dim)]
+        rates = {}
+        for name in args.variants:
+            rates[name] = steps_per_second(makers[name], args.warmup, args.steps, args.repeats)
+            bounds.append(matmul_bound(arch, obs_dim, act_dim))
+        bound = max(bounds)
+        print(f"net_arch {'x'.join(map(str, arch))}: matmul bound {bound:.2f} env steps/s "
+              f"(measured {' '.join(f'{b:.1f}' for b in bounds)})")
+        for name, (cpu, wall, first) in rates.items():
+            print(f"  {name:>6} {cpu:8.2f} steps/s  {cpu / bound:5.2f}x bound  "
+                  f"(wall {wall:.2f} steps/s, first update {first:.1f} s)")
+        for new, old in (("step", "loss"), ("step", "eager"), ("loss", "eager"),
+                         ("eager", "loop"), ("eager", "sb3")):
+            if new in rates and old in rates:
+                print(f"  {new}/{old} {rates[new][0] / rates[old][0]:.2f}")
 
 
 if __name__ == "__main__":

@@ -5,8 +5,8 @@ The same seed and state, the same replay contents and the same random draws: aft
 step compiled) hold the same weights to float32 rounding, and the RNG streams are where
 the eager path left them. Tolerances on every parameter: ``rtol=1e-4, atol=1e-5`` after
 100 updates (measured: at most 5e-7 absolute, float32 rounding); ``rtol=1e-3, atol=1e-3``
-after 1,000 (measured: 1.2e-4 for the compiled step, 3.0e-4 for the compiled loss of
-lopal <= 0.3; Adam's ``m / sqrt(v)`` carries rounding differences of parameters with tiny
+after 1,000 (measured: 1.2e-4 for the compiled step, 3.0e-4 for the compiled loss
+(``"loss"``); Adam's ``m / sqrt(v)`` carries rounding differences of parameters with tiny
 gradients up to about one step of lr = 3e-4, against a total movement of ~0.1-0.3).
 """
 

@@ -168,8 +168,8 @@ class RLPD(SAC):
     compile_critic : bool or "loss"
         ``True``: each critic update (loss, gradients, Adam, Polyak) is one
         ``torch.compile``-d call of :func:`critic_step`; ``"loss"``: only the critic
-        loss's forward and backward go through ``torch.compile`` (the compiled mode of
-        lopal <= 0.3, kept for comparison); ``False`` (default): eager. The same update
+        loss's forward and backward go through ``torch.compile`` (what ``--compile``
+        did before issue 24, kept for comparison); ``False`` (default): eager. The same update
         and the same random draws in all three, equal to float32 rounding (not bit for
         bit); ``benchmarks/bench_rlpd.py`` times them. The first update compiles (tens
         of seconds, cached by torch afterwards); without a working C++ compiler it falls
