@@ -125,8 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="torch CPU threads (at 64x64 a second thread gains little; "
                              "threads thrash when other jobs share the cores)")
     parser.add_argument("--compile", action="store_true",
-                        help="run the critic update through torch.compile (needs a C++ "
-                             "compiler; ~1.3-1.5x faster on a CPU, falls back to eager)")
+                        help="each critic update (loss, gradients, Adam, Polyak) as one "
+                             "torch.compile-d call (needs a C++ compiler, else eager; ~1.85x "
+                             "eager at 64x64)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     g = parser.add_argument_group("several seeds (--seeds)")
     add_backend_options(g, "seeds")
