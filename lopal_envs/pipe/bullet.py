@@ -1,6 +1,6 @@
 """PyBullet details every part of the pipe env shares: the bottom of the pipe package.
 
-Disconnecting a client, the status LED's colours, the camera maths (world points to
+The client class (:class:`BulletClient`), disconnecting a client, the status LED's colours, the camera maths (world points to
 pixels and back) and the one TinyRenderer call. Nothing here imports another part of
 the env, so the simulation, the robot, the window and the painter all build on it.
 """
@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 import pybullet
+from pybullet_utils import bullet_client
 
-__all__ = ["LED_COLORS", "disconnect", "pixel_ray", "project", "tiny_render",
+__all__ = ["LED_COLORS", "BulletClient", "disconnect", "pixel_ray", "project", "tiny_render",
            "world_to_pixel"]
 
 LED_COLORS = {
@@ -18,6 +19,19 @@ LED_COLORS = {
     "green": (0.1, 0.9, 0.1, 1.0),
     "red": (0.95, 0.1, 0.1, 1.0),
 }
+
+
+class BulletClient(bullet_client.BulletClient):
+    """PyBullet's ``BulletClient``, safe to drop half-made.
+
+    A Ctrl-C or SIGTERM (which the CLIs turn into ``KeyboardInterrupt``) landing inside
+    ``pybullet.connect`` leaves the object without its client id; the original
+    ``__del__`` then prints an ignored ``AttributeError`` traceback at exit.
+    """
+
+    def __del__(self):
+        if "_client" in self.__dict__:  # not self._client: __getattr__ would run
+            super().__del__()
 
 
 def disconnect(client) -> None:

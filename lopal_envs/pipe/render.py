@@ -17,9 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 import pybullet
-from pybullet_utils.bullet_client import BulletClient
 
-from lopal_envs.pipe.bullet import LED_COLORS, disconnect, project, tiny_render
+from lopal_envs.pipe.bullet import LED_COLORS, BulletClient, disconnect, project, tiny_render
 from lopal_envs.pipe.robot import ARM_JOINTS, resolved_urdf
 from lopal_envs.pipe.sim import PipeSim
 

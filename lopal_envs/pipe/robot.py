@@ -56,9 +56,8 @@ import numpy as np
 import pybullet
 import pybullet_data
 import scipy.signal
-from pybullet_utils.bullet_client import BulletClient
 
-from lopal_envs.pipe.bullet import disconnect
+from lopal_envs.pipe.bullet import BulletClient, disconnect
 
 __all__ = [
     "FRICTION_BREAKAWAY",
@@ -429,7 +428,7 @@ class FR3Probe:
 
     Parameters
     ----------
-    client : pybullet_utils.bullet_client.BulletClient
+    client : lopal_envs.pipe.bullet.BulletClient
     physics_dt : float
         Physics and control period (s).
     joint_friction : bool

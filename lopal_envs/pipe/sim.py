@@ -12,9 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 import pybullet
-from pybullet_utils.bullet_client import BulletClient
 
-from lopal_envs.pipe.bullet import LED_COLORS, disconnect, tiny_render
+from lopal_envs.pipe.bullet import LED_COLORS, BulletClient, disconnect, tiny_render
 from lopal_envs.pipe.task import PIPE_RADIUS, SUPPORT_RADIUS, PipeGeometry
 
 __all__ = ["PipeSim"]

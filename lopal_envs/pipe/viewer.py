@@ -278,8 +278,8 @@ class _Window:
 
     def __init__(self, pipe, q0, size, camera_pose: dict):
         import pybullet
-        from pybullet_utils.bullet_client import BulletClient
 
+        from lopal_envs.pipe.bullet import BulletClient
         from lopal_envs.pipe.robot import FR3Probe
         from lopal_envs.pipe.sim import PipeSim
 
