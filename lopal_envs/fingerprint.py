@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import os
 import platform
 from importlib import metadata
 
@@ -39,16 +40,21 @@ def _numpy_simd() -> list[str]:
     return [target for target in __cpu_dispatch__ if __cpu_features__.get(target)]
 
 
-def _blas() -> str | None:
-    """numpy's BLAS as ``"<library> <version> <kernel>"`` (threadpoolctl, a scikit-learn
-    dependency), e.g. ``"openblas 0.3.31 SkylakeX"``."""
+def _blas() -> dict:
+    """The BLAS libraries of numpy and scipy as ``{package: "<library> <version> <kernel>"}``
+    (threadpoolctl, a scikit-learn dependency), e.g. ``{"numpy": "openblas 0.3.31.188.0
+    SkylakeX", "scipy": "openblas 0.3.30 SkylakeX"}``: each wheel ships its own, and the
+    order the process loaded them in must not matter."""
+    import scipy.linalg  # noqa: F401  (loads scipy's BLAS, so that it is always listed)
     from threadpoolctl import threadpool_info
 
+    out = {}
     for pool in threadpool_info():
         if pool.get("user_api") == "blas":
-            return " ".join(str(pool.get(k)) for k in ("internal_api", "version",
-                                                         "architecture"))
-    return None
+            owner = os.path.basename(os.path.dirname(pool["filepath"])).split(".")[0]
+            out[owner] = " ".join(str(pool.get(k)) for k in ("internal_api", "version",
+                                                               "architecture"))
+    return dict(sorted(out.items()))
 
 
 @functools.lru_cache(maxsize=1)
@@ -70,19 +76,22 @@ def platform_fingerprint() -> dict:
     dict
         ``python``, ``machine`` (e.g. ``"x86_64"``), ``versions`` (of :data:`LIBRARIES`,
         None where not installed), ``numpy_simd`` (the SIMD dispatch targets numpy uses
-        here, e.g. ``["X86_V3", "X86_V4", "AVX512_ICL", "AVX512_SPR"]``) and ``blas``.
+        here, e.g. ``["X86_V3", "X86_V4", "AVX512_ICL", "AVX512_SPR"]``) and ``blas``
+        (numpy's and scipy's BLAS with their kernels).
         A fresh copy each call: the caller may keep or change it.
     """
     return copy.deepcopy(_fingerprint())
 
 
 def platform_summary(fingerprint: dict | None = None) -> str:
-    """One line for a CSV cell or a log, e.g. ``"x86_64 py3.11.7 numpy2.4.6
-    simd:AVX512_SPR blas:openblas 0.3.31 SkylakeX scipy1.17.1 ..."``."""
+    """One line for a CSV cell or a log, e.g. ``"x86_64 py3.11.7 simd:AVX512_SPR
+    blas:numpy=openblas 0.3.31.188.0 SkylakeX,scipy=openblas 0.3.30 SkylakeX numpy2.4.6
+    ..."``."""
     fp = platform_fingerprint() if fingerprint is None else fingerprint
     simd = fp["numpy_simd"][-1] if fp["numpy_simd"] else "baseline"
+    blas = ",".join(f"{owner}={lib}" for owner, lib in fp["blas"].items())
     versions = " ".join(f"{name}{v}" for name, v in fp["versions"].items() if v)
-    return f"{fp['machine']} py{fp['python']} simd:{simd} blas:{fp['blas']} {versions}"
+    return f"{fp['machine']} py{fp['python']} simd:{simd} blas:{blas} {versions}"
 
 
 #: How closely a demonstration regenerated on *another* platform must agree with the

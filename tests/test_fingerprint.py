@@ -105,3 +105,16 @@ def test_shipped_demos_regenerate_within_the_tolerance_on_other_cpu_kernels():
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout.splitlines()[-1])
     assert result == {"platform_differs": True, "car": [], "pipe": []}
+
+
+def test_the_fingerprint_does_not_depend_on_what_was_imported_first():
+    """numpy and scipy ship a BLAS each; the order a process loads them in (torch and
+    scikit-learn pull scipy in early) must not change the fingerprint."""
+    code = ("import json, sys; [__import__(m) for m in sys.argv[1:]]; "
+            "from lopal_envs.fingerprint import platform_fingerprint as f; "
+            "print(json.dumps(f()))")
+    runs = [subprocess.run([sys.executable, "-c", code, *first], capture_output=True,
+                           text=True, check=True).stdout
+            for first in ([], ["scipy.linalg", "sklearn"], ["torch"])]
+    assert runs[0] == runs[1] == runs[2]
+    assert set(json.loads(runs[0])["blas"]) >= {"numpy", "scipy"}
