@@ -40,6 +40,8 @@ nav:
       - Outputs and statistics: leaderboard.md
       - lopal-teach outputs: teach_outputs.md
       - Teaching results: teach_results.md
+      - Imperfection benchmark: imperfection.md
+      - "Imperfection: results": imperfection_results.md
       - Experiments layer: experiments.md
       - Ray clusters: cluster.md
   - Baselines:

@@ -86,7 +86,7 @@ def test_tiny_run_through_the_runner_resumes(tmp_path):
     board = tmp_path / "leaderboard.csv"
     assert run_study(study, board, jobs=1, progress=False) == []
     rows = study_rows(study, board)
-    assert len(rows) == 4 and all(r["rollout_completed"] == "" for r in rows)
+    assert len(rows) == 4 and all(r["rollout_completed"] == "nan" for r in rows)
     size = board.stat().st_size
     assert run_study(study, board, jobs=1, progress=False) == []  # resumed: nothing new
     assert board.stat().st_size == size

@@ -65,7 +65,8 @@ def summary(rows) -> list[dict]:
             values = [v for v in values if math.isfinite(v)]
             return float(np.mean(values)) if values else math.nan
 
-        completed = [r["rollout_completed"] for r in group if r["rollout_completed"] != ""]
+        completed = [r["rollout_completed"] for r in group
+                     if r["rollout_completed"] not in ("", "nan")]  # references only
         out.append({"family": family, "method": method, "n_demos": n,
                     "sessions": len(group), "ref": mean("ref_penalty_path_fraction"),
                     "closed": mean("rollout_penalty_path_fraction"),

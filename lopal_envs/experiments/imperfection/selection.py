@@ -33,9 +33,12 @@ GRID = {"n_components": ("auto", 12, 30),
         "normalize": ("all", "all-but-l", "none", "range")}
 SEARCH_N_DEMOS = (1, 2, 3)
 TARGET = "lp-gmr+i"
+COMMAND = "python -m lopal_envs.experiments.imperfection.selection --out DIR"
 LOFO_COLUMNS = ["held_out", "n_components", "eq3", "normalize", "others_score",
                 "held_out_lp_gmr_i", "best_other", "best_other_value", "r", "p_value",
-                "verdict", "default_lp_gmr_i"]
+                "verdict", "default_lp_gmr_i", "toolkit_version", "command"]
+GRID_COLUMNS = ["family", "n_components", "eq3", "normalize", "lp_gmr_i", "lp_gmr",
+                "toolkit_version", "command"]
 
 
 def grid_variants() -> tuple:
@@ -156,10 +159,12 @@ def main(argv=None) -> int:
     board = args.out / "grid_leaderboard.csv"
     failures = run_study(study, board, jobs=args.jobs)
     rows = study_rows(study, board)
-    leaderboard.write_csv(args.out / "lofo.csv", leave_one_family_out(rows), LOFO_COLUMNS)
-    leaderboard.write_csv(args.out / "grid.csv", grid_table(rows),
-                          ["family", "n_components", "eq3", "normalize", "lp_gmr_i",
-                           "lp_gmr"])
+    meta = {"toolkit_version": ";".join(sorted({r["lopal_version"] for r in rows})),
+            "command": COMMAND}
+    leaderboard.write_csv(args.out / "lofo.csv",
+                          [{**r, **meta} for r in leave_one_family_out(rows)], LOFO_COLUMNS)
+    leaderboard.write_csv(args.out / "grid.csv", [{**r, **meta} for r in grid_table(rows)],
+                          GRID_COLUMNS)
     print(f"wrote {args.out / 'lofo.csv'}, {args.out / 'grid.csv'}")
     return 1 if failures else 0
 
