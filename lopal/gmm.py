@@ -147,10 +147,10 @@ def fit_gmm(data, n_components: int, *, reg_covar: float = 1e-4, random_state=0,
         Seed of the k-means++ initialisation; the same seed gives the same GMM.
     n_init : int
         EM restarts; the best lower bound is kept.
-    standardize : bool or array_like of bool, shape (D,)
-        Run EM on ``(data - mean) / std`` for every dimension (True), for none (False,
-        the data as given), or for the dimensions marked True, and map the result back.
-        Constant dimensions are centred only.
+    standardize : bool or sequence of {True, False, "range"}, length D
+        What EM is run on, per dimension (one value: every dimension): True
+        ``(x - mean) / std``, "range" ``(x - min) / (max - min)`` (in [0, 1]), False the
+        data as given; the result is mapped back. Constant dimensions are centred only.
     max_iter, tol : int, float
         EM stopping criteria (scikit-learn's).
     em : {"batched", "sklearn"}
@@ -208,22 +208,26 @@ def fit_gmm(data, n_components: int, *, reg_covar: float = 1e-4, random_state=0,
 
 
 def _standardized_dims(standardize, d: int) -> np.ndarray:
-    """``standardize`` of :func:`fit_gmm` as a boolean mask, shape (d,)."""
+    """``standardize`` of :func:`fit_gmm` as one of "z", "range", "none" per dimension."""
     if isinstance(standardize, (bool, np.bool_)):
-        return np.full(d, bool(standardize))
-    mask = np.asarray(standardize)
-    if mask.shape != (d,) or mask.dtype != np.bool_:
-        raise ValueError(f"fit_gmm: standardize must be a bool or {d} bools (one per "
-                         f"dimension), got {standardize!r}")
-    return mask
+        return np.full(d, "z" if standardize else "none")
+    choices = list(standardize) if not isinstance(standardize, str) else None
+    codes = {True: "z", False: "none", "range": "range"}
+    if choices is None or len(choices) != d or not all(
+            isinstance(c, (bool, np.bool_, str)) and c in codes for c in choices):
+        raise ValueError(f"fit_gmm: standardize must be a bool or {d} values of True, False "
+                         f"or 'range' (one per dimension), got {standardize!r}")
+    return np.array([codes[c if isinstance(c, str) else bool(c)] for c in choices])
 
 
 def _fit(data, n_components, *, reg_covar, random_state, n_init, standardize, max_iter,
          tol, em) -> GMM:
-    center = np.where(standardize, data.mean(axis=0), 0.0)
-    std = data.std(axis=0)
-    varying = standardize & (std > _CONSTANT_RTOL * np.maximum(np.abs(center), 1.0))
-    scale = np.where(varying, std, 1.0)
+    z, to_range = standardize == "z", standardize == "range"
+    mean, low = data.mean(axis=0), data.min(axis=0)
+    center = np.where(z, mean, np.where(to_range, low, 0.0))
+    spread = np.where(z, data.std(axis=0), np.ptp(data, axis=0))
+    varying = (z | to_range) & (spread > _CONSTANT_RTOL * np.maximum(np.abs(center), 1.0))
+    scale = np.where(varying, spread, 1.0)
     z = (data - center) / scale
 
     if em == "batched":

@@ -89,49 +89,32 @@ def default_n_components(n_samples: int, pose_dim: int) -> int:
     return int(np.clip(n_samples // 5, 4, 40))
 
 
-def normalize_data(data: np.ndarray, normalize: str, has_l: bool):
-    """Algorithm 1's NormalizeData: what is done to each column before EM.
+def normalize_data(n_dims: int, normalize: str, has_l: bool) -> list:
+    """Algorithm 1's NormalizeData: what :func:`lopal.gmm.fit_gmm` does to each column.
 
     Parameters
     ----------
-    data : ndarray, shape (N, D)
-        ``[phase, l, pose...]`` (``has_l``) or ``[phase, pose...]``.
+    n_dims : int
+        Columns of the data, ``[phase, l, pose...]`` (``has_l``) or ``[phase, pose...]``.
     normalize : {"all", "all-but-l", "none", "range"}
-        ``"all"``: z-score every column (in :func:`lopal.gmm.fit_gmm`); ``"all-but-l"``:
-        every column but ``l`` (column 1); ``"none"``: none; ``"range"``: every pose
-        column min-max scaled to [0, 1], phase and ``l`` (already in [0, 1]) as they
-        are.
+        ``"all"``: z-score every column; ``"all-but-l"``: every column but ``l``
+        (column 1); ``"none"``: none; ``"range"``: every pose column min-max scaled to
+        [0, 1], phase and ``l`` (already in [0, 1]) as they are.
 
     Returns
     -------
-    scaled : ndarray, shape (N, D)
-        The data EM is given, before ``fit_gmm``'s own z-scoring.
-    offset, scale : ndarray, shape (D,)
-        ``data = scaled * scale + offset`` (identity but for ``"range"``).
-    standardize : ndarray of bool, shape (D,)
-        The columns ``fit_gmm`` z-scores.
+    list, length n_dims
+        ``fit_gmm``'s ``standardize``: True (z-score), False (as given) or "range".
     """
     if normalize not in NORMALIZE_MODES:
         raise ValueError(f"normalize must be one of {NORMALIZE_MODES}, got {normalize!r}")
-    d = data.shape[1]
-    offset, scale = np.zeros(d), np.ones(d)
-    standardize = np.full(d, normalize in ("all", "all-but-l"))
-    if normalize == "all-but-l" and has_l:
-        standardize[1] = False
+    first = 2 if has_l else 1
     if normalize == "range":
-        first = 2 if has_l else 1
-        low, span = data[:, first:].min(axis=0), np.ptp(data[:, first:], axis=0)
-        offset[first:] = low
-        scale[first:] = np.where(span > 0, span, 1.0)
-    return (data - offset) / scale, offset, scale, standardize
-
-
-def _unscale(gmm: GMM, offset: np.ndarray, scale: np.ndarray) -> GMM:
-    """``gmm`` of ``(x - offset) / scale`` as a GMM of ``x``."""
-    if not offset.any() and np.all(scale == 1.0):
-        return gmm  # the shared fit itself (LP-GMR and LP-GMR+I hold one GMM)
-    return GMM(gmm.weights, gmm.means * scale + offset,
-               gmm.covariances * scale[None, :, None] * scale[None, None, :])
+        return [False] * first + ["range"] * (n_dims - first)
+    out = [normalize != "none"] * n_dims
+    if normalize == "all-but-l" and has_l:
+        out[1] = False
+    return out
 
 
 def condition_pose_on_performance(gmm: GMM, phi, l_ref, pose_out, eq3: str = "paper",
@@ -440,11 +423,11 @@ def fit_trajectory_model(demos, method: str, *, preset: str | None = None,
     if n_components == "auto":
         n_components = default_n_components(n_samples, pose_dim)
     n_components = min(int(n_components), data.shape[0])
-    scaled, offset, scale, standardize = normalize_data(
-        data, p["normalize"], method in ("lp-gmr", "lp-gmr+i"))
-    gmm = _unscale(fit_gmm(scaled, n_components, reg_covar=p["reg_covar"],
-                           random_state=p["random_state"], n_init=p["n_init"],
-                           standardize=standardize, em=p["em"]), offset, scale)
+    standardize = normalize_data(data.shape[1], p["normalize"],
+                                 method in ("lp-gmr", "lp-gmr+i"))
+    gmm = fit_gmm(data, n_components, reg_covar=p["reg_covar"],
+                  random_state=p["random_state"], n_init=p["n_init"],
+                  standardize=standardize, em=p["em"])
     dt = p["dt"]
     durations = [len(d) * (dt if dt is not None else (d.dt or DEFAULT_DT)) for d in demos]
     lowpass_rate = p["lowpass_rate"]

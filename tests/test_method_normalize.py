@@ -39,28 +39,31 @@ def test_fit_gmm_standardize_all_equals_true_and_rejects_bad_masks():
     b = fit_gmm(data, 3, standardize=np.ones(4, bool))
     np.testing.assert_array_equal(a.means, b.means)
     np.testing.assert_array_equal(a.covariances, b.covariances)
-    for bad in (np.ones(3, bool), np.ones(4), "all"):
+    for bad in (np.ones(3, bool), np.ones(4), "all", [True, False, "z", True]):
         with pytest.raises(ValueError, match="standardize"):
             fit_gmm(data, 3, standardize=bad)
 
 
 def test_normalize_data_options():
-    data = _data()
-    for mode in ("all", "all-but-l", "none"):
-        scaled, offset, scale, standardize = normalize_data(data, mode, has_l=True)
-        np.testing.assert_array_equal(scaled, data)  # scaling is fit_gmm's job here
-    assert normalize_data(data, "all", True)[3].tolist() == [True] * 4
-    assert normalize_data(data, "all-but-l", True)[3].tolist() == [True, False, True, True]
-    assert normalize_data(data, "all-but-l", False)[3].tolist() == [True] * 4  # no l
-    assert normalize_data(data, "none", True)[3].tolist() == [False] * 4
-    scaled, offset, scale, standardize = normalize_data(data, "range", True)
-    assert not standardize.any()
-    np.testing.assert_array_equal(scaled[:, :2], data[:, :2])  # phase and l as they are
-    np.testing.assert_allclose(scaled[:, 2:].min(axis=0), 0.0, atol=1e-15)
-    np.testing.assert_allclose(scaled[:, 2:].max(axis=0), 1.0)
-    np.testing.assert_allclose(scaled * scale + offset, data)
+    assert normalize_data(4, "all", True) == [True] * 4
+    assert normalize_data(4, "all-but-l", True) == [True, False, True, True]
+    assert normalize_data(3, "all-but-l", False) == [True] * 3  # no l column
+    assert normalize_data(4, "none", True) == [False] * 4
+    assert normalize_data(4, "range", True) == [False, False, "range", "range"]
+    assert normalize_data(3, "range", False) == [False, "range", "range"]
     with pytest.raises(ValueError, match="normalize"):
-        normalize_data(data, "minmax", True)
+        normalize_data(4, "minmax", True)
+
+
+def test_fit_gmm_range_by_hand():
+    """K = 1 with "range": the floor is reg times the squared range of the dimension."""
+    data = _data()
+    reg = 1e-3
+    gmm = fit_gmm(data, 1, reg_covar=reg, standardize=[False, False, "range", "range"])
+    span = np.ptp(data, axis=0)
+    expected = data.var(axis=0) + reg * np.array([1.0, 1.0, span[2] ** 2, span[3] ** 2])
+    np.testing.assert_allclose(np.diag(gmm.covariances[0]), expected, rtol=1e-9)
+    np.testing.assert_allclose(gmm.means[0], data.mean(axis=0), rtol=1e-9, atol=1e-12)
 
 
 def _demo(seed):
