@@ -39,11 +39,11 @@ PARAMETERS = {
                            "eq. 1's p (Sec. II-A: binary or continuous): 'penalty' the "
                            "demos' penalties, 'quality' 1 - their continuous quality "
                            "(p-gmr's prune_threshold then keeps quality >= 1 - it)"),
-    "normalize": ("fit", "range", "range",
-                  "NormalizeData before EM (paper: not said how): 'range' scales every "
-                  "pose dimension to [0, 1], phase and l (in [0, 1] by definition) as they "
-                  "are; 'all' z-scores every dimension (0.2.0); 'all-but-l' every one but "
-                  "l; 'none' fits the data as given (docs/imperfection.md)"),
+    "normalize": ("fit", "all", "range",
+                  "NormalizeData before EM (paper: not said how): 'all' z-scores every "
+                  "dimension; 'range' scales every pose dimension to [0, 1], phase and l "
+                  "(in [0, 1] by definition) as they are; 'all-but-l' every one but l; "
+                  "'none' fits the data as given (docs/imperfection.md)"),
     "reg_covar": ("fit", 1e-4, 1e-4, "EM covariance floor: a fraction of each "
                   "standardized dimension's variance, data units^2 for the others "
                   "(paper: not stated)"),
@@ -58,7 +58,7 @@ PARAMETERS = {
            "'sklearn' (scikit-learn's GaussianMixture, the reference); the same algorithm "
            "and seeding, results equal to rounding"),
     # ---- eq. 2-3: generating (Sec. II-B)
-    "eq3": ("fit", "clip", "paper",
+    "eq3": ("fit", "widen", "paper",
             "what eq. 3 conditions on: 'paper' [phase, l_ref] (l_ref unclipped), 'clip' "
             "[phase, min(l_ref, 1)], 'widen' [phase, l_ref] with every component's l "
             "variance widened by performance_bandwidth^2"),

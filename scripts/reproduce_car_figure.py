@@ -13,18 +13,31 @@ Usage::
 
     python scripts/reproduce_car_figure.py --jobs 2 --out results/paper
     python scripts/reproduce_car_figure.py --sessions 5 -- --track 3   # extra lopal-evaluate args
+    python scripts/reproduce_car_figure.py --ship   # also rewrite docs/results/car_protocol.csv
+
+``--ship`` writes the run's means (penalised path of the reference, every method and
+training-set size, and the demos' mean and best) into ``docs/results/car_protocol.csv``,
+the file the README's table is generated from (``python scripts/make_tables.py``).
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import math
+import subprocess
 import sys
+from datetime import date
 from pathlib import Path
 
+import lopal
 from lopal_envs.cli import evaluate
 from lopal_envs.experiments.leaderboard import parse_float, read_rows
 from lopal_envs.experiments.statistics import format_table
+
+SHIPPED = Path(__file__).parents[1] / "docs" / "results" / "car_protocol.csv"
+COLUMNS = ("n_demos", "column", "value", "sessions", "date", "code", "toolkit_version",
+           "demo_set", "command", "source")
 
 METRIC = "ref_penalty_path_fraction"
 CLAIMS = [
@@ -48,7 +61,33 @@ def build_parser() -> argparse.ArgumentParser:
                              "the generated motions open loop)")
     parser.add_argument("extra", nargs="*", metavar="-- LOPAL_EVALUATE_ARGS",
                         help="further lopal-evaluate options, after '--'")
+    parser.add_argument("--ship", action="store_true",
+                        help=f"write the means into {SHIPPED.relative_to(SHIPPED.parents[2])}")
     return parser
+
+
+def ship(out: Path, sessions: int, command: str, path: Path = SHIPPED) -> int:
+    """The means of ``out/summary.csv`` as the shipped result file; returns its rows."""
+    summary = [r for r in read_rows(out / "summary.csv")]
+    demo_set = {r["demo_set"] for r in read_rows(out / "leaderboard.csv")}
+    code = subprocess.run(["git", "log", "-1", "--format=%h"], capture_output=True,
+                          text=True, cwd=Path(__file__).parent).stdout.strip()
+    rows = []
+    for r in summary:
+        column = {METRIC: r["method"], "demo_penalty_path_fraction_mean": "demos_mean",
+                  "demo_penalty_path_fraction_min": "demos_min"}.get(r["metric"])
+        if column is None or (column.startswith("demos") and r["method"] != "gmr"):
+            continue  # the demos' figures are the same in every method's rows
+        rows.append({"n_demos": int(r["n_demos"]), "column": column, "value": r["mean"],
+                     "sessions": sessions, "date": date.today().isoformat(),
+                     "code": code or "unknown", "toolkit_version": lopal.__version__,
+                     "demo_set": " ".join(sorted(demo_set)), "command": command,
+                     "source": "rerun"})
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=COLUMNS)
+        writer.writeheader()
+        writer.writerows(sorted(rows, key=lambda r: (r["n_demos"], r["column"])))
+    return len(rows)
 
 
 def claim_rows(stats_rows, pairs, allowed) -> list[dict]:
@@ -101,6 +140,11 @@ def main(argv=None) -> int:
                   f"{worst['n_demos']}, {worst['pair']}); smallest |r| = {abs(weakest['r']):.2f} "
                   f"(n_demos {weakest['n_demos']}, {weakest['pair']}), CI95 "
                   f"[{weakest['ci_low']:.2f}, {weakest['ci_high']:.2f}]")
+    if args.ship:
+        command = "python scripts/reproduce_car_figure.py " + " ".join(
+            a for a in (argv if argv is not None else sys.argv[1:]) if a != "--ship")
+        n = ship(args.out, args.sessions, command.strip())
+        print(f"wrote {n} rows to {SHIPPED}")
     return code
 
 
