@@ -15,30 +15,12 @@
 
 from __future__ import annotations
 
-import contextlib
 import functools
-import signal
 import sys
-import threading
 
-__all__ = ["one_line_faults", "sigterm_as_interrupt"]
+from lopal_envs.experiments.runner import sigterm_as_interrupt
 
-
-@contextlib.contextmanager
-def sigterm_as_interrupt():
-    """Raise ``KeyboardInterrupt`` on SIGTERM inside the block (main thread only)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def interrupt(signum, frame):
-        raise KeyboardInterrupt(f"signal {signum}")
-
-    previous = signal.signal(signal.SIGTERM, interrupt)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+__all__ = ["one_line_faults"]
 
 
 def one_line_faults(prog: str, interrupted: str = "nothing half-written is left"):

@@ -50,7 +50,7 @@ from lopal_envs.experiments.backends import make_backend
 from lopal_envs.experiments.leaderboard import Leaderboard
 from lopal_envs.experiments.units import Backend, Study, Unit, UnitFailure, UnitResult
 
-__all__ = ["run_study", "study_rows"]
+__all__ = ["run_study", "sigterm_as_interrupt", "study_rows"]
 
 
 class _Claims:
@@ -97,8 +97,9 @@ class _Claims:
 
 
 @contextlib.contextmanager
-def _sigterm_as_interrupt():
-    """Turn SIGTERM into KeyboardInterrupt so that the workers are stopped on the way out."""
+def sigterm_as_interrupt():
+    """Turn SIGTERM into KeyboardInterrupt inside the block (main thread only): the runner
+    stops its workers on the way out, a CLI prints one line (``lopal_envs.cli.faults``)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -196,7 +197,7 @@ class _Run:
         self.backend, self.claims = backend, claims
         self.pending, self.deferred = pending, []
         self.in_flight: dict[Future, Unit] = {}
-        with _sigterm_as_interrupt():
+        with sigterm_as_interrupt():
             backend.start(self.study)
             stopped = False
             try:
