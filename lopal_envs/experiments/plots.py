@@ -138,7 +138,8 @@ def plot_penalties_vs_demos(rows: Sequence[Mapping], metric: str = "ref_penalty_
     spread_name = "median, 25-75 %" if band == "iqr" else "mean +- std"
     ax.set_title(title or f"{metric} ({spread_name} over sessions)", fontsize=9)
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    if ax.get_legend_handles_labels()[0]:  # an all-NaN metric draws no line to name
+        ax.legend(fontsize=8)
     return fig
 
 

@@ -204,7 +204,8 @@ class PipePainter:
         """
         from PIL import Image, ImageDraw
 
-        image = Image.fromarray(self._scene(state), "RGBA")
+        scene = np.ascontiguousarray(self._scene(state), dtype=np.uint8)  # (H, W, 4)
+        image = Image.fromarray(scene)  # RGBA, inferred from the 4 channels
         draw = ImageDraw.Draw(image)
         if self._new:
             self._points += [tuple(p) for p in project(self._new, self.camera)]
