@@ -5,7 +5,8 @@ algorithm batched over the components (``em="sklearn"`` runs scikit-learn itself
 reference the tests hold it to); it runs on the data with the dimensions chosen by
 ``standardize`` z-scored (``reg_covar`` is then relative to each standardized
 dimension's spread, and in data units for the others) and the result is mapped back to
-data units. GMR (Sec. II-B) is written here, vectorized
+data units; :func:`fit_gmm_by_bic` chooses K among candidates by the Bayesian
+information criterion (:func:`bic`). GMR (Sec. II-B) is written here, vectorized
 over all queries and components: the ``gmr`` package's batched ``predict`` returns no
 conditional covariance, which eq. 2 needs, and its per-query ``condition`` is far slower
 than one batched evaluation (the factor: ``benchmarks/bench_methods.py``, docs/method.md).
@@ -21,12 +22,14 @@ from dataclasses import dataclass
 from typing import Iterator, Sequence
 
 import numpy as np
+from scipy.special import logsumexp
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 
 from lopal.em import GaussianFeatures, em_full, normalize_rows, precision_cholesky
 
-__all__ = ["EM_ENGINES", "GMM", "condition", "fit_gmm", "shared_fits"]
+__all__ = ["EM_ENGINES", "GMM", "bic", "condition", "fit_gmm", "fit_gmm_by_bic",
+           "log_likelihood", "n_free_parameters", "shared_fits"]
 
 #: ``em=`` of :func:`fit_gmm`: the batched EM (:mod:`lopal.em`) or scikit-learn's.
 EM_ENGINES = ("batched", "sklearn")
@@ -250,6 +253,96 @@ def _fit(data, n_components, *, reg_covar, random_state, n_init, standardize, ma
 
     return GMM(weights=weights / weights.sum(), means=means * scale + center,
                covariances=covariances * scale[None, :, None] * scale[None, None, :])
+
+
+def n_free_parameters(n_components: int, n_dims: int) -> int:
+    """Free parameters of a full-covariance GMM: ``K - 1`` weights (they sum to 1),
+    ``K d`` means and ``K d (d + 1) / 2`` covariance entries (symmetric)."""
+    k, d = int(n_components), int(n_dims)
+    return k - 1 + k * d + k * d * (d + 1) // 2
+
+
+def log_likelihood(gmm: GMM, data) -> float:
+    """``sum_n log sum_k pi_k N(x_n | mu_k, Sigma_k)``.
+
+    Parameters
+    ----------
+    gmm : GMM
+    data : array_like, shape (N, D)
+
+    Returns
+    -------
+    float
+    """
+    x = np.asarray(data, dtype=np.float64)
+    prec_chol = precision_cholesky(gmm.covariances)                    # (K, D, D)
+    # (x - mu_k)^T P_k for every sample and component: (N, K, D)
+    y = (np.einsum("nd,kde->nke", x, prec_chol)
+         - np.einsum("kd,kde->ke", gmm.means, prec_chol)[None])
+    log_det = np.log(np.diagonal(prec_chol, axis1=1, axis2=2)).sum(axis=1)
+    with np.errstate(divide="ignore"):  # a zero weight: a component that never wins
+        log_weights = np.maximum(np.log(gmm.weights), _LOG_ZERO_WEIGHT)
+    log_prob = (log_weights + log_det
+                - 0.5 * (gmm.n_dims * np.log(2.0 * np.pi) + np.einsum("nke,nke->nk", y, y)))
+    return float(logsumexp(log_prob, axis=1).sum())
+
+
+def bic(gmm: GMM, data) -> float:
+    """Bayesian information criterion of ``gmm`` on ``data`` (lower is better):
+    ``-2 log L + p log N``, ``p`` from :func:`n_free_parameters`.
+
+    Parameters
+    ----------
+    gmm : GMM
+    data : array_like, shape (N, D)
+
+    Returns
+    -------
+    float
+        As scikit-learn's ``GaussianMixture.bic`` for the same parameters.
+    """
+    n = np.asarray(data).shape[0]
+    return float(-2.0 * log_likelihood(gmm, data)
+                 + n_free_parameters(gmm.n_components, gmm.n_dims) * np.log(n))
+
+
+def fit_gmm_by_bic(data, candidates, **fit_kwargs) -> tuple[GMM, dict]:
+    """Fit a GMM for every candidate K (:func:`fit_gmm`) and keep the one of lowest BIC.
+
+    The BIC is taken in the units of ``data``; standardizing rescales every candidate's
+    likelihood by the same Jacobian, so the choice is the same in EM's units.
+
+    Parameters
+    ----------
+    data : array_like, shape (N, D)
+    candidates : sequence of int
+        Candidate K; those above N are skipped (at least one must remain).
+    **fit_kwargs
+        Passed to :func:`fit_gmm` (``reg_covar``, ``random_state``, ``standardize``,
+        ``em``, ...): every candidate is fitted alike, so the choice is deterministic.
+
+    Returns
+    -------
+    gmm : GMM
+        The fit of lowest BIC (the smallest K on ties).
+    bics : dict
+        ``{K: BIC}`` of every candidate fitted.
+
+    Raises
+    ------
+    ValueError
+        If no candidate is at most N (or :func:`fit_gmm` refuses the data).
+    """
+    data = np.asarray(data, dtype=np.float64)
+    n = data.shape[0] if data.ndim == 2 else 0
+    ks = sorted({int(k) for k in candidates if 1 <= int(k) <= n})
+    if not ks:
+        raise ValueError(f"fit_gmm_by_bic: no candidate K in {list(candidates)} fits "
+                         f"{n} samples")
+    fits = {k: fit_gmm(data, k, **fit_kwargs) for k in ks}
+    bics = {k: bic(gmm, data) for k, gmm in fits.items()}
+    best = min(ks, key=lambda k: bics[k])
+    return fits[best], bics
 
 
 def _as_dims(dims, n_dims: int, name: str) -> np.ndarray:

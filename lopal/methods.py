@@ -24,7 +24,7 @@ import numpy as np
 from lopal.alignment import align_demonstrations, check_demos
 from lopal.demonstration import Reference
 from lopal.ds import DSPolicy
-from lopal.gmm import EM_ENGINES, GMM, condition, fit_gmm
+from lopal.gmm import EM_ENGINES, GMM, condition, fit_gmm, fit_gmm_by_bic
 from lopal.interpolation import LOWPASS_MODES, interpolate_low_performance, lowpass
 from lopal.performance import PERFORMANCE_SOURCES, performance_penalties
 from lopal.presets import PRESETS, resolve_preset
@@ -32,6 +32,7 @@ from lopal.registry import register_method
 from lopal.rotations import pose_dims, twist_from_poses
 
 __all__ = [
+    "BIC_N_COMPONENTS",
     "DegenerateDataWarning",
     "EQ3_MODES",
     "METHODS",
@@ -87,6 +88,11 @@ def default_n_components(n_samples: int, pose_dim: int) -> int:
     if pose_dim <= 3:
         return TABLE_I_K
     return int(np.clip(n_samples // 5, 4, 40))
+
+
+#: The K that ``n_components="bic"`` tries (roughly 1.6x apart up to Table I's 95); those
+#: above the samples left are skipped
+BIC_N_COMPONENTS = (1, 2, 3, 5, 8, 12, 20, 30, 50, TABLE_I_K)
 
 
 def normalize_data(n_dims: int, normalize: str, has_l: bool) -> list:
@@ -299,8 +305,9 @@ def _check_params(p: dict) -> None:
     if n not in ("auto", "median") and not _is_integer(n, 2):
         raise ValueError(f"n_samples must be 'auto', 'median' or an integer >= 2, got {n!r}")
     k = p["n_components"]
-    if k != "auto" and not _is_integer(k, 1):
-        raise ValueError(f"n_components must be 'auto' or a positive integer, got {k!r}")
+    if k not in ("auto", "bic") and not _is_integer(k, 1):
+        raise ValueError(f"n_components must be 'auto', 'bic' or a positive integer, "
+                         f"got {k!r}")
 
 
 def fit_trajectory_model(demos, method: str, *, preset: str | None = None,
@@ -325,10 +332,12 @@ def fit_trajectory_model(demos, method: str, *, preset: str | None = None,
     n_samples : int, "auto" or "median"
         Samples per demo after alignment; "auto" is :func:`default_n_samples`,
         "median" the median demo length.
-    n_components : int or "auto"
+    n_components : int, "auto" or "bic"
         K; "auto" (the default) is :func:`default_n_components`: Table I's 95 for
         planar poses, fewer for 6-D ones. Either is reduced to the number of samples
         left when that is smaller (one demo of few samples, or P-GMR's pruning).
+        "bic": every K of :data:`BIC_N_COMPONENTS` up to the samples left is fitted
+        and the one of lowest BIC kept (:func:`lopal.gmm.fit_gmm_by_bic`).
     q : int
         Half-window of eq. 1 (on the original samples); every demo needs at least
         ``2 q + 1`` samples.
@@ -419,15 +428,17 @@ def fit_trajectory_model(demos, method: str, *, preset: str | None = None,
                           "(the result is plain GMR)", DegenerateDataWarning, stacklevel=3)
         else:
             data = data[keep]
-    n_components = p["n_components"]
-    if n_components == "auto":
-        n_components = default_n_components(n_samples, pose_dim)
-    n_components = min(int(n_components), data.shape[0])
     standardize = normalize_data(data.shape[1], p["normalize"],
                                  method in ("lp-gmr", "lp-gmr+i"))
-    gmm = fit_gmm(data, n_components, reg_covar=p["reg_covar"],
-                  random_state=p["random_state"], n_init=p["n_init"],
-                  standardize=standardize, em=p["em"])
+    em_params = dict(reg_covar=p["reg_covar"], random_state=p["random_state"],
+                     n_init=p["n_init"], standardize=standardize, em=p["em"])
+    n_components = p["n_components"]
+    if n_components == "bic":
+        gmm, _ = fit_gmm_by_bic(data, BIC_N_COMPONENTS, **em_params)
+    else:
+        if n_components == "auto":
+            n_components = default_n_components(n_samples, pose_dim)
+        gmm = fit_gmm(data, min(int(n_components), data.shape[0]), **em_params)
     dt = p["dt"]
     durations = [len(d) * (dt if dt is not None else (d.dt or DEFAULT_DT)) for d in demos]
     lowpass_rate = p["lowpass_rate"]

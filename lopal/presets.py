@@ -32,8 +32,9 @@ PARAMETERS = {
                   "samples per demo after alignment; 'auto': median demo length clipped to "
                   "[100, 200]; 'median': the median demo length (no down-sampling)"),
     "n_components": ("fit", "auto", 95,
-                     "K (Table I: 95; at most the samples left); 'auto': 95 for poses of "
-                     "<= 3 numbers (car), clip(n_samples // 5, 4, 40) for 6-D poses (pipe)"),
+                     "K (Table I: 95; at most the samples left); 'auto': 95 for <= 3-D "
+                     "poses (car), clip(n_samples // 5, 4, 40) for 6-D (pipe); 'bic': "
+                     "lowest BIC, K in 1..95"),
     "q": ("fit", 3, 3, "half-window of eq. 1 (Table I)"),
     "performance_source": ("fit", "penalty", "penalty",
                            "eq. 1's p (Sec. II-A: binary or continuous): 'penalty' the "

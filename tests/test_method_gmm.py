@@ -1,10 +1,14 @@
-"""lopal.gmm: EM wrapper and vectorized GMR against exact conditioning and the gmr package."""
+"""lopal.gmm: EM wrapper, vectorized GMR against exact conditioning and the gmr package,
+and the BIC choice of K against scikit-learn's BIC."""
 
 import gmr
 import numpy as np
 import pytest
+from sklearn.mixture import GaussianMixture
 
-from lopal.gmm import GMM, condition, fit_gmm
+import lopal.methods
+from lopal.gmm import GMM, bic, condition, fit_gmm, fit_gmm_by_bic, n_free_parameters
+from lopal.methods import BIC_N_COMPONENTS
 
 
 def random_gmm(rng, k, d):
@@ -121,3 +125,61 @@ def test_condition_rejects_bad_input():
         condition(gmm, np.array([[np.nan]]), [0], [1])
     with pytest.raises(ValueError, match="sum to 1"):
         GMM(np.array([0.3, 0.3]), gmm.means, gmm.covariances)
+
+
+def three_gaussians(rng, n_each=200):
+    """Samples of a known 3-component 2-D mixture, well apart."""
+    centres = np.array([[0.0, 0.0], [6.0, 0.0], [0.0, 6.0]])
+    return np.concatenate([rng.normal(c, 1.0, size=(n_each, 2)) for c in centres])
+
+
+def test_free_parameters_of_a_full_covariance_gmm():
+    # K = 2, d = 3: 1 weight, 6 means, 2 * 6 covariance entries
+    assert n_free_parameters(2, 3) == 19
+    assert n_free_parameters(1, 1) == 2
+
+
+def test_bic_equals_scikit_learns_for_the_same_parameters():
+    rng = np.random.default_rng(8)
+    data = np.column_stack([three_gaussians(rng), rng.normal(size=(600, 3)) * [1e-2, 3.0, 1.0]])
+    gmm = fit_gmm(data, 7, random_state=2)
+    mixture = GaussianMixture(n_components=7, covariance_type="full")
+    mixture.weights_, mixture.means_, mixture.covariances_ = (gmm.weights, gmm.means,
+                                                              gmm.covariances)
+    mixture.precisions_cholesky_ = np.linalg.inv(
+        np.linalg.cholesky(gmm.covariances)).transpose(0, 2, 1)
+    mixture.n_features_in_ = data.shape[1]
+    assert bic(gmm, data) == pytest.approx(mixture.bic(data), rel=1e-8)
+
+
+def test_bic_picks_the_three_components_of_a_three_component_mixture():
+    data = three_gaussians(np.random.default_rng(9))
+    assert 3 in BIC_N_COMPONENTS
+    gmm, bics = fit_gmm_by_bic(data, BIC_N_COMPONENTS)
+    assert gmm.n_components == 3 == min(bics, key=bics.get)
+    again, _ = fit_gmm_by_bic(data, BIC_N_COMPONENTS)  # seeded: the same fit
+    np.testing.assert_array_equal(gmm.means, again.means)
+    with pytest.raises(ValueError, match="no candidate"):
+        fit_gmm_by_bic(data[:2], (3, 5))
+
+
+def test_fit_with_n_components_bic_keeps_the_lowest_bic_of_the_grid(monkeypatch):
+    """On one short demo (40 samples): the candidates above 40 are skipped."""
+    chosen = []
+
+    def spy(*args, **kwargs):
+        chosen.append(fit_gmm_by_bic(*args, **kwargs))
+        return chosen[-1]
+
+    monkeypatch.setattr(lopal.methods, "fit_gmm_by_bic", spy)
+    rng = np.random.default_rng(10)
+    t = np.linspace(0.0, 2.0 * np.pi, 40)
+    demo = lopal.Demonstration(poses=np.column_stack([np.cos(t), np.sin(t)])
+                               + rng.normal(scale=0.01, size=(40, 2)),
+                               penalties=(np.abs(t - 3.0) < 0.5).astype(float), dt=0.02)
+    model = lopal.fit([demo], "lp-gmr", n_components="bic", n_samples=40)
+    (gmm, bics), = chosen
+    assert sorted(bics) == [k for k in BIC_N_COMPONENTS if k <= 40]
+    assert model.gmm is gmm and gmm.n_components == min(bics, key=bics.get)
+    with pytest.raises(ValueError, match="'auto', 'bic' or a positive integer"):
+        lopal.fit([demo], "lp-gmr", n_components="aic")
