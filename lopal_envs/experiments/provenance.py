@@ -11,11 +11,17 @@ same data and other notes hash the same.
 that changes a default keys its rows apart), the numerical platform the row was computed
 on (:func:`lopal_envs.fingerprint.platform_summary`: on a cluster each row names its own
 node's) and the time.
+
+The result files shipped in ``docs/results/`` (the docs' tables are generated from them,
+``scripts/make_tables.py``) carry :data:`RESULT_COLUMNS` in every row;
+:func:`rerun_provenance` gives them for figures this toolkit has just computed, and
+:func:`shipped_command` the command line that did it.
 """
 
 from __future__ import annotations
 
 import hashlib
+import shlex
 from datetime import datetime, timezone
 from typing import Sequence
 
@@ -24,9 +30,13 @@ import numpy as np
 import lopal
 from lopal_envs.fingerprint import platform_summary
 
-__all__ = ["HASH_LENGTH", "demo_hash", "demo_set_hash", "row_provenance"]
+__all__ = ["HASH_LENGTH", "RESULT_COLUMNS", "demo_hash", "demo_set_hash", "rerun_provenance",
+           "row_provenance", "shipped_command"]
 
 HASH_LENGTH = 16  # hex digits: 64 bits, ample to tell demo sets apart
+#: the provenance columns of every shipped result file's rows: ``source`` is ``rerun`` or
+#: ``transcribed from <doc> (...)`` (figures copied from an earlier release's docs)
+RESULT_COLUMNS = ("toolkit_version", "demo_set", "command", "source")
 
 _ARRAYS = ("poses", "penalties", "actions", "observations", "rewards")
 
@@ -61,3 +71,18 @@ def row_provenance() -> dict:
     """``{"lopal_version", "platform", "timestamp"}`` of a row computed now, here."""
     return {"lopal_version": lopal.__version__, "platform": platform_summary(),
             "timestamp": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+
+
+def rerun_provenance(demo_set: str, command: str) -> dict:
+    """A shipped result row's :data:`RESULT_COLUMNS` and ``date`` for figures computed
+    now by this toolkit (``source`` ``rerun``); ``demo_set``: the set's
+    :func:`demo_set_hash` (several sets: their hashes, space-separated)."""
+    return {"date": datetime.now(timezone.utc).date().isoformat(),
+            "toolkit_version": lopal.__version__, "demo_set": demo_set, "command": command,
+            "source": "rerun"}
+
+
+def shipped_command(program: str, argv: Sequence[str], leave_out: Sequence[str] = ()) -> str:
+    """``program`` and ``argv`` as one shell line, without the flags in ``leave_out``
+    (those that only say where the figures go, e.g. ``--ship``)."""
+    return " ".join([program, *(shlex.quote(a) for a in argv if a not in leave_out)])
