@@ -6,8 +6,9 @@ demos (``[phase, l, x, y]``, 200 aligned samples a demo, standardized), K = 95:
 - one EM fit, batched vs scikit-learn, from the same seed (the same iterations);
 - LP-GMR+I fit + reference (M = 1000) with ``em="batched"`` vs one scikit-learn fit
   (issue goal: <= 0.1x);
-- the time per EM iteration and the share of k-means++ seeding (scikit-learn's
-  ``kmeans_plusplus``, kept for identical seeds).
+- the time per EM iteration and the share of k-means++ seeding
+  (``lopal.em.kmeans_plusplus_indices``, the same seeds as scikit-learn's
+  ``kmeans_plusplus``, timed against it).
 
 BLAS runs on one thread (``threadpoolctl``), as in the study workers.
 """
@@ -27,7 +28,7 @@ from threadpoolctl import threadpool_limits
 import lopal
 import lopal_envs
 from lopal.alignment import align_demonstrations
-from lopal.em import em_full
+from lopal.em import em_full, kmeans_plusplus_indices
 
 
 def lp_data(demos, n_samples: int = 200) -> np.ndarray:
@@ -59,9 +60,11 @@ def main(argv=None) -> int:
         batched = em_full(z, args.K, random_state=0, **options)
         t_sk = best_of(sklearn_fit, args.repeats)
         t_em = best_of(lambda: em_full(z, args.K, random_state=0, **options), args.repeats)
-        t_seed = best_of(lambda: kmeans_plusplus(z, args.K,
-                                                 random_state=np.random.RandomState(0)),
+        t_seed = best_of(lambda: kmeans_plusplus_indices(z, args.K, np.random.RandomState(0)),
                          args.repeats)
+        t_seed_sk = best_of(lambda: kmeans_plusplus(z, args.K,
+                                                    random_state=np.random.RandomState(0)),
+                            args.repeats)
         t_model = best_of(lambda: lopal.fit(demos, "lp-gmr+i").reference(1000),
                           args.repeats)
     iterations = len(batched.lower_bounds)
@@ -69,12 +72,13 @@ def main(argv=None) -> int:
     print(f"data {z.shape[0]} x {z.shape[1]}, K = {args.K}, {iterations} EM iterations "
           f"(both), 1 BLAS thread, best of {args.repeats}")
     print(f"scikit-learn GaussianMixture.fit : {t_sk * 1e3:8.1f} ms  "
-          f"({(t_sk - t_seed) / iterations * 1e3:.2f} ms/iteration)")
+          f"({(t_sk - t_seed_sk) / iterations * 1e3:.2f} ms/iteration)")
     print(f"lopal.em.em_full                 : {t_em * 1e3:8.1f} ms  "
           f"({(t_em - t_seed) / iterations * 1e3:.2f} ms/iteration)  "
           f"{t_em / t_sk:.3f}x scikit-learn")
     print(f"  of which k-means++ seeding     : {t_seed * 1e3:8.1f} ms  "
-          f"({t_seed / t_em:.0%} of the batched fit)")
+          f"({t_seed / t_em:.0%} of the batched fit; {t_seed / t_seed_sk:.2f}x "
+          f"scikit-learn's kmeans_plusplus, {t_seed_sk * 1e3:.1f} ms)")
     print(f"LP-GMR+I fit + reference(1000)   : {t_model * 1e3:8.1f} ms  "
           f"{t_model / t_sk:.3f}x one scikit-learn fit (goal <= 0.1x)")
     return 0

@@ -2,8 +2,9 @@
 
 The algorithm is scikit-learn's :class:`~sklearn.mixture.GaussianMixture`
 (``covariance_type="full"``, ``init_params="k-means++"``), step for step: the same
-k-means++ seeding (scikit-learn's :func:`~sklearn.cluster.kmeans_plusplus`, drawn from
-the same random state), the same one-hot initial responsibilities, E- and M-steps, the
+greedy k-means++ seeding as scikit-learn's :func:`~sklearn.cluster.kmeans_plusplus`
+(:func:`kmeans_plusplus_indices`: the same draws from the same random state, the same
+seeds), the same one-hot initial responsibilities, E- and M-steps, the
 ``10 eps`` added to every component's weight, ``reg_covar`` added to every covariance's
 diagonal, the lower bound (the mean log-likelihood before each M-step) and the stopping
 rule ``|change| < tol``. What differs is the arithmetic: scikit-learn loops over the
@@ -12,8 +13,9 @@ matrix products per component), which with K = 95 is almost all of its time. Her
 Gaussian's log-density is linear in the features ``[x_i x_j, x_i, 1]`` of a sample
 (computed once per fit), so the E-step's weighted log-densities of all samples under all
 components are one matrix product, and so are the M-step's moments; the K Cholesky
-factors come from one stacked call. ``tests/test_method_gmm.py`` checks every
-iteration's lower bound and the final parameters against scikit-learn.
+factors come from one stacked call. ``tests/test_method_em.py`` checks every
+iteration's lower bound and the final parameters against scikit-learn, and the seeds
+against scikit-learn's.
 """
 
 from __future__ import annotations
@@ -21,10 +23,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from sklearn.cluster import kmeans_plusplus
-from sklearn.utils import check_random_state
-
-__all__ = ["EMResult", "GaussianFeatures", "em_full", "normalize_rows", "precision_cholesky"]
+__all__ = ["EMResult", "GaussianFeatures", "em_full", "kmeans_plusplus_indices",
+           "normalize_rows", "precision_cholesky"]
 
 _EPS = 10 * np.finfo(np.float64).eps  # scikit-learn's weight floor per component
 _LOG_2PI = np.log(2.0 * np.pi)
@@ -64,9 +64,14 @@ class GaussianFeatures:
         return np.concatenate([-0.5 * (precision[:, self.i, self.j] * self.double).T,
                                pm.T, constant[None, :]], axis=0)
 
-    def moments(self, resp: np.ndarray):
-        """``n_k`` (K,), means (K, d) and second moments about 0 (K, d, d) of ``resp``."""
-        packed = resp.T @ self.table                                      # (K, P + d + 1)
+    def moments(self, resp: np.ndarray, row_scale: np.ndarray | None = None):
+        """``n_k`` (K,), means (K, d) and second moments about 0 (K, d, d) of ``resp``.
+
+        ``row_scale`` (N,), if given, multiplies every row of ``resp`` first (applied to
+        the (N, P + d + 1) table, which is narrower than ``resp`` when K is large).
+        """
+        table = self.table if row_scale is None else self.table * row_scale[:, None]
+        packed = resp.T @ table                                           # (K, P + d + 1)
         p = self.i.size
         nk = packed[:, -1] + _EPS
         means = packed[:, p:p + self.d] / nk[:, None]
@@ -93,17 +98,19 @@ def precision_cholesky(covariances: np.ndarray) -> np.ndarray:
     return np.tril(np.linalg.inv(chol)).transpose(0, 2, 1)
 
 
-def _m_step(features: GaussianFeatures, resp: np.ndarray, reg_covar: float):
-    """Weights (unnormalised ``n_k``), means and covariances from responsibilities (N, K)."""
-    nk, means, second = features.moments(resp)
+def _m_step(features: GaussianFeatures, resp: np.ndarray, reg_covar: float,
+            row_scale: np.ndarray | None = None):
+    """Weights (unnormalised ``n_k``), means and covariances from responsibilities
+    ``resp * row_scale[:, None]`` (N, K)."""
+    nk, means, second = features.moments(resp, row_scale)
     covariances = second - means[:, :, None] * means[:, None, :]
     d = means.shape[1]
     covariances[:, np.arange(d), np.arange(d)] += reg_covar
     return nk, means, covariances
 
 
-def normalize_rows(weighted: np.ndarray):
-    """Log-sum-exp and normalised exponentials of each row, overwriting ``weighted``.
+def exp_rows(weighted: np.ndarray):
+    """Log-sum-exp and unnormalised exponentials of each row, overwriting ``weighted``.
 
     One ``exp`` serves both. Log-ratios to a row's largest entry below
     :data:`_LOG_FLOOR` are raised to it first: their ``exp`` would be subnormal (tens of
@@ -120,20 +127,43 @@ def normalize_rows(weighted: np.ndarray):
     log_norm : ndarray, shape (N,)
         ``log sum_k exp(weighted[n, k])``.
     ratio : ndarray, shape (N, K)
-        ``exp(weighted - log_norm)`` (rows sum to 1), in ``weighted``'s memory.
+        ``exp(weighted - max_k weighted)``, in ``weighted``'s memory.
+    total : ndarray, shape (N,)
+        Row sums of ``ratio``: ``ratio / total[:, None]`` are the normalised rows.
     """
     top = weighted.max(axis=1, keepdims=True)
     weighted -= top
     ratio = np.exp(np.maximum(weighted, _LOG_FLOOR, out=weighted), out=weighted)
-    total = ratio.sum(axis=1, keepdims=True)
-    return top[:, 0] + np.log(total[:, 0]), np.divide(ratio, total, out=ratio)
+    total = ratio.sum(axis=1)
+    return top[:, 0] + np.log(total), ratio, total
+
+
+def normalize_rows(weighted: np.ndarray):
+    """Log-sum-exp and normalised exponentials of each row, overwriting ``weighted``
+    (:func:`exp_rows`, then every row divided by its sum).
+
+    Parameters
+    ----------
+    weighted : ndarray, shape (N, K)
+        Finite log-weights, e.g. ``log pi_k + log N(x_n | k)``.
+
+    Returns
+    -------
+    log_norm : ndarray, shape (N,)
+        ``log sum_k exp(weighted[n, k])``.
+    ratio : ndarray, shape (N, K)
+        ``exp(weighted - log_norm)`` (rows sum to 1), in ``weighted``'s memory.
+    """
+    log_norm, ratio, total = exp_rows(weighted)
+    return log_norm, np.divide(ratio, total[:, None], out=ratio)
 
 
 def _e_step(features: GaussianFeatures, log_weights, means, prec_chol):
-    """Mean log-likelihood and responsibilities (N, K)."""
-    log_norm, resp = normalize_rows(
+    """Mean log-likelihood, unnormalised responsibilities (N, K) and the factor (N,) that
+    normalises their rows (the M-step applies it to the narrower feature table)."""
+    log_norm, ratio, total = exp_rows(
         features.table @ features.log_density_coefficients(log_weights, means, prec_chol))
-    return float(log_norm.mean()), resp
+    return float(log_norm.mean()), ratio, 1.0 / total
 
 
 @dataclass(frozen=True)
@@ -158,10 +188,72 @@ class EMResult:
     converged: bool
 
 
+def kmeans_plusplus_indices(x: np.ndarray, n_clusters: int, random_state) -> np.ndarray:
+    """Greedy k-means++ seeds: the indices scikit-learn's
+    :func:`~sklearn.cluster.kmeans_plusplus` returns for the same random state.
+
+    The first seed is drawn uniformly; each next one is the best of ``2 + int(log K)``
+    candidates drawn with probability proportional to the squared distance to the
+    nearest seed so far, "best" meaning the lowest sum of squared distances after
+    adding it (Arthur and Vassilvitskii's greedy variant, as scikit-learn implements
+    it, drawing from ``random_state`` in the same order). Written out because
+    scikit-learn's input checks at each of the K steps cost three times the arithmetic
+    at K = 95; ``tests/test_method_em.py`` checks the indices against it.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, d)
+    n_clusters : int
+        K <= N.
+    random_state : numpy RandomState
+
+    Returns
+    -------
+    ndarray of int, shape (K,)
+    """
+    n = x.shape[0]
+    n_trials = 2 + int(np.log(n_clusters))
+    squared_norms = np.einsum("nd,nd->n", x, x)[:, None]
+    ones = np.ones_like(squared_norms)
+    # |a - b|^2 = |a|^2 - 2 a.b + |b|^2 = [a, |a|^2, 1] . [-2 b, 1, |b|^2]: one product
+    left = np.hstack([x, squared_norms, ones])
+    right_t = np.hstack([-2.0 * x, ones, squared_norms]).T.copy()
+
+    def squared_distances(rows):  # (len(rows), N), at least 0
+        return np.maximum(left[rows] @ right_t, 0.0)
+
+    indices = np.empty(n_clusters, dtype=int)
+    indices[0] = random_state.choice(n, p=np.ones(n) / n)
+    closest = squared_distances(indices[:1])[0]                            # (N,)
+    potential = closest.sum()
+    for c in range(1, n_clusters):
+        draws = random_state.uniform(size=n_trials) * potential
+        candidates = np.minimum(np.searchsorted(np.cumsum(closest), draws), n - 1)
+        distances = squared_distances(candidates)                         # (trials, N)
+        np.minimum(closest, distances, out=distances)
+        potentials = distances.sum(axis=1)
+        best = int(np.argmin(potentials))
+        potential, closest, indices[c] = potentials[best], distances[best], candidates[best]
+    return indices
+
+
+def random_state_of(seed) -> np.random.RandomState:
+    """The random state a seed names, as scikit-learn reads ``random_state``: None the
+    global numpy state, an int a new ``RandomState(seed)``, a ``RandomState`` itself."""
+    if seed is None:
+        return np.random.mtrand._rand
+    if isinstance(seed, np.random.RandomState):
+        return seed
+    if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+        return np.random.RandomState(seed)
+    raise ValueError(f"random_state must be None, an int or a numpy RandomState, got "
+                     f"{seed!r}")
+
+
 def _initial_parameters(x, features, n_components, reg_covar, random_state):
     """k-means++ seeds as one-hot responsibilities, then one M-step (scikit-learn's)."""
     n = x.shape[0]
-    _, indices = kmeans_plusplus(x, n_components, random_state=random_state)
+    indices = kmeans_plusplus_indices(x, n_components, random_state)
     resp = np.zeros((n, n_components))
     resp[indices, np.arange(n_components)] = 1.0
     nk, means, covariances = _m_step(features, resp, reg_covar)
@@ -199,7 +291,7 @@ def em_full(x, n_components: int, *, reg_covar: float = 1e-6, random_state=None,
     # cancellation in x x^T - mu mu^T; k-means++ seeds on x itself, as scikit-learn's
     center = x.mean(axis=0)
     features = GaussianFeatures(x - center)
-    rng = check_random_state(random_state)
+    rng = random_state_of(random_state)
     best = None
     for _ in range(n_init):
         weights, means, covariances = _initial_parameters(x, features, n_components,
@@ -208,8 +300,9 @@ def em_full(x, n_components: int, *, reg_covar: float = 1e-6, random_state=None,
         lower_bound, bounds, converged = -np.inf, [], False
         for _ in range(max_iter):
             previous = lower_bound
-            lower_bound, resp = _e_step(features, np.log(weights), means, prec_chol)
-            nk, means, covariances = _m_step(features, resp, reg_covar)
+            lower_bound, ratio, row_scale = _e_step(features, np.log(weights), means,
+                                                    prec_chol)
+            nk, means, covariances = _m_step(features, ratio, reg_covar, row_scale)
             weights = nk / nk.sum()
             prec_chol = precision_cholesky(covariances)
             bounds.append(lower_bound)

@@ -23,8 +23,6 @@ from typing import Iterator, Sequence
 
 import numpy as np
 from scipy.special import logsumexp
-from sklearn.exceptions import ConvergenceWarning
-from sklearn.mixture import GaussianMixture
 
 from lopal.em import GaussianFeatures, em_full, normalize_rows, precision_cholesky
 
@@ -237,7 +235,10 @@ def _fit(data, n_components, *, reg_covar, random_state, n_init, standardize, ma
         fit = em_full(z, n_components, reg_covar=reg_covar, random_state=random_state,
                       n_init=n_init, max_iter=max_iter, tol=tol)
         weights, means, covariances = fit.weights, fit.means, fit.covariances
-    else:
+    else:  # imported here: scikit-learn takes a second to import, the batched EM needs none
+        from sklearn.exceptions import ConvergenceWarning
+        from sklearn.mixture import GaussianMixture
+
         mixture = GaussianMixture(
             n_components=n_components, covariance_type="full", init_params="k-means++",
             reg_covar=reg_covar, random_state=random_state, n_init=n_init,

@@ -4,12 +4,13 @@ import warnings
 
 import numpy as np
 import pytest
+from sklearn.cluster import kmeans_plusplus
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 
 import lopal_envs
 from lopal.alignment import align_demonstrations
-from lopal.em import em_full
+from lopal.em import em_full, kmeans_plusplus_indices
 from lopal.gmm import fit_gmm
 
 
@@ -52,6 +53,19 @@ def test_every_iteration_and_the_result_equal_scikit_learn(case, n_init):
     np.testing.assert_allclose(ours.weights, ref.weights_, rtol=0, atol=1e-6)
     np.testing.assert_allclose(ours.means, ref.means_, rtol=0, atol=1e-6)
     np.testing.assert_allclose(ours.covariances, ref.covariances_, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("case, k, seed", [("car", 95, 0), ("car", 12, 7), ("paused", 6, 1),
+                                           ("paused", 40, 2)])
+def test_kmeans_plusplus_seeds_are_scikit_learns(case, k, seed):
+    z = _car_lp_data(15) if case == "car" else _paused(np.random.default_rng(seed))
+    ours_rng, ref_rng = np.random.RandomState(seed), np.random.RandomState(seed)
+    ours = kmeans_plusplus_indices(z, k, ours_rng)
+    _, ref = kmeans_plusplus(z, k, random_state=ref_rng)
+    np.testing.assert_array_equal(ours, ref)
+    assert len(set(ours.tolist())) == k or case == "paused"
+    # the same draws consumed: the next number either state gives is the same
+    assert ours_rng.uniform() == ref_rng.uniform()
 
 
 def test_a_capped_run_stops_where_scikit_learn_does():
