@@ -3,9 +3,10 @@
 The grid (:func:`grid_variants`) is fitted beside each other on every family's
 sessions with the references only (:class:`ImperfectionStudy` with ``rollout=False``);
 :func:`leave_one_family_out` then picks, for every family, the configuration with the
-lowest LP-GMR+I reference penalty on the *other* families (each family weighs the same)
-and scores it on the held-out one against the best other method of that configuration.
-A family therefore never scores a default it chose. ``python -m
+lowest LP-GMR+I reference penalty on the *other* families (each family weighs the same;
+:func:`lofo_choices`, over any candidates) and scores it on the held-out one against the
+best other method of that configuration. A family therefore never scores a default it
+chose. ``python -m
 lopal_envs.experiments.imperfection.selection --out DIR`` runs the grid and writes
 ``DIR/lofo.csv`` and ``DIR/grid.csv``.
 """
@@ -24,14 +25,16 @@ from lopal_envs.experiments.imperfection.report import family_of
 from lopal_envs.experiments.imperfection.study import Variant
 from lopal_envs.experiments.statistics import paired_test
 
-__all__ = ["GRID", "LOFO_COLUMNS", "config_of", "grid_scores", "grid_variants",
-           "leave_one_family_out", "main"]
+__all__ = ["GRID", "LOFO_COLUMNS", "NOTHING_HELD_OUT", "config_of", "grid_scores",
+           "grid_variants", "leave_one_family_out", "lofo_choices", "main"]
 
 #: The searched values, together (not one at a time).
 GRID = {"n_components": ("auto", 12, 30),
         "eq3": ("paper", "clip", "widen"),
         "normalize": ("all", "all-but-l", "none", "range")}
 SEARCH_N_DEMOS = (1, 2, 3)
+#: The held-out label of the choice made on every family
+NOTHING_HELD_OUT = "(none)"
 TARGET = "lp-gmr+i"
 COMMAND = "python -m lopal_envs.experiments.imperfection.selection --out DIR"
 LOFO_COLUMNS = ["held_out", "n_components", "eq3", "normalize", "others_score",
@@ -82,6 +85,34 @@ def _mean(values: dict) -> float:
     return float(np.mean(list(values.values()))) if values else math.nan
 
 
+def lofo_choices(scores: dict, candidates) -> dict:
+    """Leave one family out: the candidate of lowest mean score on the other families.
+
+    Parameters
+    ----------
+    scores : dict
+        ``{family: {candidate: score}}`` (lower is better; e.g. a method's mean over the
+        family's sessions); every family scores every candidate.
+    candidates : sequence
+        The candidates, hashable; the earlier wins a tie (put the default first).
+
+    Returns
+    -------
+    dict
+        ``{held_out: (candidate, others_score)}`` for every family held out, and for
+        :data:`NOTHING_HELD_OUT` (the choice on every family); ``others_score`` is the
+        candidate's mean over the families it was chosen on (each weighs the same).
+    """
+    families = sorted(scores)
+    out = {}
+    for held in [*families, NOTHING_HELD_OUT]:
+        others = [f for f in families if f != held]
+        mean = {c: float(np.mean([scores[f][c] for f in others])) for c in candidates}
+        chosen = min(candidates, key=mean.get)
+        out[held] = chosen, mean[chosen]
+    return out
+
+
 def leave_one_family_out(rows, default=("auto", "widen", "all")) -> list[dict]:
     """For every family: the configuration the others choose, and its score there.
 
@@ -100,13 +131,10 @@ def leave_one_family_out(rows, default=("auto", "widen", "all")) -> list[dict]:
     target = {f: {c: _mean(scores[f][c][TARGET]) for c in configs if c in scores[f]}
               for f in families}
     out = []
-    for held in [*families, "(none)"]:
-        others = [f for f in families if f != held]
-        chosen = min(configs, key=lambda c: np.mean([target[f][c] for f in others]))
+    for held, (chosen, others_score) in lofo_choices(target, configs).items():
         row = {"held_out": held, "n_components": chosen[0], "eq3": chosen[1],
-               "normalize": chosen[2],
-               "others_score": float(np.mean([target[f][chosen] for f in others]))}
-        if held != "(none)":
+               "normalize": chosen[2], "others_score": others_score}
+        if held != NOTHING_HELD_OUT:
             mine = scores[held][chosen][TARGET]
             rivals = {"lp-gmr": scores[held][chosen]["lp-gmr"],
                       **scores[held][_other_key(dict(zip(GRID, chosen, strict=True)))]}

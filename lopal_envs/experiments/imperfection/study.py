@@ -40,10 +40,13 @@ SESSIONS = {CAR_ENV: 6, "lopal/PipeTrace-v0": 4}
 
 @dataclass(frozen=True)
 class Variant:
-    """Fit parameters given to ``methods`` (every other method is not fitted)."""
+    """Fit parameters (``params``) and policy parameters (``policy``, for
+    ``model.policy``: they win over the env's advertised DS gains) given to ``methods``
+    (every other method is not fitted)."""
 
     params: dict = field(default_factory=dict)
     methods: tuple = DEFAULT_METHODS
+    policy: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -103,6 +106,7 @@ class ImperfectionStudy:
             env_id=f.env_id, env_kwargs=f.env_kwargs, methods=variant.methods,
             max_demos=max(self.n_demos), seed=self.seed, ref_points=self.ref_points,
             method_params={m: dict(variant.params) for m in variant.methods if variant.params},
+            policy_params={m: dict(variant.policy) for m in variant.methods if variant.policy},
             rollout=self.rollout, demos_label=f"imperfection/{family}")
         return LfDStudy(config, self.demos(family, session))
 
