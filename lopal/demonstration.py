@@ -20,6 +20,7 @@ import numpy as np
 from lopal.atomic import atomic_write
 
 __all__ = [
+    "SAMPLE_FIELDS",
     "Demonstration",
     "DemonstrationError",
     "Reference",
@@ -28,6 +29,8 @@ __all__ = [
 ]
 
 FORMAT_VERSION = 1
+#: A demonstration's per-sample arrays (one row per pose), the required two first.
+SAMPLE_FIELDS = ("poses", "penalties", "quality", "actions", "observations", "rewards")
 
 
 class DemonstrationError(ValueError):
@@ -186,7 +189,7 @@ class Demonstration:
             "truncated": np.bool_(self.truncated),
             "meta": np.str_(json.dumps(self.meta, sort_keys=True)),
         }
-        for name in ("quality", "actions", "observations", "rewards"):
+        for name in SAMPLE_FIELDS[2:]:
             value = getattr(self, name)
             if value is not None:
                 arrays[name] = value

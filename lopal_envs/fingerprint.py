@@ -19,6 +19,8 @@ from importlib import metadata
 
 import numpy as np
 
+from lopal.demonstration import SAMPLE_FIELDS
+
 __all__ = ["LIBRARIES", "REGENERATION_TOLERANCE", "platform_fingerprint", "platform_summary",
            "regeneration_differences"]
 
@@ -102,8 +104,6 @@ def platform_summary(fingerprint: dict | None = None) -> str:
 #: pipe rewards 5.8e-6, with the same actions and penalties.
 REGENERATION_TOLERANCE = {"poses": 1e-5, "rtol": 1e-4, "atol": 1e-4}
 
-_ARRAYS = ("poses", "penalties", "quality", "actions", "observations", "rewards")
-
 
 def regeneration_differences(new, old) -> list[str]:
     """How a regenerated demonstration differs from the recorded one (empty: it agrees).
@@ -122,7 +122,7 @@ def regeneration_differences(new, old) -> list[str]:
     """
     exact = new.meta.get("platform") == old.meta.get("platform")
     problems = []
-    for name in _ARRAYS:
+    for name in SAMPLE_FIELDS:
         a, b = getattr(new, name), getattr(old, name)
         if (a is None) != (b is None):
             problems.append(f"{name}: present in one demo only")

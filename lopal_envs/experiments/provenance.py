@@ -38,13 +38,15 @@ HASH_LENGTH = 16  # hex digits: 64 bits, ample to tell demo sets apart
 #: ``transcribed from <doc> (...)`` (figures copied from an earlier release's docs)
 RESULT_COLUMNS = ("toolkit_version", "demo_set", "command", "source")
 
-_ARRAYS = ("poses", "penalties", "actions", "observations", "rewards")
+# The hash's format, frozen (not lopal.demonstration.SAMPLE_FIELDS): a field added to
+# demonstrations later enters the hash only where present, so old sets keep their hash.
+_HASHED_ARRAYS = ("poses", "penalties", "actions", "observations", "rewards")
 
 
 def demo_hash(demo) -> str:
     """Hash of one demonstration's data (hex, :data:`HASH_LENGTH` digits)."""
     h = hashlib.sha256()
-    for name in _ARRAYS:
+    for name in _HASHED_ARRAYS:
         value = getattr(demo, name)
         if value is None:
             h.update(f"{name}:none;".encode())
