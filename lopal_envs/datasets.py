@@ -20,6 +20,10 @@ anything is written: kwargs that are not JSON (a custom ``track=`` centerline ar
 episodes whose kwargs give them different observation or action spaces (two tracks),
 episodes of different envs. Minari is an optional dependency (``pip install
 "lopal[datasets]"``).
+
+:func:`export_pose_minari` writes demonstrations that hold poses and penalties only
+(the imperfection families': nothing was driven in an env) with the pose as the
+observation and its finite difference as the action.
 """
 
 from __future__ import annotations
@@ -28,12 +32,13 @@ import contextlib
 import json
 import os
 import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["DatasetExportError", "episode_env_kwargs", "export_minari",
-           "make_episode_env"]
+__all__ = ["POSE_ACTIONS", "DatasetExportError", "check_dataset_id", "episode_env_kwargs", "export_minari",
+           "export_pose_minari", "make_episode_env"]
 
 
 class DatasetExportError(ValueError):
@@ -46,6 +51,18 @@ def _import_minari():
     except ImportError as exc:
         raise ImportError('Minari export needs minari: pip install "lopal[datasets]"') from exc
     return minari
+
+
+def check_dataset_id(dataset_id: str) -> None:
+    """Refuse (:class:`DatasetExportError`) an id that is not Minari's
+    ``(namespace/)(env_name/)name-v<version>`` with its version (Minari's own parser
+    fails with a TypeError on a missing one)."""
+    from minari.dataset.minari_dataset import DATASET_ID_RE
+
+    match = DATASET_ID_RE.fullmatch(dataset_id)
+    if match is None or match.group("version") is None:
+        raise DatasetExportError(f"dataset id '{dataset_id}': expected "
+                                 "(namespace/)name-v<version>, e.g. lopal/car-default-v0")
 
 
 @contextlib.contextmanager
@@ -95,8 +112,13 @@ def _check_fields(demo, name: str):
 
     for field in ("observations", "actions", "rewards"):
         if getattr(demo, field) is None:
+            family = demo.meta.get("family")
+            hint = ("" if family is None else
+                    f" (pose-only demos of the imperfection family '{family}': python -m "
+                    f"lopal_envs.experiments.imperfection.families {family} --seed "
+                    f"{demo.meta.get('seed', 0)} --minari ID writes them)")
             raise DemonstrationError(f"{name}: field '{field}' is missing; a Minari episode "
-                                     "needs observations, actions and rewards")
+                                     f"needs observations, actions and rewards{hint}")
     if demo.env_id is None:
         raise DemonstrationError(f"{name}: field 'env_id' is missing; a Minari dataset needs "
                                  "the env that recorded it")
@@ -149,7 +171,7 @@ def export_minari(source, dataset_id: str, *, env_kwargs: dict | None = None,
     """
     import lopal_envs  # noqa: F401  (registers the env ids)
 
-    minari = _import_minari()
+    _import_minari()
     paths, demos = _read_demos(source)
     names = [p.name for p in paths]
     env_ids = sorted({d.env_id for d in demos})
@@ -165,6 +187,25 @@ def export_minari(source, dataset_id: str, *, env_kwargs: dict | None = None,
                               in enumerate(zip(demos, names, per_episode, strict=True))),
                             strict=True)
     demonstrators = sorted({str(d.meta.get("demonstrator", "unknown")) for d in demos})
+    return _write_dataset(
+        dataset_id, buffers, metadata, datasets_root=datasets_root, overwrite=overwrite,
+        env=spec, eval_env=spec, algorithm_name=", ".join(demonstrators), author=author,
+        author_email=author_email, code_permalink=code_permalink,
+        description=description or (
+            f"{len(demos)} demonstrations of {env_id} exported by lopal-export-minari "
+            f"from {', '.join(sorted({str(p.parent) for p in paths}))}"),
+        requirements=["lopal"], observation_space=obs_space, action_space=act_space)
+
+
+def _write_dataset(dataset_id: str, buffers, episode_metadata, *, datasets_root, overwrite,
+                   dataset_metadata: dict | None = None, **create_kwargs):
+    """``minari.create_dataset_from_buffers(dataset_id, buffers, **create_kwargs)`` with
+    each episode's metadata and the dataset's extra metadata.
+
+    An existing dataset of that id raises :class:`DatasetExportError` unless
+    ``overwrite``; a failure while writing removes the partial dataset.
+    """
+    minari = _import_minari()
     with _datasets_root(datasets_root):
         from minari.storage.datasets_root_dir import get_dataset_path
 
@@ -175,15 +216,12 @@ def export_minari(source, dataset_id: str, *, env_kwargs: dict | None = None,
                                          f"{target.parent}; pass overwrite=True (--overwrite)")
             shutil.rmtree(target)
         try:
-            dataset = minari.create_dataset_from_buffers(
-                dataset_id, list(buffers), env=spec, eval_env=spec,
-                algorithm_name=", ".join(demonstrators), author=author,
-                author_email=author_email, code_permalink=code_permalink,
-                description=description or (
-                    f"{len(demos)} demonstrations of {env_id} exported by lopal-export-minari "
-                    f"from {', '.join(sorted({str(p.parent) for p in paths}))}"),
-                requirements=["lopal"], observation_space=obs_space, action_space=act_space)
-            dataset.storage.update_episode_metadata(list(metadata), range(len(metadata)))
+            dataset = minari.create_dataset_from_buffers(dataset_id, list(buffers),
+                                                         **create_kwargs)
+            dataset.storage.update_episode_metadata(list(episode_metadata),
+                                                    range(len(episode_metadata)))
+            if dataset_metadata:
+                dataset.storage.update_metadata(dataset_metadata)
         except BaseException:
             shutil.rmtree(target, ignore_errors=True)  # nothing partial is left behind
             raise
@@ -269,6 +307,102 @@ def _episode(index: int, demo, name: str, kwargs: dict, obs_space, act_space
                 "lopal_meta": json.dumps(demo.meta, sort_keys=True),
                 "source": name, "dt": float(demo.dt or np.nan)}
     return buffer, metadata
+
+
+#: What the actions of :func:`export_pose_minari` are (its datasets' ``lopal_actions``).
+POSE_ACTIONS = ("(poses[n + 1] - poses[n]) / dt: the demonstrated pose velocity by forward "
+                "differences of each pose component (for a rotation vector its rate of "
+                "change, not the angular velocity), so that observation[n] + dt * action[n] "
+                "= observation[n + 1]")
+
+
+def export_pose_minari(demos, dataset_id: str, *, description: str,
+                       dataset_metadata: dict | None = None, eval_env=None,
+                       datasets_root=None, overwrite: bool = False,
+                       author: str = "LOPAL toolkit", author_email: str = "n/a",
+                       code_permalink: str = "lopal_envs.datasets.export_pose_minari"):
+    """Write pose-only demonstrations (nothing driven in an env) as a Minari dataset.
+
+    Episode ``i`` of ``N`` poses has ``N - 1`` steps: observations the poses, actions
+    their forward differences over the demo's ``dt`` (:data:`POSE_ACTIONS`), rewards
+    ``-penalties[1:]`` (the penalty of the pose each action reaches); ``infos["penalty"]``
+    and, where the demo has it, ``infos["quality"]`` (``N`` entries); the last step is
+    truncated. The spaces are unbounded float64 Boxes of the pose's shape. The dataset
+    has no collection env (``recover_environment()`` raises); ``eval_env``, if given,
+    is what ``recover_environment(eval_env=True)`` makes. Episode metadata: ``lopal_meta``
+    (the demo's ``meta`` as JSON), ``dt`` and ``tier`` (``meta["tier"]``, "" if none).
+
+    Parameters
+    ----------
+    demos : list of lopal.Demonstration
+        ``poses`` (N, d) of one ``d``, ``penalties`` (N,), ``dt``; N >= 2.
+    dataset_id : str
+    description : str
+        The dataset's description (say what the data is and is not).
+    dataset_metadata : dict, optional
+        Extra JSON metadata of the dataset (keys other than Minari's own).
+    eval_env : str or gymnasium.envs.registration.EnvSpec, optional
+    datasets_root, overwrite : see :func:`export_minari`
+
+    Returns
+    -------
+    minari.MinariDataset
+
+    Raises
+    ------
+    DatasetExportError
+        No demos, a demo without ``dt`` or with fewer than 2 samples, poses of several
+        shapes, an existing dataset without ``overwrite`` (nothing is written then).
+    """
+    import gymnasium as gym
+
+    _import_minari()
+    check_dataset_id(dataset_id)
+    shape = _pose_shape(demos)
+    space = gym.spaces.Box(-np.inf, np.inf, shape, np.float64)
+    buffers = [_pose_episode(i, demo) for i, demo in enumerate(demos)]
+    metadata = [{"lopal_meta": json.dumps(d.meta, sort_keys=True), "dt": float(d.dt),
+                 "tier": str(d.meta.get("tier", ""))} for d in demos]
+    with warnings.catch_warnings():  # no collection env, on purpose: nothing was driven
+        warnings.filterwarnings("ignore", message="env_spec is None", category=UserWarning)
+        return _write_dataset(
+            dataset_id, buffers, metadata, datasets_root=datasets_root, overwrite=overwrite,
+            dataset_metadata={"lopal_actions": POSE_ACTIONS, **(dataset_metadata or {})},
+            env=None, eval_env=eval_env, algorithm_name="pose-only demonstrations",
+            author=author, author_email=author_email, code_permalink=code_permalink,
+            description=description, requirements=["lopal"], observation_space=space,
+            action_space=space)
+
+
+def _pose_shape(demos) -> tuple[int]:
+    """The pose shape ``(d,)`` every demo shares; :class:`DatasetExportError` if not."""
+    if not demos:
+        raise DatasetExportError("no demonstrations to export")
+    for i, demo in enumerate(demos):
+        if demo.dt is None or len(demo) < 2:
+            raise DatasetExportError(f"demonstration {i}: a pose-only episode needs dt and "
+                                     f"at least 2 poses (has dt={demo.dt}, {len(demo)} poses)")
+    shapes = sorted({d.poses.shape[1:] for d in demos})
+    if len(shapes) > 1:
+        raise DatasetExportError(f"the demonstrations have poses of shapes {shapes}; a Minari "
+                                 "dataset has one observation space")
+    return shapes[0]
+
+
+def _pose_episode(index: int, demo):
+    """Minari's episode buffer of a pose-only demonstration (see
+    :func:`export_pose_minari`)."""
+    from minari.data_collector import EpisodeBuffer
+
+    steps = len(demo) - 1
+    infos = {"penalty": np.asarray(demo.penalties, dtype=np.float64)}
+    if demo.quality is not None:
+        infos["quality"] = np.asarray(demo.quality, dtype=np.float64)
+    return EpisodeBuffer(
+        id=index, observations=np.asarray(demo.poses, dtype=np.float64),
+        actions=np.diff(demo.poses, axis=0) / demo.dt,
+        rewards=(-infos["penalty"][1:]).tolist(), terminations=[False] * steps,
+        truncations=[False] * (steps - 1) + [True], infos=infos)
 
 
 def episode_env_kwargs(dataset, index: int) -> dict:

@@ -1,5 +1,6 @@
 """Minari export of demonstration folders (lopal_envs.datasets, lopal-export-minari)."""
 
+import importlib.util
 import json
 import os
 import shutil
@@ -10,6 +11,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+import lopal
 import lopal_envs
 from lopal import Demonstration, DemonstrationError
 
@@ -157,3 +159,95 @@ def test_cli_errors_are_one_line_and_leave_nothing(tmp_path, capsys):
         assert caught.value.code == 2
         assert "error:" in capsys.readouterr().err
     assert not (root / "lopal" / "other-v0").exists()
+
+
+# ------------------------------------------------------------------ imperfection families
+
+def _family_arrays(dataset) -> list:
+    return [(e.observations, e.actions, e.rewards, e.infos["penalty"], e.infos["quality"])
+            for e in dataset.iterate_episodes()]
+
+
+def test_a_family_set_round_trips_as_poses_and_their_velocities(root):
+    from lopal_envs.experiments.imperfection.families import (
+        FAMILIES,
+        export_family_minari,
+        family_env,
+        generate,
+    )
+
+    env = family_env("car-skill")
+    demos = generate("car-skill", 3, 3, env)
+    export_family_minari("car-skill", 3, "lopal/car-skill-s3-v0", 3)
+    dataset = minari.load_dataset("lopal/car-skill-s3-v0")
+    assert dataset.total_episodes == 3
+    assert dataset.total_steps == sum(len(d) - 1 for d in demos)
+    for episode, demo in zip(dataset.iterate_episodes(), demos, strict=True):
+        np.testing.assert_array_equal(episode.observations, demo.poses)
+        np.testing.assert_allclose(episode.actions, np.diff(demo.poses, axis=0) / demo.dt)
+        np.testing.assert_array_equal(episode.rewards, -demo.penalties[1:])
+        np.testing.assert_array_equal(episode.infos["penalty"], demo.penalties)
+        np.testing.assert_array_equal(episode.infos["quality"], env.pose_quality(demo.poses))
+        assert episode.truncations[-1] and not episode.terminations.any()
+    env.close()
+    meta = dataset.storage.metadata
+    assert meta["lopal_tiers"] == [d.meta["tier"] for d in demos]
+    assert meta["lopal_family"] == "car-skill" and meta["lopal_seed"] == 3
+    assert meta["lopal_env_id"] == CAR and meta["lopal_env_kwargs"] == FAMILIES[
+        "car-skill"].env_kwargs
+    assert meta["lopal_generator"]["demos"] == [json.loads(json.dumps(d.meta["spec"]))
+                                                for d in demos]
+    assert meta["lopal_version"] == lopal.__version__
+    assert "never driven" in meta["description"]
+    tiers = [m["tier"] for m in dataset.storage.get_episode_metadata(range(3))]
+    assert tiers == meta["lopal_tiers"]
+    with pytest.raises(ValueError, match="env_spec is None"):
+        dataset.recover_environment()  # no env collected the data
+    held_out = dataset.recover_environment(eval_env=True)
+    assert held_out.spec.kwargs == FAMILIES["car-skill"].env_kwargs
+    held_out.close()
+    # deterministic for a seed: the same arrays under another id
+    export_family_minari("car-skill", 3, "lopal/car-skill-s3-again-v0", 3)
+    again = minari.load_dataset("lopal/car-skill-s3-again-v0")
+    for a, b in zip(_family_arrays(dataset), _family_arrays(again), strict=True):
+        for x, y in zip(a, b, strict=True):
+            np.testing.assert_array_equal(x, y)
+
+
+def test_family_cli_refuses_in_one_line_and_writes_nothing(tmp_path, capsys, monkeypatch):
+    from lopal_envs.experiments.imperfection.families import main
+
+    root, out = tmp_path / "datasets", tmp_path / "demos"
+    args = ["car-one-side", "--n-demos", "2", "--minari", "lopal/one-side-v0", "--root",
+            str(root)]
+    assert main(args) == 0
+    assert "2 episodes" in capsys.readouterr().out
+    assert main([*args, "--out", str(out)]) == 1  # exists: --out is left untouched
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "exists" in err and "--overwrite" in err
+    assert not out.exists()
+    assert main([*args, "--overwrite"]) == 0
+    capsys.readouterr()
+    for bad, message in ((["car-nope", "--minari", "lopal/x-v0"], "invalid choice: 'car-nope'"),
+                         (["car-one-side", "--minari", "lopal/x"], "expected (namespace/)"),
+                         (["car-one-side"], "give --out DIR, --minari DATASET_ID")):
+        with pytest.raises(SystemExit) as caught:
+            main([*bad, "--root", str(root)])
+        err = capsys.readouterr().err
+        assert caught.value.code == 2 and err.count("\n") == 1 and message in err, err
+    real_find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "minari" else real_find_spec(name, *a))
+    with pytest.raises(SystemExit) as caught:
+        main(["car-one-side", "--minari", "lopal/y-v0", "--root", str(root)])
+    err = capsys.readouterr().err
+    assert caught.value.code == 2 and "--minari needs minari" in err and err.count("\n") == 1
+    assert sorted(p.name for p in (root / "lopal").iterdir() if p.is_dir()) == ["one-side-v0"]
+
+
+def test_export_minari_points_pose_only_family_demos_to_the_family_export(root, tmp_path):
+    from lopal_envs.experiments.imperfection.families import generate
+
+    lopal.save_demos(generate("car-one-side", 1, 1), tmp_path)
+    with pytest.raises(DemonstrationError, match="--seed 1 --minari ID"):
+        export_minari(tmp_path, "lopal/pose-only-v0")

@@ -23,7 +23,7 @@ from pathlib import Path
 from lopal_envs.cli.arguments import OneLineParser, check_env, check_output_folder, one_line
 from lopal_envs.cli.faults import one_line_faults
 
-__all__ = ["main"]
+__all__ = ["check_dataset_id", "main"]
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -63,15 +63,14 @@ def _env_kwargs(parser, text: str | None) -> dict | None:
     return env_kwargs
 
 
-def _check_dataset_id(parser, dataset_id: str) -> None:
-    """Minari's own pattern, with the version it requires (its parser fails with a
-    TypeError on a missing one)."""
-    from minari.dataset.minari_dataset import DATASET_ID_RE
+def check_dataset_id(parser, dataset_id: str) -> None:
+    """Minari's own pattern, with the version it requires (one line, exit status 2)."""
+    from lopal_envs import datasets
 
-    match = DATASET_ID_RE.fullmatch(dataset_id)
-    if match is None or match.group("version") is None:
-        parser.error(f"dataset id '{dataset_id}': expected (namespace/)name-v<version>, "
-                     "e.g. lopal/car-default-v0")
+    try:
+        datasets.check_dataset_id(dataset_id)
+    except datasets.DatasetExportError as exc:
+        parser.error(str(exc))
 
 
 def _source(parser, args) -> Path:
@@ -115,7 +114,7 @@ def main(argv=None) -> int:
     env_kwargs = _env_kwargs(parser, args.env_kwargs)
     if importlib.util.find_spec("minari") is None:
         parser.error('Minari export needs minari: pip install -e ".[datasets]"')
-    _check_dataset_id(parser, args.dataset_id)
+    check_dataset_id(parser, args.dataset_id)
     if args.root is not None:
         check_output_folder(parser, args.root, option="--root")
     source = _source(parser, args)

@@ -11,18 +11,23 @@ the envs are asked for their geometry (``track.point_at``, ``pipe.at``) and pena
 
 ``generate(family, seed, n_demos)`` gives the same demonstrations for the same seed
 (``numpy.random.default_rng([FAMILY_STREAM, family index, seed, demo])``), other ones
-for another seed; demo ``i`` does not depend on ``n_demos``.
+for another seed; demo ``i`` does not depend on ``n_demos``. ``export_family_minari``
+writes a set as a Minari dataset (poses as observations, their finite differences as
+actions: ``docs/datasets.md``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import json
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
 
-__all__ = ["CAR_ENV", "FAMILIES", "Family", "PIPE_ENV", "family_env", "generate", "main"]
+__all__ = ["CAR_ENV", "FAMILIES", "Family", "PIPE_ENV", "export_family_minari", "family_env",
+           "generate", "main"]
 
+MODULE = "lopal_envs.experiments.imperfection.families"  # also when run as __main__
 CAR_ENV = "lopal/CarTrack-v0"
 PIPE_ENV = "lopal/PipeTrace-v0"
 FAMILY_STREAM = 0x1F4B  # the seed word of every family's generator
@@ -356,8 +361,8 @@ def generate(family: str, seed: int, n_demos: int = 5, env=None) -> list:
     list of lopal.Demonstration
         ``poses`` (car (N, 2), pipe (N, 6)), ``penalties`` from the env's
         ``pose_penalties``, ``dt``, ``env_id``; ``meta`` holds the family, seed, index,
-        quality ``tier`` and ``env_kwargs``. No observations or actions: nothing was
-        driven.
+        quality ``tier``, ``env_kwargs`` and ``spec`` (the demo's generator arguments:
+        excursions, pauses, speed, ...). No observations or actions: nothing was driven.
     """
     from lopal import Demonstration
 
@@ -382,33 +387,156 @@ def generate(family: str, seed: int, n_demos: int = 5, env=None) -> list:
                 poses=poses, penalties=np.asarray(env.pose_penalties(poses), dtype=float),
                 dt=CAR_DT if car else PIPE_DT, env_id=f.env_id,
                 meta={"family": family, "seed": int(seed), "index": i, "tier": spec["tier"],
-                      "env_kwargs": dict(f.env_kwargs),
-                      "generator": "lopal_envs.experiments.imperfection.families"}))
+                      "env_kwargs": dict(f.env_kwargs), "generator": MODULE,
+                      "spec": {k: v for k, v in spec.items() if k != "tier"}}))
     finally:
         if own:
             env.close()
     return demos
 
 
+def export_family_minari(family: str, seed: int, dataset_id: str, n_demos: int = 5, *,
+                         datasets_root=None, overwrite: bool = False):
+    """Write a family's demo set (:func:`generate`) as a Minari dataset.
+
+    :func:`lopal_envs.datasets.export_pose_minari`: observations are the poses, actions
+    their finite differences over ``dt``, rewards ``-penalty``; ``infos`` hold the
+    penalty and the env's ``pose_quality`` of each pose (its continuous quality, from
+    the same geometry as the penalty). The dataset's metadata: ``lopal_family``,
+    ``lopal_seed``, ``lopal_generator`` (module, seed words, ``n_demos``, each demo's
+    generator arguments), ``lopal_tiers`` (per episode), ``lopal_env_id`` and
+    ``lopal_env_kwargs`` (the held-out track or pipe; also the dataset's eval env),
+    ``lopal_version``, ``lopal_actions``.
+
+    Parameters
+    ----------
+    family : str
+        A key of :data:`FAMILIES`.
+    seed : int
+    dataset_id : str
+        Minari id, e.g. ``"lopal/car-skill-s0-v0"``.
+    n_demos : int
+    datasets_root, overwrite : see :func:`lopal_envs.datasets.export_minari`
+
+    Returns
+    -------
+    minari.MinariDataset
+    """
+    import lopal
+    from lopal_envs.datasets import export_pose_minari
+
+    if family not in FAMILIES:
+        raise KeyError(f"unknown family {family!r}; families: {', '.join(FAMILIES)}")
+    f = FAMILIES[family]
+    env = family_env(family)
+    try:
+        demos = [replace(d, quality=np.asarray(env.pose_quality(d.poses), dtype=float))
+                 for d in generate(family, seed, n_demos, env)]
+        eval_env = env.spec
+    finally:
+        env.close()
+    tiers = [d.meta["tier"] for d in demos]
+    description = (
+        f"{n_demos} demonstrations of the LOPAL imperfection family {family} (seed {seed}): "
+        f"{f.description}. Generated geometrically along the centreline of {f.env_id} "
+        f"{json.dumps(f.env_kwargs)}, never driven in the env: observations are the poses, "
+        "actions their finite differences over dt, rewards minus the env's pose penalty; "
+        "the env is the eval env only (its observations are not these).")
+    metadata = {
+        "lopal_family": family, "lopal_seed": int(seed), "lopal_tiers": tiers,
+        "lopal_generator": {"module": MODULE, "seed_words": [
+            FAMILY_STREAM, list(FAMILIES).index(family), int(seed)], "n_demos": n_demos,
+            "demos": [d.meta["spec"] for d in demos]},
+        "lopal_env_id": f.env_id, "lopal_env_kwargs": dict(f.env_kwargs),
+        "lopal_version": lopal.__version__}
+    return export_pose_minari(demos, dataset_id, description=description,
+                              dataset_metadata=metadata, eval_env=eval_env,
+                              datasets_root=datasets_root, overwrite=overwrite,
+                              code_permalink=f"{MODULE}.export_family_minari")
+
+
+PROG = f"python -m {MODULE}"
+
+
+def _parser():
+    from lopal_envs.cli.arguments import OneLineParser, folder_path, nonnegative_int, positive_int
+
+    parser = OneLineParser(prog=PROG, description="Save an imperfection family's demo set as "
+                           ".npz demonstrations (lopal-evaluate --demos DIR) and / or as a "
+                           "Minari dataset.")
+    parser.add_argument("family", choices=list(FAMILIES))
+    parser.add_argument("--seed", type=nonnegative_int, default=0)
+    parser.add_argument("--n-demos", type=positive_int, default=5)
+    parser.add_argument("--out", type=folder_path, default=None,
+                        help="folder for the .npz demonstrations")
+    parser.add_argument("--minari", metavar="DATASET_ID", default=None,
+                        help="write a Minari dataset of this id, e.g. lopal/car-skill-s0-v0 "
+                             "(observations: poses; actions: their finite differences / dt)")
+    parser.add_argument("--root", type=folder_path, default=None,
+                        help="Minari datasets folder (default: $MINARI_DATASETS_PATH or "
+                             "~/.minari/datasets)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace an existing Minari dataset of that id")
+    return parser
+
+
+def _check_arguments(parser, args) -> None:
+    """Every argument before anything is generated or written (one line, exit 2)."""
+    import importlib.util
+
+    from lopal_envs.cli.arguments import check_output_folder
+
+    if args.out is None and args.minari is None:
+        parser.error("give --out DIR, --minari DATASET_ID or both")
+    if args.out is not None:
+        check_output_folder(parser, args.out)
+    if args.minari is not None:
+        if importlib.util.find_spec("minari") is None:
+            parser.error('--minari needs minari: pip install -e ".[datasets]"')
+        from lopal_envs.cli.export_minari import check_dataset_id
+
+        check_dataset_id(parser, args.minari)
+        if args.root is not None:
+            check_output_folder(parser, args.root, option="--root")
+
+
 def main(argv=None) -> int:
-    """``python -m lopal_envs.experiments.imperfection.families FAMILY --out DIR``: save a
-    family's demo set as ``.npz`` demonstrations (``lopal-evaluate --demos DIR``)."""
-    import argparse
+    """``python -m lopal_envs.experiments.imperfection.families FAMILY --out DIR
+    [--minari DATASET_ID]``: save a family's demo set as ``.npz`` demonstrations
+    (``lopal-evaluate --demos DIR``) and / or a Minari dataset; returns the exit status."""
+    from lopal_envs.cli.faults import one_line_faults
+
+    return one_line_faults(PROG, interrupted="no partial dataset is left")(_main)(argv)
+
+
+def _main(argv) -> int:
+    import sys
 
     from lopal import save_demos
+    from lopal_envs.cli.arguments import one_line
 
-    parser = argparse.ArgumentParser(prog="python -m lopal_envs.experiments.imperfection."
-                                     "families", description=main.__doc__.split(":")[0])
-    parser.add_argument("family", choices=list(FAMILIES))
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--n-demos", type=int, default=5)
-    parser.add_argument("--out", required=True)
+    parser = _parser()
     args = parser.parse_args(argv)
-    paths = save_demos(generate(args.family, args.seed, args.n_demos), args.out)
+    _check_arguments(parser, args)
     f = FAMILIES[args.family]
-    kwargs = " ".join(f"--env-kwarg {k}={v}" for k, v in f.env_kwargs.items())
-    print(f"wrote {len(paths)} demos to {args.out}; evaluate with: lopal-evaluate --env "
-          f"{f.env_id} {kwargs} --demos {args.out}")
+    if args.minari is not None:  # first: a refused dataset leaves --out untouched
+        from lopal_envs.datasets import DatasetExportError
+
+        try:
+            dataset = export_family_minari(args.family, args.seed, args.minari,
+                                           args.n_demos, datasets_root=args.root,
+                                           overwrite=args.overwrite)
+        except DatasetExportError as exc:
+            print(f"{PROG}: error: {one_line(exc)}", file=sys.stderr)
+            return 1
+        print(f"wrote Minari dataset '{args.minari}': {dataset.total_episodes} episodes, "
+              f"{dataset.total_steps} steps (poses of {f.env_id} {json.dumps(f.env_kwargs)}, not "
+              f"driven) to {dataset.storage.data_path.parent}")
+    if args.out is not None:
+        paths = save_demos(generate(args.family, args.seed, args.n_demos), args.out)
+        kwargs = " ".join(f"--env-kwarg {k}={v}" for k, v in f.env_kwargs.items())
+        print(f"wrote {len(paths)} demos to {args.out}; evaluate with: lopal-evaluate --env "
+              f"{f.env_id} {kwargs} --demos {args.out}")
     return 0
 
 
