@@ -15,6 +15,7 @@ nav:
       - The method: method.md
       - Active data acquisition: teach.md
       - Paper fidelity: fidelity.md
+      - "Fidelity: equation by equation": fidelity_equations.md
       - "Fidelity: measured effects": fidelity_effects.md
   - Car:
       - lopal/CarTrack-v0: car.md

@@ -32,10 +32,10 @@ PARAMETERS = {
                   "samples per demo after alignment; 'auto': median demo length clipped to "
                   "[100, 200]; 'median': the median demo length (no down-sampling)"),
     "n_components": ("fit", "auto", 95,
-                     "K (Table I: 95; at most the samples left); 'auto': 95 for <= 3-D "
-                     "poses (car), clip(n_samples // 5, 4, 40) for 6-D (pipe); 'bic': "
-                     "lowest BIC, K in 1..95"),
-    "q": ("fit", 3, 3, "half-window of eq. 1 (Table I)"),
+                     "K (Table I, the FR3 pipe: 95; car: assumed; at most the samples left); "
+                     "'auto': 95 for <= 3-D poses (car), clip(n_samples // 5, 4, 40) for 6-D "
+                     "(pipe); 'bic': lowest BIC, K in 1..95"),
+    "q": ("fit", 3, 3, "half-window of eq. 1 (Table I, the FR3 pipe; car: assumed)"),
     "performance_source": ("fit", "penalty", "penalty",
                            "eq. 1's p (Sec. II-A: binary or continuous): 'penalty' the "
                            "demos' penalties, 'quality' 1 - their continuous quality "
@@ -65,11 +65,12 @@ PARAMETERS = {
             "variance widened by performance_bandwidth^2"),
     "performance_bandwidth": ("fit", 0.3, 0.3, "std added to l for eq3='widen'"),
     # ---- eq. 4 and its low-pass (Sec. III-A, lp-gmr+i)
-    "l_th": ("fit", 0.7, 0.7, "eq. 4 threshold (Table I)"),
+    "l_th": ("fit", 0.7, 0.7, "eq. 4 threshold (Table I, the FR3 pipe; car: assumed)"),
     "lowpass": ("fit", "zero-phase", "single-pass",
                 "2nd-order Butterworth after eq. 4: 'single-pass' (sosfilt, the paper's), "
                 "'zero-phase' (filtfilt, forward and backward), 'none'"),
-    "cutoff_hz": ("fit", 2.0, 2.0, "low-pass cutoff (paper: 2 Hz)"),
+    "cutoff_hz": ("fit", 2.0, 2.0, "low-pass cutoff (Sec. III-A, Algorithm 2: 2 Hz; car: "
+                  "assumed)"),
     "lowpass_rate": ("fit", "reference", "reference",
                      "sampling rate (Hz) the low-pass assumes; 'reference': (M - 1) / "
                      "duration, the rate at which the reference is timed"),
@@ -81,8 +82,10 @@ PARAMETERS = {
     "k_ds_translation": ("policy", K_DS_TRANSLATION, K_DS_TRANSLATION, "k_DS,t (1/s, Table I); envs may advertise "
                          "their own (car: 10)"),
     "k_ds_rotation": ("policy", K_DS_ROTATION, K_DS_ROTATION, "k_DS,r (1/s, Table I)"),
-    "delta": ("policy", DELTA, DELTA, "eq. 6 lookahead, reference samples (Table I)"),
-    "s_min": ("policy", S_MIN, S_MIN, "eq. 6 minimum speed scale (Table I)"),
+    "delta": ("policy", DELTA, DELTA,
+              "eq. 6 lookahead, reference samples (Table I, the FR3 pipe; car: assumed)"),
+    "s_min": ("policy", S_MIN, S_MIN,
+              "eq. 6 minimum speed scale (Table I, the FR3 pipe; car: assumed)"),
 }
 
 #: Names of the parameters that act on the policy, not on the fit.
