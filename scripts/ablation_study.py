@@ -14,10 +14,14 @@ Each (variant, track) is one run of the toolkit's protocol (``run_protocol``, th
 (``rollout_penalty_path_fraction``: penalised distance / driven distance) with the env's
 DS gains, into one leaderboard ``OUT/leaderboard.csv``. A method's row is keyed by the
 parameters it uses (:data:`IGNORED`), so a killed run resumes and a variant equal to
-another for a method is computed once. ``OUT/summary.md`` compares the variants.
+another for a method is computed once. ``OUT/summary.md`` compares the variants;
+``--ship`` writes the ``default`` variant's held-out figures into
+``docs/results/heldout.csv``, the file docs/fidelity_effects.md's table is generated from
+(``python scripts/make_tables.py``).
 
     nice -n 10 python scripts/ablation_study.py --out runs/ablation --sessions 10 \\
         --max-demos 5 --jobs 2 [--variants start start+eq3-clip ...] [--tracks heldout]
+    python scripts/ablation_study.py --out runs/heldout --variants default --ship
 """
 
 from __future__ import annotations
@@ -43,6 +47,11 @@ from lopal_envs.car.demonstrator import DEFAULT_DEMOS, record_demo  # noqa: E402
 from lopal_envs.car.env import CarTrackEnv  # noqa: E402
 from lopal_envs.experiments.leaderboard import read_rows, write_csv  # noqa: E402
 from lopal_envs.experiments.lfd import EvaluationConfig, run_protocol  # noqa: E402
+from lopal_envs.experiments.provenance import (  # noqa: E402
+    RESULT_COLUMNS,
+    rerun_provenance,
+    shipped_command,
+)
 from lopal_envs.experiments.statistics import paired_test  # noqa: E402
 
 ENV_ID = "lopal/CarTrack-v0"
@@ -171,16 +180,21 @@ def _mean(values) -> float:
     return float(np.mean(values)) if len(values) else math.nan
 
 
-def summarize(out: Path, variants, tracks, sessions: int, max_demos: int,
-              seed: int) -> str:
+def split_of(track: tuple) -> str:
+    """``"default"`` for the default track, ``"held-out"`` for the others."""
+    return "default" if track == DEFAULT_TRACK else "held-out"
+
+
+def collect(out: Path, variants, tracks, sessions: int, max_demos: int, seed: int):
+    """The leaderboard's units by ``(variant, split, method, n)``: lists of ``((track,
+    session), ref, closed, lap completed)``; and each track's demo-set hash."""
     board = read_rows(out / "leaderboard.csv")
     by_key = {(r["env_kwargs"], r["params"], r["method"], r["n_demos"], r["session"],
                r["seed"]): r for r in board}
-    table = defaultdict(list)  # (variant, split, method, n) -> [(unit, ref, closed, done)]
+    table, demo_sets = defaultdict(list), {}
     for variant in variants:
         for track in tracks:
             config = variant_config(variant, track, sessions, max_demos, seed, methods=ALL)
-            split = "default" if track == DEFAULT_TRACK else "held-out"
             for method in ALL:
                 for n in range(1, max_demos + 1):
                     for session in range(sessions):
@@ -189,10 +203,35 @@ def summarize(out: Path, variants, tracks, sessions: int, max_demos: int,
                                           str(session), str(seed)))
                         if row is None:
                             continue
-                        table[(variant, split, method, n)].append((
+                        demo_sets[track[0]] = row["demo_set"]
+                        table[(variant, split_of(track), method, n)].append((
                             (track, session), float(row["ref_penalty_path_fraction"]),
                             float(row["rollout_penalty_path_fraction"]),
                             row["rollout_completed"] in ("1", "True", "true")))
+    return table, demo_sets
+
+
+def against_best_other(table, variant: str, split: str, n: int) -> dict | None:
+    """LP-GMR+I's closed loop against the other method with the lowest mean, paired by
+    (track, session): ``best``, ``diff`` (difference of the means), ``p_value``
+    (Wilcoxon) and ``pairs``; None without both."""
+    closed = {m: {k: c for k, _, c, _ in table.get((variant, split, m, n), [])} for m in ALL}
+    ours = closed["lp-gmr+i"]
+    others = {m: closed[m] for m in ALL[:-1] if closed[m]}
+    if not ours or not others:
+        return None
+    best = min(others, key=lambda m: _mean(list(others[m].values())))
+    keys = sorted(set(ours) & set(others[best]))
+    a = np.array([ours[k] for k in keys])
+    b = np.array([others[best][k] for k in keys])
+    test = paired_test(a, b, n_resamples=999)
+    return {"best": best, "diff": float(a.mean() - b.mean()), "p_value": test["p_value"],
+            "pairs": len(keys)}
+
+
+def summarize(out: Path, variants, tracks, sessions: int, max_demos: int,
+              seed: int) -> str:
+    table, _ = collect(out, variants, tracks, sessions, max_demos, seed)
     lines = [f"sessions {sessions} per track, n_demos 1..{max_demos}, seed {seed}; held-out "
              f"tracks {', '.join(f'{t} ({w:g} m)' for t, w in tracks if (t, w) != DEFAULT_TRACK)}",
              ""]
@@ -203,23 +242,15 @@ def summarize(out: Path, variants, tracks, sessions: int, max_demos: int,
                   "|---|---|" + "---|" * (len(ALL) + 2)]
         for variant in variants:
             for n in range(1, max_demos + 1):
-                cells, closed_by_method = [], {}
+                cells = []
                 for method in ALL:
                     rows = table.get((variant, split, method, n), [])
-                    closed_by_method[method] = {k: c for k, _, c, _ in rows}
                     cells.append(f"{_mean([x[1] for x in rows]):.4f} / "
                                  f"{_mean([x[2] for x in rows]):.4f}" if rows else "-")
-                ours = closed_by_method["lp-gmr+i"]
-                others = {m: closed_by_method[m] for m in ALL[:-1] if closed_by_method[m]}
-                comparison = "-"
-                if ours and others:
-                    best = min(others, key=lambda m: _mean(list(others[m].values())))
-                    keys = sorted(set(ours) & set(others[best]))
-                    a = np.array([ours[k] for k in keys])
-                    b = np.array([others[best][k] for k in keys])
-                    test = paired_test(a, b, n_resamples=999)
-                    comparison = (f"{a.mean() - b.mean():+.4f} vs {best} "
-                                  f"(p {test['p_value']:.3f}, {len(keys)} pairs)")
+                versus = against_best_other(table, variant, split, n)
+                comparison = "-" if versus is None else (
+                    f"{versus['diff']:+.4f} vs {versus['best']} "
+                    f"(p {versus['p_value']:.3f}, {versus['pairs']} pairs)")
                 rows = table.get((variant, split, "lp-gmr+i", n), [])
                 done = f"{_mean([x[3] for x in rows]):.2f}" if rows else "-"
                 if any(table.get((variant, split, m, n)) for m in ALL):
@@ -227,6 +258,50 @@ def summarize(out: Path, variants, tracks, sessions: int, max_demos: int,
                                  + f" | {comparison} | {done} |")
         lines.append("")
     return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ the shipped file
+SHIPPED = Path(__file__).resolve().parents[1] / "docs" / "results" / "heldout.csv"
+SHIPPED_COLUMNS = ("n_demos", "method", "pairs", "tracks", "ref", "closed", "completed",
+                   "best_other", "closed_minus_best_other", "p_value", "sessions", "date",
+                   *RESULT_COLUMNS)
+
+
+def track_range(numbers) -> str:
+    """``101-106`` for consecutive track numbers, else ``101, 103``."""
+    numbers = sorted(numbers)
+    if len(numbers) > 2 and numbers == list(range(numbers[0], numbers[-1] + 1)):
+        return f"{numbers[0]}-{numbers[-1]}"
+    return ", ".join(map(str, numbers))
+
+
+def ship(out: Path, tracks, sessions: int, max_demos: int, seed: int, command: str,
+         path: Path = SHIPPED) -> int:
+    """The ``default`` variant's held-out means per method and training-set size, and
+    LP-GMR+I's closed loop against the best other method, as the shipped result file the
+    docs' held-out table is made from; returns its rows."""
+    held_out = [t for t in tracks if split_of(t) == "held-out"]
+    table, demo_sets = collect(out, ["default"], held_out, sessions, max_demos, seed)
+    meta = rerun_provenance(" ".join(f"{t[0]}:{demo_sets[t[0]]}" for t in held_out
+                                     if t[0] in demo_sets), command)
+    rows = []
+    for n in range(1, max_demos + 1):
+        versus = against_best_other(table, "default", "held-out", n)
+        for method in ALL:
+            units = table.get(("default", "held-out", method, n), [])
+            if not units:
+                continue
+            ours = method == "lp-gmr+i" and versus is not None
+            rows.append({
+                "n_demos": n, "method": method, "pairs": len(units),
+                "tracks": track_range({k[0][0] for k, *_ in units}),
+                "ref": _mean([u[1] for u in units]), "closed": _mean([u[2] for u in units]),
+                "completed": _mean([u[3] for u in units]),
+                "best_other": versus["best"] if ours else "",
+                "closed_minus_best_other": versus["diff"] if ours else "",
+                "p_value": versus["p_value"] if ours else "", "sessions": sessions, **meta})
+    write_csv(path, rows, SHIPPED_COLUMNS)
+    return len(rows)
 
 
 def main(argv=None) -> int:
@@ -243,9 +318,15 @@ def main(argv=None) -> int:
     parser.add_argument("--tracks", choices=("all", "default", "heldout"), default="all")
     parser.add_argument("--summary-only", action="store_true",
                         help="only rewrite OUT/summary.md from the results so far")
+    parser.add_argument("--ship", action="store_true",
+                        help="also write the default variant's held-out means into "
+                             "docs/results/heldout.csv (python scripts/make_tables.py "
+                             "then regenerates the docs' table)")
     args = parser.parse_args(argv)
     if args.sessions < 1 or args.max_demos < 1 or args.jobs < 1:
         parser.error("--sessions, --max-demos and --jobs must be >= 1")
+    if args.ship and ("default" not in args.variants or args.tracks == "default"):
+        parser.error("--ship needs the 'default' variant and the held-out tracks")
     cache = args.cache or args.out / "demos"
     tracks = {"all": (DEFAULT_TRACK, *HELD_OUT), "default": (DEFAULT_TRACK,),
               "heldout": HELD_OUT}[args.tracks]
@@ -260,6 +341,12 @@ def main(argv=None) -> int:
     with atomic_write(args.out / "summary.md", "w") as fh:
         fh.write(summary + "\n")
     print(summary)
+    if args.ship:
+        command = shipped_command("python scripts/ablation_study.py",
+                                  sys.argv[1:] if argv is None else argv,
+                                  leave_out=("--ship", "--summary-only"))
+        n = ship(args.out, tracks, args.sessions, args.max_demos, args.seed, command)
+        print(f"wrote {n} rows to {SHIPPED}")
     return 0
 
 

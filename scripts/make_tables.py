@@ -98,22 +98,39 @@ def car_protocol() -> str:
     return markdown(header, body) + "\n\n" + provenance(name, rows)
 
 
+#: the training-set sizes the held-out table shows (its CSV holds every size)
+HELDOUT_SIZES = (1, 2, 5)
+
+
+def signed(value: float) -> str:
+    """A difference of fractions with its sign: 3 decimals, 4 below 0.001."""
+    return f"{value:+.4f}" if 0 < abs(value) < 0.001 else f"{value:+.3f}"
+
+
+def p_text(p: float) -> str:
+    """A p-value as the docs quote it."""
+    return "p < 0.001" if p < 0.001 else f"p = {p:.2g}"
+
+
 def heldout() -> str:
     """docs/fidelity_effects.md: the defaults on the held-out tracks, reference / closed loop."""
     name = "heldout.csv"
     rows = read(name)
+    labels = dict(METHODS)
     body = []
-    for n in sorted({int(r["n_demos"]) for r in rows}):
+    for n in sorted({int(r["n_demos"]) for r in rows} & set(HELDOUT_SIZES)):
         group = {r["method"]: r for r in rows if int(r["n_demos"]) == n}
-        cells = [f"{float(group[m]['ref']):.3f} / {float(group[m]['closed']):.3f}"
+        cells = [f"{fraction(float(group[m]['ref']))} / {fraction(float(group[m]['closed']))}"
                  for m, _ in METHODS]
-        sums = [round(float(group[m]["ref"]), 3) + round(float(group[m]["closed"]), 3)
+        sums = [round(float(group[m]["ref"]), 4) + round(float(group[m]["closed"]), 4)
                 for m, _ in METHODS]
-        first = group[METHODS[0][0]]
+        ours, first = group["lp-gmr+i"], group[METHODS[0][0]]
+        versus = (f"{signed(float(ours['closed_minus_best_other']))} vs "
+                  f"{labels[ours['best_other']]} ({p_text(float(ours['p_value']))})")
         body.append([str(n), f"{first['pairs']} (tracks {first['tracks']})",
-                     *bold_where(cells, sums, min), group["lp-gmr+i"]["note"]])
+                     *bold_where(cells, sums, min), versus])
     header = ["n demos", "pairs", *(label for _, label in METHODS),
-              "LP-GMR+I against the best other, closed loop"]
+              "LP-GMR+I minus the best other, closed loop (Wilcoxon)"]
     return markdown(header, body) + "\n\n" + provenance(name, rows)
 
 

@@ -4,6 +4,8 @@ method uses, resumed, summarised."""
 import importlib.util
 from pathlib import Path
 
+import pytest
+
 from lopal_envs.experiments.leaderboard import read_rows
 
 SCRIPTS = Path(__file__).parents[1] / "scripts"
@@ -44,3 +46,38 @@ def test_runs_resumes_and_summarises_on_the_default_track(tmp_path, capsys):
     assert len(lines) == 2 and all(ln.count(" / ") >= 4 for ln in lines)
     assert ablation.main(argv) == 0  # everything done: nothing recomputed
     assert len(read_rows(tmp_path / "leaderboard.csv")) == 6
+
+
+def _make_tables():
+    spec = importlib.util.spec_from_file_location("make_tables", SCRIPTS / "make_tables.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_ship_writes_the_held_out_file_the_docs_table_is_made_from(tmp_path, monkeypatch):
+    """--ship's file: the default variant's held-out means per method and size, LP-GMR+I
+    against the best other, the per-track demo-set hashes; make_tables renders it."""
+    ablation = _script()
+    tracks = ((7, 10.0), (101, 8.0), (102, 9.0))
+    offset = {"gmr": 0.08, "p-gmr": 0.04, "lp-gmr": 0.05, "lp-gmr+i": 0.01}
+    table = {("default", "held-out", m, n): [(((t, w), s), offset[m] + 0.001 * s,
+                                               offset[m] + 0.002 * s + 0.001 * t, True)
+                                              for t, w in tracks[1:] for s in range(3)]
+             for m in ablation.ALL for n in range(1, 6)}
+    demo_sets = {101: "a" * 16, 102: "b" * 16}
+    monkeypatch.setattr(ablation, "collect", lambda *args: (table, demo_sets))
+    results = tmp_path / "results"
+    results.mkdir()
+    command = "python scripts/ablation_study.py --out runs/h --variants default"
+    assert ablation.ship(tmp_path, tracks, 3, 5, 0, command, results / "heldout.csv") == 20
+    rows = read_rows(results / "heldout.csv")
+    ours = [r for r in rows if r["method"] == "lp-gmr+i"]
+    assert {r["best_other"] for r in ours} == {"p-gmr"}
+    assert float(ours[0]["closed_minus_best_other"]) == pytest.approx(-0.03)
+    assert all(r["source"] == "rerun" and r["command"] == command
+               and r["demo_set"] == f"101:{'a' * 16} 102:{'b' * 16}" for r in rows)
+    tables = _make_tables()
+    monkeypatch.setattr(tables, "RESULTS", results)
+    text = tables.heldout()
+    assert "| 1 | 6 (tracks 101, 102) |" in text and "-0.030 vs P-GMR (p = 0.031)" in text
