@@ -187,6 +187,38 @@ def teaching_protocol(condition: str) -> str:
     return markdown(header, body) + "\n\n" + provenance(name, rows)
 
 
+def quality_threshold() -> str:
+    """docs/quality.md: P-GMR over its pruning threshold against LP-GMR and LP-GMR+I, means
+    over the units and LP-GMR+I's Wilcoxon test against each method, paired by unit."""
+    from lopal_envs.experiments.statistics import paired_test
+
+    name = "quality_threshold.csv"
+    rows = read(name)
+    metrics = ("ref_penalty_path_fraction", "ref_quality_path_mean")
+    by_method: dict = {}
+    for r in rows:
+        unit = (r["track"], r["session"])
+        by_method.setdefault(r["method"], {})[unit] = [float(r[m]) for m in metrics]
+    ours = by_method["lp-gmr+i"]
+    body = []
+    for method, units in by_method.items():
+        values = [[units[u][i] for u in ours] for i in range(len(metrics))]
+        cells = [f"`{method}`", *(f"{statistics.mean(v):.3f}" for v in values)]
+        for i, v in enumerate(values):
+            if method == "lp-gmr+i":
+                cells.append("-")
+                continue
+            test = paired_test([ours[u][i] for u in ours], v)
+            cells.append(f"{test['p_value']:.3g} ({test['r']:+.2f})")
+        body.append(cells)
+    header = ["method", "penalised path (mean)", "mean quality",
+              "LP-GMR+I vs it: penalised path p (r)", "mean quality p (r)"]
+    demos = "/".join(sorted({r["n_demos"] for r in rows}))
+    note = (f"{len(ours)} units ({demos} demos each); r: rank-biserial of LP-GMR+I minus the "
+            "method (negative: LP-GMR+I lower).")
+    return markdown(header, body) + "\n\n" + note + "\n\n" + provenance(name, rows)
+
+
 #: RLPD on the paper's car task (its Sec. IV): episodes and env steps to penalty-free driving
 PAPER_RLPD = ("430 +- 140", "129,013 +- 46,852")
 
@@ -230,6 +262,7 @@ TABLES = {
     "teaching_claims": teaching_claims,
     "teaching_protocol": partial(teaching_protocol, "friction"),
     "teaching_protocol_no_friction": partial(teaching_protocol, "no_friction"),
+    "quality_threshold": quality_threshold,
     "rlpd": rlpd,
     "benchmarks": benchmarks,
 }

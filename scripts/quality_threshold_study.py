@@ -12,9 +12,11 @@ each reference (M = 1000) is scored by its penalised path fraction and its mean 
 along the path. Wilcoxon signed-rank tests (``lopal_envs.experiments.statistics``)
 compare LP-GMR+I with every other method over the units.
 
-``python scripts/quality_threshold_study.py run`` writes ``docs/quality_threshold.csv``
-(its first lines: the toolkit version and the command); ``table`` prints the docs'
-table from it, ``figure`` draws ``docs/images/quality_threshold.png`` from it.
+``python scripts/quality_threshold_study.py run`` writes ``docs/results/quality_threshold.csv``
+(one row per unit and method, with the toolkit version, the hash of the demo set the
+unit's demos come from and the command), the file docs/quality.md's table is generated
+from (``python scripts/make_tables.py``); ``figure`` draws
+``docs/images/quality_threshold.png`` from it.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-CSV = ROOT / "docs" / "quality_threshold.csv"  # (results/ folders are git-ignored)
+CSV = ROOT / "docs" / "results" / "quality_threshold.csv"
 FIGURE = ROOT / "docs" / "images" / "quality_threshold.png"
 THRESHOLDS = (0.2, 0.4, 0.6, 0.8, 0.9)
 METHODS = (*(f"p-gmr@{t}" for t in THRESHOLDS), "lp-gmr", "lp-gmr+i")
@@ -36,7 +38,9 @@ SHIPPED_SESSIONS = 6
 HELD_OUT_TRACKS = (11, 23)  # never tuned on (the defaults were chosen on track 7)
 HELD_OUT_DRIVERS = 3  # laps per held-out track (sessions: every pair of them)
 M = 1000
-COLUMNS = ("track", "session", "method", "ref_penalty_path_fraction", "ref_quality_path_mean")
+COLUMNS = ("track", "session", "n_demos", "method", "ref_penalty_path_fraction",
+           "ref_quality_path_mean", "date", "toolkit_version", "demo_set", "command", "source")
+COMMAND = "python scripts/quality_threshold_study.py run"
 
 
 def _fit_params(method: str) -> tuple[str, dict]:
@@ -48,7 +52,8 @@ def _fit_params(method: str) -> tuple[str, dict]:
 
 
 def _units():
-    """``(track, session, env, demos)`` of every unit; demos carry their quality."""
+    """``(track, session, env, demos, demo_set)`` of every unit; demos carry their
+    quality, ``demo_set`` is the hash of the track's set they are drawn from."""
     import dataclasses
     from itertools import combinations
 
@@ -56,19 +61,21 @@ def _units():
 
     import lopal_envs
     from lopal_envs.car.demonstrator import DRIVERS, record_demo
+    from lopal_envs.experiments.provenance import demo_set_hash
 
     env = gym.make("lopal/CarTrack-v0").unwrapped
     shipped = lopal_envs.default_demos("lopal/CarTrack-v0")
+    shipped_set = demo_set_hash(shipped)
     shipped = [dataclasses.replace(d, quality=env.pose_quality(d.poses)) for d in shipped]
     for session in range(SHIPPED_SESSIONS):
         order = np.random.default_rng([0, session]).permutation(len(shipped))[:N_DEMOS]
-        yield 7, session, env, [shipped[i] for i in order]
+        yield 7, session, env, [shipped[i] for i in order], shipped_set
     for track in HELD_OUT_TRACKS:
         held = gym.make("lopal/CarTrack-v0", track=track)
         laps = [record_demo(held, name, seed)  # rollout records info["quality"]
                 for seed, name in enumerate(list(DRIVERS)[:HELD_OUT_DRIVERS])]
         for session, pair in enumerate(combinations(range(len(laps)), N_DEMOS)):
-            yield track, session, held.unwrapped, [laps[i] for i in pair]
+            yield track, session, held.unwrapped, [laps[i] for i in pair], demo_set_hash(laps)
 
 
 def run() -> list[dict]:
@@ -77,71 +84,40 @@ def run() -> list[dict]:
 
     import lopal
     from lopal_envs.experiments.metrics import path_penalty_fraction
+    from lopal_envs.experiments.provenance import rerun_provenance
 
     rows = []
-    for track, session, env, demos in _units():
+    for track, session, env, demos, demo_set in _units():
         for method in METHODS:
             name, params = _fit_params(method)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # EM's convergence notes
                 ref = lopal.fit(demos, name, **params).reference(M)
             rows.append({
-                "track": track, "session": session, "method": method,
+                "track": track, "session": session, "n_demos": len(demos), "method": method,
                 "ref_penalty_path_fraction": path_penalty_fraction(
                     ref.poses, env.pose_penalties(ref.poses)),
                 # the path-weighted mean of any per-point value, here the quality
                 "ref_quality_path_mean": path_penalty_fraction(
                     ref.poses, env.pose_quality(ref.poses)),
+                **rerun_provenance(demo_set, COMMAND),
             })
         print(f"track {track} session {session}: done", file=sys.stderr)
     return rows
 
 
-def write_csv(rows, path: Path = CSV, command: str = "") -> None:
-    import lopal
+def write_csv(rows, path: Path = CSV) -> None:
+    """The study's rows as the shipped result file."""
+    from lopal_envs.experiments.leaderboard import write_csv as write
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as fh:
-        fh.write(f"# lopal {lopal.__version__}\n# {command}\n")
-        writer = csv.DictWriter(fh, COLUMNS, lineterminator="\n")
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v)
-                             for k, v in row.items()})
+    write(path, [{k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()}
+                 for row in rows], COLUMNS)
 
 
 def read_csv(path: Path = CSV) -> list[dict]:
-    with path.open() as fh:
-        lines = [line for line in fh if not line.startswith("#")]
-    return list(csv.DictReader(lines))
-
-
-def table(rows) -> str:
-    """The docs' table: per method, the mean of both metrics over the units and the
-    Wilcoxon test of LP-GMR+I against it (two-sided, paired by unit)."""
-    from lopal_envs.experiments.statistics import paired_test
-
-    def values(method, metric):
-        return np.array([float(r[metric]) for r in rows if r["method"] == method])
-
-    lines = ["| method | penalised path (mean) | mean quality | LP-GMR+I vs it: penalised "
-             "path p (r) | mean quality p (r) |", "|---|---|---|---|---|"]
-    best = "lp-gmr+i"
-    for method in METHODS:
-        cells = [f"`{method}`"]
-        for metric in ("ref_penalty_path_fraction", "ref_quality_path_mean"):
-            cells.append(f"{values(method, metric).mean():.3f}")
-        for metric in ("ref_penalty_path_fraction", "ref_quality_path_mean"):
-            if method == best:
-                cells.append("-")
-                continue
-            test = paired_test(values(best, metric), values(method, metric))
-            cells.append(f"{test['p_value']:.3g} ({test['r']:+.2f})")
-        lines.append("| " + " | ".join(cells) + " |")
-    n = len(values(best, "ref_quality_path_mean"))
-    lines.append(f"\n{n} units ({N_DEMOS} demos each); r: rank-biserial of LP-GMR+I minus "
-                 "the method (negative: LP-GMR+I lower).")
-    return "\n".join(lines)
+    with path.open(newline="") as fh:
+        return list(csv.DictReader(fh))
 
 
 def figure(rows, path: Path = FIGURE) -> None:
@@ -170,12 +146,13 @@ def figure(rows, path: Path = FIGURE) -> None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("what", choices=("run", "table", "figure"))
+    parser.add_argument("what", choices=("run", "figure"),
+                        help=f"run: the study, into {CSV.relative_to(ROOT)}; figure: "
+                             f"{FIGURE.relative_to(ROOT)} from it (the table: python "
+                             "scripts/make_tables.py --print quality_threshold)")
     args = parser.parse_args(argv)
     if args.what == "run":
-        write_csv(run(), command="python scripts/quality_threshold_study.py run")
-    elif args.what == "table":
-        print(table(read_csv()))
+        write_csv(run())
     else:
         figure(read_csv())
     return 0

@@ -1,4 +1,5 @@
-"""The threshold study's shipped result: its docs table is generated from its CSV."""
+"""The threshold study's shipped result file (docs/quality.md's table is made from it by
+scripts/make_tables.py, tested in tests/test_make_tables.py)."""
 
 import importlib.util
 from pathlib import Path
@@ -14,16 +15,17 @@ def _study():
     return module
 
 
-def test_docs_table_is_regenerated_from_the_shipped_csv():
+def test_the_shipped_file_holds_every_method_of_every_unit_and_its_command():
     study = _study()
     rows = study.read_csv()
-    assert {r["method"] for r in rows} == set(study.METHODS)
-    doc = (ROOT / "docs" / "quality.md").read_text()
-    block = doc.split("<!-- quality-table -->\n")[1].split("\n<!-- /quality-table -->")[0]
-    assert block == study.table(rows)
-    assert len(doc.encode()) <= 8192
-    header = (ROOT / "docs" / "quality_threshold.csv").read_text().splitlines()
-    assert header[0].startswith("# lopal ") and "quality_threshold_study.py run" in header[1]
+    assert study.CSV.parent == ROOT / "docs" / "results"
+    units = {(r["track"], r["session"]) for r in rows}
+    assert len(rows) == len(units) * len(study.METHODS)
+    for unit in units:
+        assert [r["method"] for r in rows if (r["track"], r["session"]) == unit] == list(
+            study.METHODS)
+    assert {r["command"] for r in rows} == {study.COMMAND}
+    assert len((ROOT / "docs" / "quality.md").read_text().encode()) <= 8192
 
 
 def test_study_methods_map_thresholds_to_pruning_of_one_minus_quality():
