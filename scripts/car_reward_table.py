@@ -1,7 +1,7 @@
 """Returns of six scripted behaviours in lopal/CarTrack-v0 under every reward scheme.
 
     python scripts/car_reward_table.py [--tracks 7,3,12] [--drivers sloppy:1,sloppy:1,sloppy:1]
-        [--write-docs]
+        [--ship]
 
 Behaviours (seed 0 unless stated; every one starts at the start line, at rest):
 
@@ -16,16 +16,16 @@ Behaviours (seed 0 unless stated; every one starts at the start line, at rest):
 - leaving the map: the clean driver up to the first point of the centerline on its
   bounding box, then straight out of the playfield at 20 m/s.
 
-:func:`ordering_table` is the table of docs/car_reward.md ("Return ordering"), between the
-markers :data:`BEGIN` and :data:`END`; ``--write-docs`` rewrites it there, and
-``tests/test_car_reward.py`` fails when the two differ.
+``--ship`` writes the rows of the default tracks and drivers into
+``docs/results/car_reward.csv``; docs/car_reward.md's table ("Return ordering") is
+:func:`ordering_table` of that file's rows (``python scripts/make_tables.py``), and
+``tests/test_car_reward.py`` fails when a fresh run's table differs from the file's.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-import re
 import sys
 from pathlib import Path
 
@@ -35,15 +35,17 @@ import numpy as np
 import lopal_envs  # noqa: F401
 from lopal_envs.car.demonstrator import HumanLikeDriver, centerline_controller
 from lopal_envs.car.env import DEFAULT_REWARD, REWARDS
+from lopal_envs.experiments.leaderboard import write_csv
+from lopal_envs.experiments.provenance import RESULT_COLUMNS, rerun_provenance
 from lopal_envs.rollout import rollout
 
 BEHAVIOURS = ("clean lap", "lap with penalties", "part of a lap", "standing still",
               "leaving the road and staying there", "leaving the map")
 # the schemes in the table's columns, the default first
 SCHEMES = (DEFAULT_REWARD, *(r for r in REWARDS if r != DEFAULT_REWARD))
-DOC = Path(__file__).resolve().parents[1] / "docs" / "car_reward.md"
-BEGIN = "<!-- car_reward_table: begin (python scripts/car_reward_table.py --write-docs) -->"
-END = "<!-- car_reward_table: end -->"
+SHIPPED = Path(__file__).resolve().parents[1] / "docs" / "results" / "car_reward.csv"
+FILE_COLUMNS = ("track", "behaviour", "steps", "penalised", "lap",
+                *(f"return_{r}" for r in SCHEMES), "date", *RESULT_COLUMNS)
 TRACKS = (7, 3, 12)
 DRIVERS = (("sloppy", 1),) * 3
 
@@ -150,12 +152,20 @@ def ordering_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def doc_table(text: str) -> str:
-    """The table between :data:`BEGIN` and :data:`END` in ``text``."""
-    match = re.search(re.escape(BEGIN) + r"\n(.*?)\n" + re.escape(END), text, re.S)
-    if match is None:
-        raise ValueError(f"{DOC}: no table between {BEGIN!r} and {END!r}")
-    return match.group(1)
+def ship(rows: list[dict], command: str, path: Path = SHIPPED) -> None:
+    """``rows`` as the shipped result file (returns as ``return_<scheme>`` columns)."""
+    meta = rerun_provenance("-", command)  # scripted behaviours: no demo set
+    write_csv(path, [{**{k: v for k, v in r.items() if k not in SCHEMES},
+                      **{f"return_{scheme}": r[scheme] for scheme in SCHEMES}, **meta}
+                     for r in rows],
+              FILE_COLUMNS)
+
+
+def from_file(rows: list[dict]) -> list[dict]:
+    """The shipped file's rows as :func:`ordering_rows` gives them."""
+    return [{"track": int(r["track"]), "behaviour": r["behaviour"], "steps": int(r["steps"]),
+             "penalised": int(r["penalised"]), "lap": float(r["lap"]),
+             **{scheme: float(r[f"return_{scheme}"]) for scheme in SCHEMES}} for r in rows]
 
 
 def main(argv=None) -> int:
@@ -163,22 +173,20 @@ def main(argv=None) -> int:
     parser.add_argument("--tracks", default=",".join(map(str, TRACKS)))
     parser.add_argument("--drivers", default=",".join(f"{d}:{s}" for d, s in DRIVERS),
                         help="profile:seed of the lap with penalties, one per track")
-    parser.add_argument("--write-docs", action="store_true",
-                        help=f"write the table into {DOC.name} (default tracks and drivers)")
+    parser.add_argument("--ship", action="store_true",
+                        help="write the rows into docs/results/car_reward.csv (default "
+                             "tracks and drivers; python scripts/make_tables.py then "
+                             "regenerates docs/car_reward.md's table)")
     args = parser.parse_args(argv)
     tracks = [int(t) for t in args.tracks.split(",")]
     drivers = [(d, int(s)) for d, s in (p.split(":") for p in args.drivers.split(","))]
-    table = ordering_table(ordering_rows(tracks, drivers))
-    print(table)
-    if args.write_docs:
-        if (tuple(tracks), tuple(drivers)) != (TRACKS, DRIVERS):
-            parser.error("--write-docs writes the default tracks and drivers' table only")
-        text = DOC.read_text()
-        if BEGIN not in text or END not in text:
-            parser.error(f"{DOC}: the markers {BEGIN!r} and {END!r} are missing")
-        start, end = text.index(BEGIN) + len(BEGIN), text.index(END)
-        DOC.write_text(text[:start] + "\n" + table + "\n" + text[end:])
-        print(f"wrote the table into {DOC}")
+    if args.ship and (tuple(tracks), tuple(drivers)) != (TRACKS, DRIVERS):
+        parser.error("--ship writes the default tracks and drivers' rows only")
+    rows = ordering_rows(tracks, drivers)
+    print(ordering_table(rows))
+    if args.ship:
+        ship(rows, "python scripts/car_reward_table.py")
+        print(f"wrote {len(rows)} rows to {SHIPPED}")
     return 0
 
 

@@ -19,10 +19,11 @@ from __future__ import annotations
 
 import argparse
 import csv
+import importlib.util
 import re
 import statistics
 import sys
-from functools import partial
+from functools import cache, partial
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -58,6 +59,16 @@ def provenance(name: str, rows: list[dict]) -> str:
     demo_sets = ", ".join(f"`{d}`" for d in distinct("demo_set"))
     return (f"*From `docs/results/{name}`: toolkit {', '.join(distinct('toolkit_version'))}; "
             f"demo set {demo_sets}; {command}; {'; '.join(distinct('source', cut=True))}.*")
+
+
+@cache
+def script(name: str):
+    """The module of ``scripts/<name>.py`` (a table's own generator, whose rendering or
+    check a table here reuses)."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def markdown(header: list[str], body: list[list[str]], align: list[str] | None = None) -> str:
@@ -245,6 +256,15 @@ def rlpd() -> str:
     return seeds + "\n\n" + summary + "\n\n" + provenance(name, rows)
 
 
+def car_reward() -> str:
+    """docs/car_reward.md: six scripted behaviours' returns under every reward scheme and
+    whether each track orders them (``scripts/car_reward_table.py``'s table)."""
+    name = "car_reward.csv"
+    rows = read(name)
+    generator = script("car_reward_table")
+    return generator.ordering_table(generator.from_file(rows)) + "\n\n" + provenance(name, rows)
+
+
 def benchmarks() -> str:
     """README: one line per benchmark script (its headline; the CSV holds the measured
     figures and the baseline of the same run, docs/benchmarks.md every figure)."""
@@ -264,6 +284,7 @@ TABLES = {
     "teaching_protocol_no_friction": partial(teaching_protocol, "no_friction"),
     "quality_threshold": quality_threshold,
     "rlpd": rlpd,
+    "car_reward": car_reward,
     "benchmarks": benchmarks,
 }
 

@@ -1,6 +1,7 @@
 """lopal/CarTrack-v0: progress only along the road, the reward, the registered variants."""
 
 import copy
+import csv
 import importlib.util
 import math
 import pickle
@@ -248,10 +249,14 @@ def test_is_ordered_needs_every_inequality(reward_table):
         assert not reward_table.is_ordered(broken), broken
 
 
-def test_the_docs_ordering_table_is_the_generated_one(reward_table, ordering_rows):
-    documented = reward_table.doc_table(reward_table.DOC.read_text())
-    assert documented == reward_table.ordering_table(ordering_rows), (
-        "docs/car_reward.md's return table is stale: python scripts/car_reward_table.py --write-docs")
+def test_the_shipped_return_table_is_a_fresh_runs(reward_table, ordering_rows):
+    """docs/results/car_reward.csv (docs/car_reward.md's table, scripts/make_tables.py)
+    gives the table a run of the behaviours gives now."""
+    with open(reward_table.SHIPPED, newline="") as fh:
+        shipped = reward_table.from_file(list(csv.DictReader(fh)))
+    assert reward_table.ordering_table(shipped) == reward_table.ordering_table(ordering_rows), (
+        "docs/results/car_reward.csv is stale: python scripts/car_reward_table.py --ship, "
+        "then python scripts/make_tables.py")
 
 
 def test_off_road_limit_ends_the_episode_at_the_limit_th_consecutive_penalty():
