@@ -256,6 +256,69 @@ def rlpd() -> str:
     return seeds + "\n\n" + summary + "\n\n" + provenance(name, rows)
 
 
+def rlpd_closed_loop() -> str:
+    """docs/results.md: RLPD's deterministic closed-loop lap beside LP-GMR+I's."""
+    name = "rlpd_closed_loop.csv"
+    rows = read(name)
+
+    def span(r, low, high, unit):
+        return f"{r[low]}{unit}" if r[low] == r[high] else f"{r[low]}-{r[high]}{unit}"
+
+    body = [[r["policy"], span(r, "lap_time_min_s", "lap_time_max_s", " s"),
+             span(r, "penalised_min_pct", "penalised_max_pct", " %")] for r in rows]
+    return (markdown(["policy", "lap time", "penalised steps"], body) + "\n\n"
+            + provenance(name, rows))
+
+
+def tlfsd_car() -> str:
+    """docs/results.md: TLFSD's reproduction on the shipped car demos (failures only);
+    the ratio to the demos' mean where it has more penalties than they."""
+    name = "tlfsd_car.csv"
+    rows = read(name)
+    demos = next(r for r in rows if r["model"] == "demos")
+    mean = float(demos["penalised_poses"])
+    body = [["the demos", f"mean {mean:.3f} (min {float(demos['penalised_poses_min']):.3f})",
+             f"{float(demos['path_m']):.0f} m"]]
+    for r in rows:
+        if r["model"] == "demos":
+            continue
+        value = float(r["penalised_poses"])
+        label = r["model"] + (f", round {r['round']}" if r["round"] else "")
+        ratio = f" (x{value / mean:.1f} the demos' mean)" if value > mean else ""
+        body.append([label, f"{value:.3f}{ratio}", f"{float(r['path_m']):.0f} m"])
+    return (markdown(["source", "penalised poses", "path length"], body) + "\n\n"
+            + provenance(name, rows))
+
+
+def sb3_ppo() -> str:
+    """docs/results.md: stock PPO on the strict car variant, one row per seed."""
+    name = "sb3_ppo.csv"
+    rows = read(name)
+    body = []
+    for r in rows:
+        first = (f"{int(r['first_eval_lap_steps']):,} steps: "
+                 f"{float(r['first_eval_lap_off_road_pct']):.1f} % off-road, "
+                 f"return {float(r['first_eval_lap_return']):.1f}")
+        final = (f"{'lap' if r['final_lap'] == 'yes' else 'no lap'}, "
+                 f"{float(r['final_off_road_pct']):.1f} % off-road, "
+                 f"return {float(r['final_return']):.1f}")
+        body.append([r["seed"], f"{int(r['first_training_lap_steps']):,} steps", first,
+                     f"{r['eval_laps']} of {r['evaluations']}", final])
+    header = ["seed", "first penalty-free training lap", "first deterministic lap of "
+              "`CarTrack-v0` with <= 5 % of the path off-road", "such laps (evaluations)",
+              "final evaluation"]
+    return markdown(header, body) + "\n\n" + provenance(name, rows)
+
+
+def sb3_tuning() -> str:
+    """docs/sb3.md: the runs that chose ``ppo.yml`` (held-out tracks 3 and 11)."""
+    name = "sb3_tuning.csv"
+    rows = read(name)
+    columns = ("run", "env", "track", "settings", "steps", "outcome")
+    return (markdown(list(columns), [[r[c] for c in columns] for r in rows]) + "\n\n"
+            + provenance(name, rows))
+
+
 def car_reward() -> str:
     """docs/car_reward.md: six scripted behaviours' returns under every reward scheme and
     whether each track orders them (``scripts/car_reward_table.py``'s table)."""
@@ -284,6 +347,10 @@ TABLES = {
     "teaching_protocol_no_friction": partial(teaching_protocol, "no_friction"),
     "quality_threshold": quality_threshold,
     "rlpd": rlpd,
+    "rlpd_closed_loop": rlpd_closed_loop,
+    "tlfsd_car": tlfsd_car,
+    "sb3_ppo": sb3_ppo,
+    "sb3_tuning": sb3_tuning,
     "car_reward": car_reward,
     "benchmarks": benchmarks,
 }
