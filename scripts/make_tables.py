@@ -9,9 +9,17 @@ key of :data:`TABLES`, whose function reads ``docs/results/<csv>`` and returns M
 (the table and a line naming the file it came from, the toolkit version, the demo set and
 the command that made the numbers). Every CSV row carries the columns of :data:`META`:
 ``toolkit_version``, ``demo_set`` (the content hash of the demonstration set,
-``lopal_envs.experiments.provenance.demo_set_hash``), ``command`` and ``source`` (``rerun``
-for figures this CSV was written from, or ``transcribed from <doc> (...)`` for figures
-copied from the docs of an earlier release until a rerun replaces them).
+``lopal_envs.experiments.provenance.demo_set_hash``; ``-`` where no demonstrations were
+used), ``command`` and ``source`` (``rerun`` for figures this CSV was written from, or
+``transcribed from <doc> (...)`` for figures copied from the docs of an earlier release
+until a rerun replaces them). The scripts that compute the figures write their CSV
+(``--ship``, or ``run``; the CSV's ``command`` column says which).
+
+The imperfection benchmark's pages keep their own blocks (``<!-- imperfection:NAME -->``,
+``scripts/imperfection_tables.py``): its CSVs in ``docs/results/imperfection/`` are the
+benchmark's own output files, copied as written (the toolkit version and command in
+every row, the demo sets' hashes in ``demo_sets.csv``); this script rewrites and checks
+those blocks too, so that one command keeps every table of the docs current.
 ``tests/test_make_tables.py`` fails when a doc differs from what the CSVs give.
 """
 
@@ -26,11 +34,14 @@ import sys
 from functools import cache, partial
 from pathlib import Path
 
+from lopal_envs.experiments.provenance import RESULT_COLUMNS as META
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
-META = ("toolkit_version", "demo_set", "command", "source")
 METHODS = (("gmr", "GMR"), ("p-gmr", "P-GMR"), ("lp-gmr", "LP-GMR"), ("lp-gmr+i", "LP-GMR+I"))
 BLOCK = re.compile(r"(<!-- table:([\w-]+) -->)\n(.*?)(<!-- /table -->)", re.S)
+#: the start of the imperfection benchmark's blocks (scripts/imperfection_tables.py)
+IMPERFECTION_MARKER = "<!-- imperfection:"
 
 
 def read(name: str) -> list[dict]:
@@ -366,28 +377,33 @@ def docs() -> list[Path]:
     return [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
 
 
-def sync(text: str, cache: dict | None = None) -> str:
-    """``text`` with every table block regenerated (an unknown NAME raises ``KeyError``)."""
-    cache = {} if cache is None else cache
+def sync(text: str, made: dict | None = None) -> str:
+    """``text`` with every table block regenerated (an unknown NAME raises ``KeyError``),
+    the imperfection benchmark's by ``scripts/imperfection_tables.py``; ``made`` caches
+    the tables across docs."""
+    made = {} if made is None else made
 
     def table(match):
         name = match.group(2)
         if name not in TABLES:
             raise KeyError(f"unknown table {name}; tables: {', '.join(TABLES)}")
-        if name not in cache:
-            cache[name] = TABLES[name]()
-        return f"{match.group(1)}\n{cache[name]}\n{match.group(4)}"
+        if name not in made:
+            made[name] = TABLES[name]()
+        return f"{match.group(1)}\n{made[name]}\n{match.group(4)}"
 
-    return BLOCK.sub(table, text)
+    text = BLOCK.sub(table, text)
+    if IMPERFECTION_MARKER in text:
+        text = script("imperfection_tables").sync(text)
+    return text
 
 
 def stale(paths=None) -> list[str]:
     """The docs (relative paths) whose tables differ from the CSVs'."""
-    cache: dict = {}
+    made: dict = {}
     out = []
     for path in paths or docs():
         text = path.read_text()
-        if sync(text, cache) != text:
+        if sync(text, made) != text:
             out.append(shown(path))
     return out
 
@@ -412,10 +428,10 @@ def main(argv=None) -> int:
         for doc in bad:
             print(f"{doc}: stale table(s); run python scripts/make_tables.py", file=sys.stderr)
         return 1 if bad else 0
-    cache: dict = {}
+    made: dict = {}
     for path in docs():
         text = path.read_text()
-        new = sync(text, cache)
+        new = sync(text, made)
         if new != text:
             path.write_text(new)
             print(f"rewrote {shown(path)}")
