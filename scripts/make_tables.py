@@ -120,6 +120,23 @@ def car_protocol() -> str:
     return markdown(header, body) + "\n\n" + provenance(name, rows)
 
 
+def paper_preset() -> str:
+    """docs/fidelity.md: the car protocol with ``--preset paper``, reference / closed loop
+    and laps completed per method."""
+    name = "paper_preset.csv"
+    rows = read(name)
+    cell = {(int(r["n_demos"]), r["column"]): float(r["value"]) for r in rows}
+    body = []
+    for n in sorted({k[0] for k in cell}):
+        body.append([str(n), *(f"{fraction(cell[n, m])} / {fraction(cell[n, m + ' closed'])} "
+                               f"({cell[n, m + ' laps']:.0%})" for m, _ in METHODS),
+                     fraction(cell[n, "demos_mean"])])
+    header = ["n demos", *(label for _, label in METHODS), "demos mean"]
+    sessions = ", ".join(sorted({r["sessions"] for r in rows}))
+    return (markdown(header, body) + f"\n\n*Reference / closed-loop penalised path, mean of "
+            f"{sessions} sessions (laps completed).* " + provenance(name, rows))
+
+
 #: the training-set sizes the held-out table shows (its CSV holds every size)
 HELDOUT_SIZES = (1, 2, 5)
 
@@ -352,6 +369,7 @@ def benchmarks() -> str:
 TABLES = {
     "car_protocol": car_protocol,
     "heldout": heldout,
+    "paper_preset": paper_preset,
     "pipe_lfd": pipe_lfd,
     "teaching_claims": teaching_claims,
     "teaching_protocol": partial(teaching_protocol, "friction"),

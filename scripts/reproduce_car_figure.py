@@ -14,10 +14,16 @@ Usage::
     python scripts/reproduce_car_figure.py --jobs 2 --out results/paper
     python scripts/reproduce_car_figure.py --sessions 5 -- --track 3   # extra lopal-evaluate args
     python scripts/reproduce_car_figure.py --ship   # also rewrite docs/results/car_protocol.csv
+    python scripts/reproduce_car_figure.py --sessions 10 --with-rollouts --out runs/paper_preset \
+        --ship-to docs/results/paper_preset.csv -- --preset paper --max-demos 5
 
 ``--ship`` writes the run's means (penalised path of the reference, every method and
 training-set size, and the demos' mean and best) into ``docs/results/car_protocol.csv``,
-the file the README's table is generated from (``python scripts/make_tables.py``).
+the file the README's table is generated from (``python scripts/make_tables.py``);
+``--ship-to PATH`` writes them to another file instead (the paper preset's table in
+docs/fidelity.md). With ``--with-rollouts`` the file also holds every method's
+closed-loop penalised path (column ``METHOD closed``) and laps completed (``METHOD laps``,
+a fraction of the sessions).
 """
 
 from __future__ import annotations
@@ -63,6 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="further lopal-evaluate options, after '--'")
     parser.add_argument("--ship", action="store_true",
                         help=f"write the means into {SHIPPED.relative_to(SHIPPED.parents[2])}")
+    parser.add_argument("--ship-to", type=Path, metavar="PATH",
+                        help="write the means into PATH instead (implies --ship)")
     return parser
 
 
@@ -75,7 +83,9 @@ def ship(out: Path, sessions: int, command: str, path: Path = SHIPPED) -> int:
     rows = []
     for r in summary:
         column = {METRIC: r["method"], "demo_penalty_path_fraction_mean": "demos_mean",
-                  "demo_penalty_path_fraction_min": "demos_min"}.get(r["metric"])
+                  "demo_penalty_path_fraction_min": "demos_min",
+                  "rollout_penalty_path_fraction": f"{r['method']} closed",
+                  "rollout_completed": f"{r['method']} laps"}.get(r["metric"])
         if column is None or (column.startswith("demos") and r["method"] != "gmr"):
             continue  # the demos' figures are the same in every method's rows
         rows.append({"n_demos": int(r["n_demos"]), "column": column, "value": r["mean"],
@@ -140,11 +150,15 @@ def main(argv=None) -> int:
                   f"{worst['n_demos']}, {worst['pair']}); smallest |r| = {abs(weakest['r']):.2f} "
                   f"(n_demos {weakest['n_demos']}, {weakest['pair']}), CI95 "
                   f"[{weakest['ci_low']:.2f}, {weakest['ci_high']:.2f}]")
-    if args.ship:
+    if args.ship or args.ship_to:
+        given = list(argv if argv is not None else sys.argv[1:])
+        if "--ship-to" in given:  # the command that computes the figures, not where to
+            del given[given.index("--ship-to"):given.index("--ship-to") + 2]
         command = "python scripts/reproduce_car_figure.py " + " ".join(
-            a for a in (argv if argv is not None else sys.argv[1:]) if a != "--ship")
-        n = ship(args.out, args.sessions, command.strip())
-        print(f"wrote {n} rows to {SHIPPED}")
+            a for a in given if a != "--ship")
+        path = args.ship_to or SHIPPED
+        n = ship(args.out, args.sessions, command.strip(), path)
+        print(f"wrote {n} rows to {path}")
     return code
 
 
