@@ -40,6 +40,7 @@ __all__ = [
     "TrajectoryModel",
     "condition_pose_on_performance",
     "default_n_components",
+    "default_normalize",
     "default_n_samples",
     "fit_trajectory_model",
     "normalize_data",
@@ -47,7 +48,7 @@ __all__ = [
 
 METHODS = ("gmr", "p-gmr", "lp-gmr", "lp-gmr+i")
 EQ3_MODES = ("paper", "clip", "widen")
-NORMALIZE_MODES = ("all", "all-but-l", "none", "range")
+NORMALIZE_MODES = ("auto", "all", "all-but-l", "none", "range")
 _DEFAULT = PRESETS["default"]
 DEFAULT_DT = 1.0 / 50.0
 DEFAULT_M = 1000
@@ -90,6 +91,21 @@ def default_n_components(n_samples: int, pose_dim: int) -> int:
     return int(np.clip(n_samples // 5, 4, 40))
 
 
+def default_normalize(pose_dim: int) -> str:
+    """NormalizeData of ``normalize="auto"``: ``"range"`` for poses of up to 3 numbers
+    (the car's ``[x, y]``), ``"all"`` (z-scores) for 6-D poses (the pipe).
+
+    Measured on the imperfection benchmark's held-out families (``docs/imperfection.md``):
+    on the eight car families ``"range"`` lowered every method's reference penalties
+    (paired Wilcoxon p < 1e-6 for each; LP-GMR+I 0.022 -> 0.019, P-GMR 0.032 -> 0.015,
+    n = 1-3) and completed more laps, the closed-loop penalised path not significantly
+    different for LP-GMR+I (p = 0.12); on the pipe families it raised LP-GMR+I's
+    references (0.032 -> 0.042 on lift-offs) and in the teaching study against the FR3's
+    joint friction LOPAL stalled (10 % against 65 % autonomous performance).
+    """
+    return "range" if pose_dim <= 3 else "all"
+
+
 #: The K that ``n_components="bic"`` tries (roughly 1.6x apart up to Table I's 95); those
 #: above the samples left are skipped
 BIC_N_COMPONENTS = (1, 2, 3, 5, 8, 12, 20, 30, 50, TABLE_I_K)
@@ -102,10 +118,11 @@ def normalize_data(n_dims: int, normalize: str, has_l: bool) -> list:
     ----------
     n_dims : int
         Columns of the data, ``[phase, l, pose...]`` (``has_l``) or ``[phase, pose...]``.
-    normalize : {"all", "all-but-l", "none", "range"}
+    normalize : {"auto", "all", "all-but-l", "none", "range"}
         ``"all"``: z-score every column; ``"all-but-l"``: every column but ``l``
         (column 1); ``"none"``: none; ``"range"``: every pose column min-max scaled to
-        [0, 1], phase and ``l`` (already in [0, 1]) as they are.
+        [0, 1], phase and ``l`` (already in [0, 1]) as they are; ``"auto"``:
+        :func:`default_normalize` of the pose's size.
 
     Returns
     -------
@@ -115,6 +132,8 @@ def normalize_data(n_dims: int, normalize: str, has_l: bool) -> list:
     if normalize not in NORMALIZE_MODES:
         raise ValueError(f"normalize must be one of {NORMALIZE_MODES}, got {normalize!r}")
     first = 2 if has_l else 1
+    if normalize == "auto":
+        normalize = default_normalize(n_dims - first)
     if normalize == "range":
         return [False] * first + ["range"] * (n_dims - first)
     out = [normalize != "none"] * n_dims
@@ -345,9 +364,10 @@ def fit_trajectory_model(demos, method: str, *, preset: str | None = None,
         Eq. 1's ``p`` (:func:`lopal.performance.performance_penalties`): the demos'
         penalties, or ``1 - quality`` (every demo needs its ``quality``). P-GMR prunes
         by the same ``p``.
-    normalize : {"all", "all-but-l", "none", "range"}
+    normalize : {"auto", "all", "all-but-l", "none", "range"}
         Algorithm 1's NormalizeData (:func:`normalize_data`): which columns are
-        z-scored before EM.
+        z-scored or range-scaled before EM; "auto" (the default) is
+        :func:`default_normalize`: "range" for planar poses, "all" for 6-D.
     reg_covar : float
         EM covariance floor: relative to each z-scored column's variance, in data units
         squared for the others (``"none"``: 1e-4 is a standard deviation of 0.01 in

@@ -8,7 +8,7 @@ import pytest
 import lopal
 from lopal.alignment import align_demonstrations
 from lopal.gmm import fit_gmm
-from lopal.methods import NORMALIZE_MODES, normalize_data
+from lopal.methods import NORMALIZE_MODES, default_normalize, normalize_data
 from lopal.presets import PARAMETERS, PRESETS
 
 
@@ -55,6 +55,15 @@ def test_normalize_data_options():
         normalize_data(4, "minmax", True)
 
 
+def test_auto_normalize_is_range_for_planar_poses_and_z_scores_for_6d():
+    assert [default_normalize(d) for d in (1, 2, 3, 6)] == ["range", "range", "range", "all"]
+    # [phase, l, x, y] of the car; [phase, x, y] of P-GMR; [phase, l, 6-D pose] of the pipe
+    assert normalize_data(4, "auto", True) == [False, False, "range", "range"]
+    assert normalize_data(3, "auto", False) == [False, "range", "range"]
+    assert normalize_data(8, "auto", True) == [True] * 8
+    assert normalize_data(7, "auto", False) == [True] * 7
+
+
 def test_fit_gmm_range_by_hand():
     """K = 1 with "range": the floor is reg times the squared range of the dimension."""
     data = _data()
@@ -86,9 +95,10 @@ def test_fit_normalize_keeps_l_scale_by_hand(mode):
     expected = var_l * (1 + reg) if mode == "all" else var_l + reg
     assert model.gmm.covariances[0, 1, 1] == pytest.approx(expected, rel=1e-6)
     var_x = aligned.poses[..., 0].var()
+    ranged = var_x + reg * np.ptp(aligned.poses[..., 0]) ** 2
     expected_x = {"all": var_x * (1 + reg), "all-but-l": var_x * (1 + reg),
-                  "none": var_x + reg,
-                  "range": var_x + reg * np.ptp(aligned.poses[..., 0]) ** 2}[mode]
+                  "none": var_x + reg, "range": ranged,
+                  "auto": ranged}[mode]  # planar poses: "auto" is "range"
     assert model.gmm.covariances[0, 2, 2] == pytest.approx(expected_x, rel=1e-6)
 
 
