@@ -8,8 +8,8 @@ parameters by the closed loop (``rollout_penalty_path_fraction``), on the sessio
 of n = 1-3 demos (:class:`~.study.ImperfectionStudy`; LP-GMR+I only, P-GMR for
 ``prune_threshold``, the only method it acts on). Per value: the mean over the families
 (each weighs the same), its difference against the default with a paired Wilcoxon over
-the (family, session, n) pairs, and how often the leave-one-family-out choice
-(:func:`~.selection.lofo_choices`) picks it. ``python -m
+the (family, session, n) pairs, how many pairs it changes beyond rounding, and how often
+the leave-one-family-out choice (:func:`~.selection.lofo_choices`) picks it. ``python -m
 lopal_envs.experiments.imperfection.effects --out DIR`` runs the studies (resumable by
 key) and writes ``DIR/effects.csv``.
 """
@@ -47,6 +47,9 @@ EFFECTS_COLUMNS = ["parameter", "scope", "method", "metric", "value", "is_defaul
                    "changed_pairs", "max_change", "r", "p_value", "lofo_picks",
                    "lofo_default_picks", "lofo_families", "lofo_pick_score", "note",
                    "toolkit_version", "demo_sets", "command"]
+#: A change of a pair's score beyond rounding (``changed_pairs``): ``em="sklearn"``
+#: differs from the batched EM by about 1e-12 where nothing else changes
+CHANGE_TOL = 1e-9
 _FROM_PARAMETERS = object()
 
 
@@ -219,7 +222,7 @@ def candidate_rows(c: Candidates, scores: dict) -> list[dict]:
             "is_paper": value == c.paper_value}
         out.append({**row, "families": len(families), "pairs": len(pairs), "mean": mean,
                     "default_mean": default_mean, "difference": mean - default_mean,
-                    "changed_pairs": int(np.count_nonzero(x != y)),
+                    "changed_pairs": int(np.count_nonzero(np.abs(x - y) > CHANGE_TOL)),
                     "max_change": float(np.max(np.abs(x - y))), "r": test["r"],
                     "p_value": test["p_value"],
                     "lofo_picks": sum(pick == config for pick in choices.values()), **lofo})
