@@ -111,7 +111,8 @@ CANDIDATES = (
     Candidates("performance_source", (),
                note="N/A: the families' demos are generated geometrically with binary "
                     "penalties and carry no quality (generate() records none)"),
-    Candidates("normalize", ("range", "all-but-l", "none")),
+    Candidates("normalize", ("range", "all", "all-but-l", "none"),
+               note="'auto' is 'range' on the car, 'all' on the pipe"),
     Candidates("reg_covar", (1e-3, 1e-6)),
     Candidates("prune_threshold", (0.5, 1.0), method="p-gmr",
                note="P-GMR only; binary penalties: any threshold < 1 prunes the same "
