@@ -115,8 +115,8 @@ CANDIDATES = (
                note="'auto' is 'range' on the car, 'all' on the pipe"),
     Candidates("reg_covar", (1e-3, 1e-6)),
     Candidates("prune_threshold", (0.5, 1.0), method="p-gmr",
-               note="P-GMR only; binary penalties: any threshold < 1 prunes the same "
-                    "samples (0.5 checks it), 1 prunes none (= GMR)"),
+               note="P-GMR only; alignment interpolates the binary penalties (values "
+                    "in (0, 1) at a stretch's ends: 0.5 keeps those), 1 prunes none (GMR)"),
     Candidates("rotation_length", (0.05, 0.2), scope="pipe",
                note="the car's poses have no orientation: it cannot act there"),
     Candidates("dt", (0.02,), scope="car",
