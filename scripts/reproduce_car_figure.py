@@ -17,7 +17,7 @@ Usage::
     python scripts/reproduce_car_figure.py --sessions 10 --with-rollouts --out runs/paper_preset \
         --ship-to docs/results/paper_preset.csv -- --preset paper --max-demos 5
 
-``--ship`` writes the run's means (penalised path of the reference, every method and
+``--ship`` copies the run's figure to ``docs/images/car_penalties_vs_demos.png`` and writes its means (penalised path of the reference, every method and
 training-set size, and the demos' mean and best) into ``docs/results/car_protocol.csv``,
 the file the README's table is generated from (``python scripts/make_tables.py``);
 ``--ship-to PATH`` writes them to another file instead (the paper preset's table in
@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import shutil
 import subprocess
 import sys
 from datetime import date
@@ -42,6 +43,8 @@ from lopal_envs.experiments.leaderboard import parse_float, read_rows
 from lopal_envs.experiments.statistics import format_table
 
 SHIPPED = Path(__file__).parents[1] / "docs" / "results" / "car_protocol.csv"
+#: the README's figure, the run's own plot of METRIC (shipped with the default CSV)
+FIGURE = Path(__file__).parents[1] / "docs" / "images" / "car_penalties_vs_demos.png"
 COLUMNS = ("n_demos", "column", "value", "sessions", "date", "code", "toolkit_version",
            "demo_set", "command", "source")
 
@@ -159,6 +162,9 @@ def main(argv=None) -> int:
         path = args.ship_to or SHIPPED
         n = ship(args.out, args.sessions, command.strip(), path)
         print(f"wrote {n} rows to {path}")
+        if path == SHIPPED:
+            shutil.copyfile(args.out / f"{METRIC}_vs_demos.png", FIGURE)
+            print(f"copied the run's figure to {FIGURE}")
     return code
 
 
