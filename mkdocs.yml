@@ -43,6 +43,7 @@ nav:
       - Teaching results: teach_results.md
       - Imperfection benchmark: imperfection.md
       - "Imperfection: results": imperfection_results.md
+      - "Imperfection: normalisation": normalization.md
       - Experiments layer: experiments.md
       - Ray clusters: cluster.md
   - Baselines:
@@ -53,6 +54,7 @@ nav:
   - Figures:
       - Results: results.md
       - Benchmarks: benchmarks.md
+      - "Benchmarks: RLPD": benchmarks_rlpd.md
   - Contributors:
       - Extending: extending.md
       - Internal interfaces: interfaces.md

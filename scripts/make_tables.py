@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import csv
 import importlib.util
+import inspect
 import re
 import statistics
 import sys
@@ -366,6 +367,132 @@ def benchmarks() -> str:
                     body) + "\n\n" + provenance(name, rows)
 
 
+def three_figures(value: float) -> str:
+    """A ratio to 3 significant figures (1.00, 21.1, 360; whole numbers from 100 on)."""
+    return f"{value:,.0f}" if abs(value) >= 100 else f"{value:#.3g}"
+
+
+def bench_pixels() -> str:
+    """docs/benchmarks.md: steps/s of the pixel variant, CarRacing-v3 and the state variant
+    (``benchmarks/bench_pixels.py``), the ratios over the first row's env."""
+    name = "bench_pixels.csv"
+    rows = read(name)
+    body = [[f"`{r['env']}`" + (f" ({r['detail']})" if r["detail"] else ""),
+             f"{float(r['steps_per_s']):,.0f}", three_figures(float(r["ratio"]))] for r in rows]
+    header = ["env", "steps/s", f"ratio over {rows[0]['env']}"]
+    return markdown(header, body, ["---", "---:", "---:"]) + "\n\n" + provenance(name, rows)
+
+
+def seconds_span(values: list[str]) -> str:
+    """The range of the unit times ``values`` (each a number or a transcribed
+    ``low-high``; empty ones skipped), as ``low-high`` or one number."""
+    bounds = [float(b) for v in values if v for b in v.split("-")]
+    low, high = f"{min(bounds):.1f}", f"{max(bounds):.1f}"
+    return low if low == high else f"{low}-{high}"
+
+
+def percent_added(rows: list[dict], bold: bool = False) -> str:
+    """One setting's extra wall time per run (``+10 / +12 %``), in bold where ``bold``,
+    and the extra CPU time in brackets."""
+    def runs(column):
+        return " / ".join(f"{float(r[column]):+.0f}" for r in rows if r[column]) + " %"
+
+    wall = f"**{runs('wall_pct')}**" if bold else runs("wall_pct")
+    return f"{wall} ({runs('cpu_pct')})"
+
+
+def video_settings() -> tuple[dict, str]:
+    """The (fps, speed) of ``record_policy_video``'s and ``lopal-evaluate``'s videos by
+    default, named as the video-cost table names them, and lopal-evaluate's frame detail."""
+    from lopal_envs.experiments.lfd import VideoOptions
+    from lopal_envs.video import record_policy_video
+
+    recorder = inspect.signature(record_policy_video).parameters
+    options = VideoOptions()
+    return ({(recorder["fps"].default, recorder["speed"].default): "`record_policy_video`",
+             (options.fps, options.speed): "`lopal-evaluate`"}, options.detail)
+
+
+def unit_label(env: str, detail: str, rows: list[dict]) -> str:
+    """The video-cost table's label of the rows of ``env`` at frame ``detail``: the env's
+    first detail names the unit (n_demos, its wall time over every row of the env), the
+    detail only where the env has several; a later detail names only itself."""
+    details = list(dict.fromkeys(r["detail"] for r in rows if r["env"] == env))
+    if detail != details[0]:
+        return f"{env}, `{detail}` detail"
+    mine = [r for r in rows if r["env"] == env]
+    unit = seconds_span([r["unit_s"] for r in mine])
+    label = f"{env}, n_demos {mine[0]['n_demos']} (unit {unit} s)"
+    return label + (f", `{detail}`" if len(details) > 1 else "")
+
+
+def bench_render() -> str:
+    """docs/benchmarks.md: what filming a unit's closed-loop episodes adds to its wall time
+    (``benchmarks/bench_render.py``), per env and frame detail, frame rate and speed;
+    ``unit_s``: the unit's own wall time (a transcribed row may hold a range)."""
+    name = "bench_render.csv"
+    rows = read(name)
+    callers, default_detail = video_settings()
+    settings = list(dict.fromkeys((float(r["fps"]), float(r["speed"])) for r in rows))
+    body = []
+    for env, detail in dict.fromkeys((r["env"], r["detail"]) for r in rows):
+        cells = []
+        for setting in settings:
+            at = [r for r in rows if (r["env"], r["detail"]) == (env, detail)
+                  and (float(r["fps"]), float(r["speed"])) == setting]
+            headline = callers.get(setting) == "`lopal-evaluate`" and detail == default_detail
+            cells.append(percent_added(at, bold=headline) if at else "")
+        body.append([unit_label(env, detail, rows), *cells])
+    header = ["env, unit", *(f"{fps:g} fps, {speed:g}x" + (f" ({callers[fps, speed]})"
+                                                            if (fps, speed) in callers else "")
+                             for fps, speed in settings)]
+    return markdown(header, body) + "\n\n" + provenance(name, rows)
+
+
+#: RLPD's update paths (``bench_rlpd.py --variants``): their names in the throughput
+#: table's header and in the breakdown's
+RLPD_PATHS = {"eager": ("eager (`False`)", "eager"),
+              "loss": ('old `--compile` (`"loss"`)', '`"loss"`'),
+              "step": ("`--compile` (`True`)", "`True`")}
+
+
+def rlpd_path(variant: str, table: int) -> str:
+    """The name of an update path in the throughput (``table`` 0) or breakdown table (1)."""
+    return RLPD_PATHS[variant][table] if variant in RLPD_PATHS else f"`{variant}`"
+
+
+def bench_rlpd() -> str:
+    """docs/benchmarks_rlpd.md: RLPD's env steps per CPU second per net_arch and update
+    path, their ratios to the matmul bound, and the compiled step over the compiled loss."""
+    name = "bench_rlpd.csv"
+    rows = read(name)
+    variants = list(dict.fromkeys(r["variant"] for r in rows))
+    body = []
+    for arch in dict.fromkeys(r["net_arch"] for r in rows):
+        by_variant = {r["variant"]: r for r in rows if r["net_arch"] == arch}
+        rate = {v: float(r["steps_per_s"]) for v, r in by_variant.items()}
+        first = next(iter(by_variant.values()))
+        cells = [f"{rate[v]:.2f} ({float(by_variant[v]['ratio_to_bound']):.2f}x)"
+                 if v in rate else "" for v in variants]
+        gain = f"{rate['step'] / rate['loss']:.2f}" if {"step", "loss"} <= set(rate) else ""
+        label = arch + (f" ({first['note']})" if first["note"] else "")
+        body.append([label, *cells, f"{float(first['matmul_bound']):.3g}", gain])
+    header = ["net_arch", *(rlpd_path(v, 0) for v in variants), "matmul bound", "new / old"]
+    return markdown(header, body) + "\n\n" + provenance(name, rows)
+
+
+def bench_rlpd_breakdown() -> str:
+    """docs/benchmarks_rlpd.md: where an RLPD env step's CPU time goes, per update path."""
+    name = "bench_rlpd_breakdown.csv"
+    rows = read(name)
+    variants = list(dict.fromkeys(r["variant"] for r in rows))
+    share = {(r["part"], r["variant"]): float(r["share_pct"]) for r in rows}
+    body = [[part, *(f"{share[part, v]:.0f} %" for v in variants)]
+            for part in dict.fromkeys(r["part"] for r in rows)]
+    header = ["part", *(rlpd_path(v, 1) for v in variants)]
+    return markdown(header, body) + "\n\n" + provenance(name, rows)
+
+
 TABLES = {
     "car_protocol": car_protocol,
     "heldout": heldout,
@@ -382,6 +509,10 @@ TABLES = {
     "sb3_tuning": sb3_tuning,
     "car_reward": car_reward,
     "benchmarks": benchmarks,
+    "bench_pixels": bench_pixels,
+    "bench_render": bench_render,
+    "bench_rlpd": bench_rlpd,
+    "bench_rlpd_breakdown": bench_rlpd_breakdown,
 }
 
 

@@ -48,6 +48,10 @@ def test_every_table_is_shown_and_every_results_file_used(tables):
 
 #: per results file, a figure its table shows: (column, value put in its first row)
 CHANGED_FIGURE = {
+    "bench_pixels.csv": ("steps_per_s", "1"),
+    "bench_render.csv": ("wall_pct", "1"),
+    "bench_rlpd.csv": ("steps_per_s", "1"),
+    "bench_rlpd_breakdown.csv": ("share_pct", "1"),
     "benchmarks.csv": ("headline", "changed"),
     "car_protocol.csv": ("value", "0.5"),
     "car_reward.csv": ("steps", "1"),
