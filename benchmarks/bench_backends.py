@@ -12,7 +12,9 @@ cores: >= 0.9), the time to start the Ray instance (paid once per command, befor
 first unit, reported apart), and Ray's shutdown time. Both runs must write the same rows
 (wall-time columns aside): checked, a mismatch is an error.
 
-Usage: ``python benchmarks/bench_backends.py [--sessions 2] [--jobs 2] [--repeats 1]``
+Usage: ``python benchmarks/bench_backends.py [--sessions 2] [--jobs 2] [--repeats 1]
+[--ship]`` (``--ship``: the figures into the script's row of
+``docs/results/benchmarks.csv``, ``benchmarks/_ship.py``).
 """
 
 from __future__ import annotations
@@ -22,11 +24,14 @@ import tempfile
 import time
 from pathlib import Path
 
+from _ship import add_options, destination, ship
+
 import lopal_envs
 from lopal_envs.experiments.leaderboard import read_rows
 from lopal_envs.experiments.lfd import SCHEMA, EvaluationConfig, LfDStudy
 from lopal_envs.experiments.local_backend import ProcessPoolBackend
 from lopal_envs.experiments.metrics import METRICS
+from lopal_envs.experiments.provenance import demo_set_hash
 from lopal_envs.experiments.runner import run_study
 
 ENV = "lopal/CarTrack-v0"
@@ -65,14 +70,15 @@ def _ray(study, jobs: int, folder: Path) -> tuple[float, float, float]:
     return started - start, done - started, time.perf_counter() - done
 
 
-def main() -> None:
+def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sessions", type=int, default=2)
     parser.add_argument("--jobs", type=int, default=2, help="workers of either backend")
     parser.add_argument("--repeats", type=int, default=1, help="runs of each (best kept)")
-    args = parser.parse_args()
-    study = LfDStudy(EvaluationConfig(env_id=ENV, sessions=args.sessions),
-                     tuple(lopal_envs.default_demos(ENV)))
+    add_options(parser)
+    args = parser.parse_args(argv)
+    demos = tuple(lopal_envs.default_demos(ENV))
+    study = LfDStudy(EvaluationConfig(env_id=ENV, sessions=args.sessions), demos)
     units = len(study.plan())
     local, ray_start, ray_run, ray_stop = [], [], [], []
     reference = None
@@ -108,6 +114,16 @@ def main() -> None:
           f"{best_local / (best_ray + min(ray_start)):.2f}x")
     print(f"Ray start-up (ray.init of a private local instance, {args.jobs} CPUs): "
           f"{min(ray_start):.1f} s; shutdown {min(ray_stop):.1f} s; rows identical")
+    folder = destination(args)
+    if folder:
+        ratio, started = best_local / best_ray, best_local / (best_ray + min(ray_start))
+        ship(folder, __file__, argv, {
+            "headline": f"Ray {ratio:.2f}x the local pool with {args.jobs} workers, rows identical",
+            "measured": f"the {args.sessions}-session car protocol on Ray ({args.jobs} actors): "
+                        f"{units / best_ray:.2f} units/s, rows identical",
+            "baseline": f"{ratio:.2f}x the local pool ({units / best_local:.2f} units/s); "
+                        f"{started:.2f}x with Ray's {min(ray_start):.1f} s start-up"},
+             demo_set=demo_set_hash(demos))
 
 
 if __name__ == "__main__":

@@ -8,7 +8,8 @@ model). The env runs random actions (drawn beforehand, so that sampling is not t
 without rendering, resetting when a lap ends. Every figure is the best of ``repeats``
 rounds in this process (baseline and envs take turns in each round), timed in CPU
 time of this process (so other jobs on a shared machine do not count); ratios are env
-steps/s over baseline steps/s.
+steps/s over baseline steps/s. ``--ship`` writes the figures into the script's row of
+``docs/results/benchmarks.csv`` (``benchmarks/_ship.py``).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import time
 import gymnasium as gym
 import numpy as np
 import pymunk
+from _ship import add_options, destination, ship
 
 import lopal_envs  # noqa: F401
 from lopal_envs.car.env import CarTrackEnv
@@ -68,6 +70,7 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=100_000, help="steps per timed run")
     parser.add_argument("--repeats", type=int, default=3, help="timed runs (best is kept)")
+    add_options(parser)
     args = parser.parse_args(argv)
 
     raw_env = CarTrackEnv()
@@ -95,6 +98,15 @@ def main(argv=None) -> None:
     rate = benchmark_step(gym.make("lopal/CarTrack-v0"), target_duration=2, seed=0)
     print(f"{'gymnasium benchmark_step (wall clock, samples)':46s}: {rate:12,.0f} steps/s  "
           f"ratio vs raw pymunk {rate / baseline:.3f}")
+    folder = destination(args)
+    if folder:
+        raw, velocity, made = (r / 1e3 for r in rates)
+        ratios = f"{raw * 1e3 / baseline:.2f}x / {velocity * 1e3 / baseline:.2f}x raw pymunk"
+        ship(folder, __file__, argv, {
+            "headline": f"{raw:.0f}k env steps/s raw, {velocity:.0f}k velocity mode ({ratios})",
+            "measured": f"{raw:.0f}k env steps/s (raw actions), {velocity:.0f}k (velocity "
+                        f"mode), {made:.0f}k raw through gym.make",
+            "baseline": f"{ratios} ({baseline / 1e3:.0f}k)"})
 
 
 if __name__ == "__main__":

@@ -10,7 +10,8 @@ demos (``[phase, l, x, y]``, 200 aligned samples a demo, standardized), K = 95:
   (``lopal.em.kmeans_plusplus_indices``, the same seeds as scikit-learn's
   ``kmeans_plusplus``, timed against it).
 
-BLAS runs on one thread (``threadpoolctl``), as in the study workers.
+BLAS runs on one thread (``threadpoolctl``), as in the study workers. ``--ship`` writes
+the figures into the script's row of ``docs/results/benchmarks.csv`` (``benchmarks/_ship.py``).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import argparse
 import warnings
 
 import numpy as np
+from _ship import add_options, destination, ship
 from _timing import best_of
 from sklearn.cluster import kmeans_plusplus
 from sklearn.exceptions import ConvergenceWarning
@@ -29,6 +31,7 @@ import lopal
 import lopal_envs
 from lopal.alignment import align_demonstrations
 from lopal.em import em_full, kmeans_plusplus_indices
+from lopal_envs.experiments.provenance import demo_set_hash
 
 
 def lp_data(demos, n_samples: int = 200) -> np.ndarray:
@@ -44,6 +47,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5, help="best of N (default 5)")
     parser.add_argument("-K", type=int, default=95, help="components (default 95)")
+    add_options(parser)
     args = parser.parse_args(argv)
     demos = lopal_envs.default_demos("lopal/CarTrack-v0")
     z = lp_data(demos)
@@ -81,6 +85,19 @@ def main(argv=None) -> int:
           f"scikit-learn's kmeans_plusplus, {t_seed_sk * 1e3:.1f} ms)")
     print(f"LP-GMR+I fit + reference(1000)   : {t_model * 1e3:8.1f} ms  "
           f"{t_model / t_sk:.3f}x one scikit-learn fit (goal <= 0.1x)")
+    folder = destination(args)
+    if folder:
+        per_iteration = {"em": (t_em - t_seed) / iterations, "sk": (t_sk - t_seed_sk) / iterations}
+        ship(folder, __file__, argv, {
+            "headline": f"batched EM {t_em * 1e3:.0f} ms ({t_em / t_sk:.3f}x scikit-learn's "
+                        f"GaussianMixture, {t_sk * 1e3:.0f} ms; same {iterations} iterations)",
+            "measured": f"K = {args.K} on the {len(demos)} car demos' LP-GMR data "
+                        f"({z.shape[0]} x {z.shape[1]}): {t_em * 1e3:.1f} ms, "
+                        f"{per_iteration['em'] * 1e3:.1f} ms an iteration, k-means++ seeding "
+                        f"{t_seed * 1e3:.1f} ms ({100 * t_seed / t_em:.0f} %)",
+            "baseline": f"{t_em / t_sk:.3f}x one scikit-learn fit "
+                        f"({per_iteration['sk'] * 1e3:.1f} ms an iteration); LP-GMR+I fit + "
+                        f"reference {t_model / t_sk:.3f}x"}, demo_set=demo_set_hash(demos))
     return 0
 
 

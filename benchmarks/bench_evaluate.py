@@ -13,7 +13,9 @@ Prints, each as a ratio against a baseline measured in the same run:
    pool worker vs in this process: a worker must not be slower (a thread of the
    process that wakes up slows PyBullet's steps).
 
-Usage: ``python benchmarks/bench_evaluate.py [--demos 5] [--repeats 3]``
+Usage: ``python benchmarks/bench_evaluate.py [--demos 5] [--repeats 3] [--ship]``
+(``--ship``: the figures into the script's row of ``docs/results/benchmarks.csv``,
+``benchmarks/_ship.py``).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from _ship import add_options, destination, ship
 from _timing import best_of
 from threadpoolctl import threadpool_limits
 
@@ -33,6 +36,7 @@ from lopal.methods import METHODS
 from lopal_envs.experiments.leaderboard import Leaderboard, read_rows
 from lopal_envs.experiments.lfd import SCHEMA, EnvCache, EvaluationConfig, LfDStudy, evaluate_unit
 from lopal_envs.experiments.local_backend import InProcessBackend, ProcessPoolBackend
+from lopal_envs.experiments.provenance import demo_set_hash
 from lopal_envs.experiments.runner import run_study
 
 ENV = "lopal/CarTrack-v0"
@@ -48,11 +52,12 @@ def _compute_seconds(study, backend) -> float:
                    for c in COMPUTE if r[c] not in ("", "nan"))
 
 
-def main() -> None:
+def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--demos", type=int, default=5, help="training-set size")
     parser.add_argument("--repeats", type=int, default=3, help="repeats (best is kept)")
-    args = parser.parse_args()
+    add_options(parser)
+    args = parser.parse_args(argv)
     all_demos = lopal_envs.default_demos(ENV)
     demos = all_demos[:args.demos]
 
@@ -121,13 +126,30 @@ def main() -> None:
           f"plain csv {t_plain * 1e3:.3f} ms/row -> ratio {t_locked / t_plain:.1f}x "
           f"({t_locked / unit:.2%} of a unit)")
 
-    pipe = LfDStudy(EvaluationConfig(env_id=PIPE, sessions=1, max_demos=2),
-                    tuple(lopal_envs.default_demos(PIPE)))
+    pipe_demos = tuple(lopal_envs.default_demos(PIPE))
+    pipe = LfDStudy(EvaluationConfig(env_id=PIPE, sessions=1, max_demos=2), pipe_demos)
     with threadpool_limits(1):  # as the workers
         local = min(_compute_seconds(pipe, InProcessBackend()) for _ in range(args.repeats))
     pooled = min(_compute_seconds(pipe, ProcessPoolBackend(1)) for _ in range(args.repeats))
     print(f"pipe units (n_demos 1-2, 4 methods): compute {local:.2f} s in this process, "
           f"{pooled:.2f} s in a pool worker -> ratio {pooled / local:.3f} (goal ~1)")
+    folder = destination(args)
+    if folder:
+        overhead = f"{100 * (through_runner / direct - 1):+.1f} %"
+        shares = ", ".join(f"{100 * parts[c] / unit:.0f} % {what}" for c, what in (
+            ("fit_time_s", "fits"), ("reference_time_s", "references"),
+            ("rollout_time_s", "rollouts")))
+        ratio = engines["batched"] / engines["sklearn"]
+        ship(folder, __file__, argv, {
+            "headline": f"{unit:.2f} s a car protocol unit ({ratio:.2f}x with 0.2.0's "
+                        f"scikit-learn EM); runner overhead {overhead}",
+            "measured": f"one car unit ({len(rows)} methods, {args.demos} demos): {unit:.2f} s, "
+                        + shares,
+            "baseline": f"{ratio:.3f}x the same unit with em='sklearn' "
+                        f"({engines['sklearn']:.2f} s); runner overhead {overhead} of a unit; "
+                        f"exactly-once append {t_locked * 1e3:.2f} ms/row; pipe units in a "
+                        f"pool worker {pooled / local:.2f}x in-process"},
+            demo_set=f"{demo_set_hash(all_demos)} {demo_set_hash(pipe_demos)}")
 
 
 if __name__ == "__main__":

@@ -13,6 +13,9 @@ a baseline measured in the same run, so that a loaded machine shows up in both:
   query of the whole reference every step); goal <= 20 us (2-D car pose and 6-D pose);
 - fit + reference of LP-GMR+I with the paper preset (K = 95 on the demos' own sample
   count), for comparison.
+
+``--ship`` writes the figures into the script's row of ``docs/results/benchmarks.csv``
+(``benchmarks/_ship.py``).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import warnings
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from _ship import add_options, destination, ship  # noqa: E402
 from _timing import best_of  # noqa: E402
 from scipy.spatial import cKDTree  # noqa: E402
 from sklearn.mixture import GaussianMixture  # noqa: E402
@@ -53,9 +57,11 @@ def main(argv=None):
                         help="reference samples (default 1000)")
     parser.add_argument("--steps", type=int, default=5000,
                         help="DS control steps timed (default 5000)")
+    add_options(parser)
     args = parser.parse_args(argv)
 
     import lopal_envs  # the shipped demos; lopal itself never imports the envs
+    from lopal_envs.experiments.provenance import demo_set_hash
 
     demos = lopal_envs.default_demos("lopal/CarTrack-v0")
     n_samples = default_n_samples([len(d) for d in demos])
@@ -73,14 +79,14 @@ def main(argv=None):
     base = best_of(sklearn_fit, args.repeats)
     print(f"15 car demos, {n_samples} samples each, K={k}, M={args.M}")
     print(f"baseline: one sklearn GaussianMixture fit on {data.shape}: {base * 1e3:.0f} ms")
-    models = {}
+    models, fits = {}, {}
     for method in METHODS:
         def run(method=method):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 models[method] = lopal.fit(demos, method)
                 models[method].reference(args.M)
-        t = best_of(run, args.repeats)
+        t = fits[method] = best_of(run, args.repeats)
         goal = "  (goal <= 1 s)" if method == "lp-gmr+i" else ""
         print(f"fit + reference {method:9s}: {t * 1e3:6.0f} ms  = {t / base:4.2f} x sklearn fit"
               f"{goal}")
@@ -88,6 +94,7 @@ def main(argv=None):
     model = models["lp-gmr"]
     queries = np.column_stack([np.linspace(0, 1, args.M), np.ones(args.M)])
     t_ours = best_of(lambda: condition(model.gmm, queries, [0, 1], [2, 3]), args.repeats)
+    t_gmr = None
     try:
         import gmr
 
@@ -102,6 +109,7 @@ def main(argv=None):
         print(f"GMR of {args.M} queries: {t_ours * 1e3:.1f} ms (gmr package not installed)")
 
     rng = np.random.default_rng(0)
+    steps = {}  # (pose, search): median DS step latency, s
     car_ref = models["lp-gmr+i"].reference(args.M)
     for label, ref in (("2-D car", car_ref), ("6-D pose", _six_d_reference(args.M))):
         # Poses along the reference with noise, in order: a lap as the controller sees it.
@@ -110,7 +118,8 @@ def main(argv=None):
         tree = cKDTree(ref.poses)
         tree_lat = np.median([best_of(lambda p=p, tree=tree: tree.query(p), 1) for p in poses[:1000]])
         for search, window in (("window", "auto"), ("global nearest", None)):
-            lat = np.median(step_latencies(lopal.DSPolicy(ref, search_window=window), poses))
+            lat = steps[label, search] = np.median(
+                step_latencies(lopal.DSPolicy(ref, search_window=window), poses))
             print(f"DS step {label}, {search:14s}: median {lat * 1e6:.1f} us = "
                   f"{lat / tree_lat:.2f} x one cKDTree.query ({tree_lat * 1e6:.1f} us), "
                   f"{lat / 1e-3 * 100:.1f} % of a 1 kHz loop (goal <= 20 us)")
@@ -123,6 +132,33 @@ def main(argv=None):
     t = best_of(paper_fit, 1)
     print(f"fit + reference lp-gmr+i, paper preset (K=95, {int(np.median([len(x) for x in demos]))}"
           f" samples per demo): {t:.1f} s = {t / base:.0f} x sklearn fit")
+    folder = destination(args)
+    if folder:
+        ship(folder, __file__, argv, summary(fits["lp-gmr+i"], base, t_ours, t_gmr, steps,
+                                              len(demos), k, args.M),
+             demo_set=demo_set_hash(demos))
+
+
+def summary(fit: float, base: float, t_gmr_ours: float, t_gmr_package: float | None,
+            steps: dict, n_demos: int, k: int, m: int) -> dict:
+    """The row of ``docs/results/benchmarks.csv``: LP-GMR+I's fit + reference against the
+    sklearn fit, GMR against the ``gmr`` package (where installed), the DS step latencies
+    (``steps``: by pose and search) against the 1 kHz budget; times in s."""
+    us = {key: lat * 1e6 for key, lat in steps.items()}
+    window = [us[pose, "window"] for pose in ("2-D car", "6-D pose")]
+    found = [us[pose, "global nearest"] for pose in ("2-D car", "6-D pose")]
+    versus_gmr = (f"; GMR {t_gmr_package / t_gmr_ours:.0f}x faster per query than the `gmr` "
+                  "package" if t_gmr_package else "")
+    return {
+        "headline": f"LP-GMR+I fit + reference {fit * 1e3:.0f} ms ({fit / base:.2f}x one "
+                    f"sklearn EM fit); DS step {min(window):.0f}-{max(window):.0f} us",
+        "measured": f"LP-GMR+I fit + reference on {n_demos} car demos (K = {k}): "
+                    f"{fit * 1e3:.0f} ms; GMR of {m} queries {t_gmr_ours * 1e3:.1f} ms; DS step "
+                    f"{window[0]:.1f} us (2-D), {window[1]:.1f} us (6-D); with eq. 5's global "
+                    f"search {found[0]:.1f} / {found[1]:.1f} us",
+        "baseline": f"{fit / base:.2f}x one sklearn EM fit ({base * 1e3:.0f} ms); "
+                    f"{min(us.values()) / 10:.1f}-{max(us.values()) / 10:.1f} % of a 1 kHz loop"
+                    + versus_gmr}
 
 
 def _six_d_reference(m):

@@ -11,7 +11,10 @@ policy step, sensing, penalty, progress, observation and info. "holding" is the 
 physical situation as the raw loop (the ratio the speed goal refers to); "tracing" and
 "user" add the cost of the probe-pipe contact in the physics (and of the simulated user).
 
-    python benchmarks/bench_pipe_env.py [--steps 600] [--repeats 3]
+    python benchmarks/bench_pipe_env.py [--steps 600] [--repeats 3] [--ship]
+
+``--ship`` writes the figures into the script's row of ``docs/results/benchmarks.csv``
+(``benchmarks/_ship.py``).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import time
 
 import numpy as np
 import pybullet
+from _ship import add_options, destination, ship
 from tqdm import tqdm
 
 from lopal_envs.pipe.env import PipeTraceEnv
@@ -86,6 +90,7 @@ def main(argv=None) -> None:
                         help="env steps per measurement (x10 control steps; default 600)")
     parser.add_argument("--repeats", type=int, default=3,
                         help="interleaved repetitions; the best of each is reported (default 3)")
+    add_options(parser)
     args = parser.parse_args(argv)
     if args.steps < 1 or args.repeats < 1:
         parser.error("--steps and --repeats must be positive")
@@ -114,6 +119,24 @@ def main(argv=None) -> None:
         print(f"{label:34s} {best:16,.0f} {best / 1000.0:12.1f} {best / raw:8.2f}")
     print("(env rows: env.step only, the controller's own time excluded; policy rate 100 Hz,"
           " so env steps/s = control steps/s / 10)")
+    folder = destination(args)
+    if folder:
+        ship(folder, __file__, argv, summary({name: max(rates) for name, rates in results.items()}))
+
+
+def summary(best: dict) -> dict:
+    """The row of ``docs/results/benchmarks.csv`` from the best control steps/s of every
+    loop (``raw``, ``hold``, ``trace``, ``user``)."""
+    k = {name: rate / 1e3 for name, rate in best.items()}
+    envs = [k["hold"], k["trace"], k["user"]]
+    ratios = [rate / k["raw"] for rate in envs]
+    return {"headline": f"{min(envs):.1f}-{max(envs):.1f}k 1 kHz control steps/s "
+                        f"({min(ratios):.2f}-{max(ratios):.2f}x a raw PyBullet loop)",
+            "measured": f"{k['hold']:.1f}k control steps/s holding, {k['trace']:.1f}k tracing in "
+                        f"contact, {k['user']:.1f}k with user P1 in GC (FR3 friction on; "
+                        f"{min(envs):.1f}-{max(envs):.1f}x real time)",
+            "baseline": " / ".join(f"{r:.2f}x" for r in ratios)
+                        + f" a raw PyBullet impedance loop ({k['raw']:.1f}k)"}
 
 
 if __name__ == "__main__":

@@ -25,7 +25,10 @@ chunks; the ratios to the bound are what to compare across machines. ``first upd
 is the CPU time of the warm-up's first update, which includes compiling.
 
 Run: ``python benchmarks/bench_rlpd.py [--steps 20] [--arch 64 64 --arch 256 256]
-[--variants eager loss step loop sb3]``.
+[--variants eager loss step loop sb3] [--ship]``; ``--ship`` (the project default net_arch
+and the three update paths among those timed) writes the rates into
+``docs/results/bench_rlpd.csv`` and the script's row of ``docs/results/benchmarks.csv``
+(``benchmarks/_ship.py``).
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from functools import partial
 import gymnasium as gym
 import numpy as np
 import torch as th
+from _ship import add_options, destination, ship
 from stable_baselines3 import SAC
 from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.common.torch_layers import create_mlp
@@ -46,6 +50,9 @@ import lopal_envs  # noqa: F401  (registers the envs)
 from lopal_baselines.rlpd import RLPD, RLPDPolicy
 from lopal_baselines.rlpd.policies import DEFAULT_NET_ARCH
 from lopal_envs.rollout import rollout
+
+#: the update paths the shipped table compares: eager, the compiled loss, the compiled step
+PATHS = ("eager", "loss", "step")
 
 
 class LoopCritic(ContinuousCritic):
@@ -151,9 +158,14 @@ def main(argv=None) -> None:
     parser.add_argument("--variants", nargs="+", default=["eager", "loss", "step"],
                         choices=["eager", "loss", "step", "loop", "sb3"], help="what to time")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    add_options(parser)
     args = parser.parse_args(argv)
     th.set_num_threads(args.threads)
     archs = args.arch or [list(DEFAULT_NET_ARCH), [256, 256]]
+    folder = destination(args)
+    if folder and not (list(DEFAULT_NET_ARCH) in archs and set(PATHS) <= set(args.variants)):
+        parser.error(f"--ship needs the default --arch {' '.join(map(str, DEFAULT_NET_ARCH))} "
+                     f"and the variants {' '.join(PATHS)}")
     demos = _demos(args.env, 2, seed=0)
     common = dict(learning_starts=args.warmup, batch_size=256, buffer_size=20_000, seed=0,
                   device="cpu")
@@ -163,6 +175,7 @@ def main(argv=None) -> None:
     print(f"env {args.env}, UTD 20, 10 critics, batch 256, best of {args.repeats} x "
           f"{args.steps} timed steps, {args.threads} torch thread(s); env steps per CPU "
           "second, its ratio to the matmul bound, the first update's CPU seconds")
+    table = []
     for arch in archs:
         policy_kwargs = {"net_arch": arch, "n_critics": 10}
         makers = {
@@ -192,6 +205,33 @@ def main(argv=None) -> None:
                          ("eager", "loop"), ("eager", "sb3")):
             if new in rates and old in rates:
                 print(f"  {new}/{old} {rates[new][0] / rates[old][0]:.2f}")
+        table += table_rows(arch, bound, {name: cpu for name, (cpu, _, _) in rates.items()})
+    if folder:
+        ship(folder, __file__, argv, summary(table), tables={"bench_rlpd.csv": table})
+
+
+def table_rows(arch: list[int], bound: float, rates: dict) -> list[dict]:
+    """The rows of ``docs/results/bench_rlpd.csv`` of one net_arch: each variant's env
+    steps per CPU second (``rates``) and its ratio to the matmul ``bound``."""
+    note = "default" if list(arch) == list(DEFAULT_NET_ARCH) else ""
+    return [{"net_arch": "x".join(map(str, arch)), "note": note, "variant": name,
+             "steps_per_s": f"{rate:.2f}", "ratio_to_bound": f"{rate / bound:.3f}",
+             "matmul_bound": f"{bound:.4g}"} for name, rate in rates.items()]
+
+
+def summary(table: list[dict]) -> dict:
+    """The row of ``docs/results/benchmarks.csv``: the update paths (:data:`PATHS`) at
+    the default net_arch against its matmul bound, from :func:`table_rows`' rows."""
+    rate = {r["variant"]: float(r["steps_per_s"]) for r in table if r["note"] == "default"}
+    default = next(r for r in table if r["note"] == "default")
+    eager, loss, step = (rate[name] for name in PATHS)
+    bound = float(default["matmul_bound"])
+    return {"headline": f"{step / bound:.2f}x the matmul bound at UTD 20 with `--compile` "
+                        f"({step / loss:.2f}x the previous `--compile`, {step / eager:.2f}x eager)",
+            "measured": f"{default['net_arch']}, UTD 20, 10 critics: {step:.2f} env steps/s with "
+                        f"`--compile` (one compiled critic step), {loss:.2f} the previous "
+                        f"compiled loss, {eager:.2f} eager",
+            "baseline": f"{step / bound:.2f}x the matmul bound of the same run ({bound:.3g})"}
 
 
 if __name__ == "__main__":

@@ -6,7 +6,10 @@ default of ``model.policy()``) while the pose moves along it and a user pushes, 
 prints the median per step beside the bare DS step (``DSPolicy.act``) measured in the
 same run, the arbitration alone, and the ratios to the 1 ms budget.
 
-    python benchmarks/bench_shared_autonomy.py [--steps 20000] [--repeats 5]
+    python benchmarks/bench_shared_autonomy.py [--steps 20000] [--repeats 5] [--ship]
+
+``--ship`` writes the figures into the script's row of ``docs/results/benchmarks.csv``
+(``benchmarks/_ship.py``).
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import argparse
 import time
 
 import numpy as np
+from _ship import add_options, destination, ship
 
 from lopal.autonomy import Arbitration
 from lopal.demonstration import Reference
@@ -66,6 +70,7 @@ def main(argv=None) -> None:
     parser.add_argument("--repeats", type=int, default=5,
                         help="repeats; the best median is reported")
     parser.add_argument("--seed", type=int, default=0, help="seed of the poses and wrenches")
+    add_options(parser)
     args = parser.parse_args(argv)
 
     reference = pipe_like_reference()
@@ -91,6 +96,17 @@ def main(argv=None) -> None:
     verdict = "meets" if best["shared"] <= GOAL_S else "misses"
     print(f"  goal {GOAL_S * 1e6:.0f} us per step: {verdict} "
           f"(ratio {best['shared'] / GOAL_S:.2f})")
+    folder = destination(args)
+    if folder:
+        us = {name: t * 1e6 for name, t in best.items()}
+        ratio = best["shared"] / best["ds"]
+        ship(folder, __file__, argv, {
+            "headline": f"shared-autonomy step {us['shared']:.1f} us ({ratio:.2f}x the bare DS "
+                        "step)",
+            "measured": f"DS + eq. 7-9 step: {us['shared']:.1f} us (the arbitration alone "
+                        f"{us['arbitration']:.1f} us)",
+            "baseline": f"{ratio:.2f}x the bare DS step ({us['ds']:.1f} us); "
+                        f"{100 * best['shared'] / BUDGET_S:.1f} % of a 1 kHz loop"})
 
 
 if __name__ == "__main__":

@@ -10,7 +10,10 @@ demonstrator) and prints the fraction of penalized poses of the generated refere
 generative learning with the same penalty function.
 
     python benchmarks/bench_tlfsd.py [--points 400] [--repeats 5] [--demos DIR]
-                                     [--iterations 5]
+                                     [--iterations 5] [--ship]
+
+``--ship`` writes part 1's figures into the script's row of
+``docs/results/benchmarks.csv`` (``benchmarks/_ship.py``).
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import warnings
 
 import gymnasium as gym
 import numpy as np
+from _ship import add_options, destination, ship
 from scipy.optimize import minimize
 from tqdm import tqdm
 
@@ -80,8 +84,11 @@ def best_time(fn, repeats: int) -> tuple[float, object]:
     return min(times), out
 
 
-def bench_solve(n_points: int, repeats: int) -> None:
+def bench_solve(n_points: int, repeats: int) -> dict:
+    """Prints and returns, per dimension d, the banded solve's and L-BFGS-B's best times
+    and the costs they reach: ``{d: (t_exact, t_generic, j_exact, j_generic)}``."""
     print(f"== exact solve vs L-BFGS-B (N = {n_points}, best of {repeats})")
+    out = {}
     for d in (2, 6):
         p = random_problem(n_points, d, seed=d)
         args = {k: p[k] for k in ("mu_s", "prec_s", "mu_f", "metric_f", "w", "K")}
@@ -90,6 +97,20 @@ def bench_solve(n_points: int, repeats: int) -> None:
         j_exact, j_generic = tlfsd.tlfsd_cost(X, **args), tlfsd.tlfsd_cost(Y, **args)
         print(f"d={d}: banded solve {t_exact * 1e3:8.2f} ms   L-BFGS-B {t_generic * 1e3:9.1f} ms"
               f"   speed-up x{t_generic / t_exact:7.1f}   J {j_exact:.6f} vs {j_generic:.6f}")
+        out[d] = (t_exact, t_generic, j_exact, j_generic)
+    return out
+
+
+def summary(solves: dict, n_points: int) -> dict:
+    """The row of ``docs/results/benchmarks.csv`` from :func:`bench_solve`'s figures."""
+    exact = " / ".join(f"{t * 1e3:.1f}" for t, _, _, _ in solves.values())
+    faster = " / ".join(f"{g / t:.1f}x" for t, g, _, _ in solves.values())
+    same = all(np.isclose(j, k, rtol=1e-6) for _, _, j, k in solves.values())
+    return {"headline": f"banded solve {exact} ms ({faster} faster than L-BFGS-B)",
+            "measured": f"exact banded solve, N={n_points}: " + ", ".join(
+                f"{t * 1e3:.1f} ms (d={d})" for d, (t, _, _, _) in solves.items()),
+            "baseline": f"{faster} faster than L-BFGS-B, "
+                        + ("same minimum" if same else "L-BFGS-B's minimum differs")}
 
 
 def car_demos(directory: str | None):
@@ -166,11 +187,15 @@ def main(argv=None) -> None:
                         help="folder of car demonstrations (.npz); default: the shipped set")
     parser.add_argument("--iterations", type=int, default=5,
                         help="iterations of iterative generative learning (default 5)")
+    add_options(parser)
     args = parser.parse_args(argv)
     if args.points < 3 or args.repeats < 1 or args.iterations < 1:
         parser.error("--points must be >= 3, --repeats and --iterations >= 1")
-    bench_solve(args.points, args.repeats)
+    solves = bench_solve(args.points, args.repeats)
     bench_car(args.demos, args.iterations)
+    folder = destination(args)
+    if folder:
+        ship(folder, __file__, argv, summary(solves, args.points))
 
 
 if __name__ == "__main__":

@@ -1,0 +1,112 @@
+"""``--ship`` (benchmarks/_ship.py): a benchmark's run replaces exactly its own row of
+docs/results/benchmarks.csv and writes its table's CSV, every row with provenance that
+scripts/make_tables.py reads."""
+
+import csv
+import importlib.util
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+
+import lopal
+import lopal_envs
+from lopal_envs.experiments.provenance import demo_set_hash
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "docs" / "results"
+
+
+def load(path: Path, name: str):
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture
+def benchmarks(monkeypatch):
+    """Imports a ``benchmarks/<name>.py`` as the scripts run (``benchmarks/`` on sys.path)."""
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    for name in ("_ship", "_timing"):
+        monkeypatch.delitem(sys.modules, name, raising=False)
+    return lambda name: load(ROOT / "benchmarks" / f"{name}.py", name)
+
+
+@pytest.fixture
+def tables(monkeypatch, tmp_path):
+    """scripts/make_tables.py reading a copy of docs/results/ in ``tmp_path``."""
+    shutil.copytree(RESULTS, tmp_path, dirs_exist_ok=True,
+                    ignore=shutil.ignore_patterns("imperfection"))
+    module = load(ROOT / "scripts" / "make_tables.py", "make_tables")
+    monkeypatch.setattr(module, "RESULTS", tmp_path)
+    return module
+
+
+def rows(path: Path) -> list[dict]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def assert_only_row_replaced(folder: Path, benchmark: str) -> dict:
+    """The shipped rows of every other benchmark are unchanged, in order; returns the
+    new row of ``benchmark``."""
+    old, new = rows(RESULTS / "benchmarks.csv"), rows(folder / "benchmarks.csv")
+    assert [r["benchmark"] for r in new] == [r["benchmark"] for r in old]
+    assert [r for r in new if r["benchmark"] != benchmark] == [
+        r for r in old if r["benchmark"] != benchmark]
+    row = next(r for r in new if r["benchmark"] == benchmark)
+    assert row["source"] == "rerun" and row["toolkit_version"] == lopal.__version__
+    return row
+
+
+def test_ship_replaces_exactly_its_row_and_writes_its_table(benchmarks, tables, tmp_path):
+    ship = benchmarks("_ship")
+    figures = {"headline": "pixel variant 1 steps/s", "measured": "m", "baseline": "b"}
+    pixels = [{"env": env, "detail": "", "steps_per_s": "1000", "ratio": "1"}
+              for env in ("CarRacing-v3", "lopal/CarTrackPixels-v0", "lopal/CarTrack-v0")]
+    ship.ship(tmp_path, "benchmarks/bench_pixels.py", ["--steps", "5", "--ship-to", "X"],
+              figures, tables={"bench_pixels.csv": pixels})
+    row = assert_only_row_replaced(tmp_path, "bench_pixels.py")
+    assert {k: row[k] for k in figures} == figures
+    assert row["command"] == "python benchmarks/bench_pixels.py --steps 5"
+    assert row["demo_set"] == "-"
+    shipped = tables.read("bench_pixels.csv")
+    assert [r["env"] for r in shipped] == [r["env"] for r in pixels]
+    assert all(r["source"] == "rerun" and r["date"] and r["machine"] for r in shipped)
+    assert "| `lopal/CarTrack-v0` | 1,000 | 1.00 |" in tables.bench_pixels()
+    assert "pixel variant 1 steps/s" in tables.benchmarks()
+
+
+def test_a_new_benchmark_is_appended_and_a_short_row_refused(benchmarks, tmp_path):
+    ship = benchmarks("_ship")
+    shutil.copy(RESULTS / "benchmarks.csv", tmp_path)
+    ship.ship(tmp_path, "bench_new.py", [], {"headline": "h", "measured": "m", "baseline": "b"})
+    assert rows(tmp_path / "benchmarks.csv")[-1]["benchmark"] == "bench_new.py"
+    with pytest.raises(ValueError, match="columns"):
+        ship.ship(tmp_path, "bench_new.py", [], {"headline": "h"})
+
+
+def test_the_command_leaves_out_the_ship_options(benchmarks):
+    ship = benchmarks("_ship")
+    argv = ["--ship", "-K", "5", "--ship-to", "some dir", "--ship-to=other", "--repeats", "1"]
+    assert (ship.command_line("bench_em.py", argv)
+            == "python benchmarks/bench_em.py -K 5 --repeats 1")
+
+
+def test_a_smoke_run_of_bench_em_ships_its_row(benchmarks, tables, tmp_path, capsys):
+    bench_em = benchmarks("bench_em")
+    assert bench_em.main(["-K", "5", "--repeats", "1", "--ship-to", str(tmp_path)]) == 0
+    assert "shipped into" in capsys.readouterr().out
+    row = assert_only_row_replaced(tmp_path, "bench_em.py")
+    assert row["command"] == "python benchmarks/bench_em.py -K 5 --repeats 1"
+    assert row["demo_set"] == demo_set_hash(lopal_envs.default_demos("lopal/CarTrack-v0"))
+    assert row["headline"].startswith("batched EM ") and "K = 5 " in row["measured"]
+    assert next(r for r in tables.read("benchmarks.csv") if r["benchmark"] == "bench_em.py")
+
+
+def test_every_benchmark_script_takes_the_ship_options():
+    for script in sorted((ROOT / "benchmarks").glob("bench_*.py")):
+        text = script.read_text()
+        assert "add_options(parser)" in text and "ship(folder, __file__" in text, script.name
