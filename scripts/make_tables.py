@@ -299,6 +299,25 @@ def rlpd_closed_loop() -> str:
             + provenance(name, rows))
 
 
+def normalize_check() -> str:
+    """docs/normalization.md: ``normalize="range"`` against ``"all"`` for every method on
+    the imperfection benchmark's car families, reference, closed loop and laps."""
+    name = "normalize_check.csv"
+    rows = read(name)
+    labels = dict(METHODS)
+    metrics = {"ref": "reference", "closed": "closed loop", "laps": "laps completed"}
+    body = []
+    for r in rows:
+        a, b = float(r["all"]), float(r["range"])
+        cells = ([f"{a:.0%}", f"{b:.0%}"] if r["metric"] == "laps"
+                 else [fraction(a), fraction(b)])
+        body.append([labels[r["method"]], metrics[r["metric"]], *cells,
+                     f"{r['range_lower']} / {r['range_higher']}",
+                     p_text(float(r["p_value"]))])
+    header = ["method", "metric", "`all`", "`range`", "range lower / higher", "Wilcoxon"]
+    return markdown(header, body) + "\n\n" + provenance(name, rows)
+
+
 def tlfsd_car() -> str:
     """docs/results.md: TLFSD's reproduction on the shipped car demos (failures only);
     the ratio to the demos' mean where it has more penalties than they."""
@@ -497,6 +516,7 @@ TABLES = {
     "car_protocol": car_protocol,
     "heldout": heldout,
     "paper_preset": paper_preset,
+    "normalize_check": normalize_check,
     "pipe_lfd": pipe_lfd,
     "teaching_claims": teaching_claims,
     "teaching_protocol": partial(teaching_protocol, "friction"),

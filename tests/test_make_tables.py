@@ -57,6 +57,7 @@ CHANGED_FIGURE = {
     "car_reward.csv": ("steps", "1"),
     "heldout.csv": ("ref", "0.5"),
     "paper_preset.csv": ("value", "0.5"),
+    "normalize_check.csv": ("all", "0.5"),
     "pipe_lfd.csv": ("traced_without_penalty", "50"),
     "quality_threshold.csv": ("ref_penalty_path_fraction", "0.5"),
     "rlpd.csv": ("episode", "99"),
