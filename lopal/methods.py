@@ -95,13 +95,12 @@ def default_normalize(pose_dim: int) -> str:
     """NormalizeData of ``normalize="auto"``: ``"range"`` for poses of up to 3 numbers
     (the car's ``[x, y]``), ``"all"`` (z-scores) for 6-D poses (the pipe).
 
-    Measured on the imperfection benchmark's held-out families (``docs/imperfection.md``):
-    on the eight car families ``"range"`` lowered every method's reference penalties
-    (paired Wilcoxon p < 1e-6 for each; LP-GMR+I 0.022 -> 0.019, P-GMR 0.032 -> 0.015,
-    n = 1-3) and completed more laps, the closed-loop penalised path not significantly
-    different for LP-GMR+I (p = 0.12); on the pipe families it raised LP-GMR+I's
-    references (0.032 -> 0.042 on lift-offs) and in the teaching study against the FR3's
-    joint friction LOPAL stalled (10 % against 65 % autonomous performance).
+    An option, not the default (``docs/normalization.md``): on the car ``"range"`` lowers
+    every method's reference penalties (the benchmark's car families, the held-out tracks,
+    the shipped demos), most of all P-GMR's, but on the held-out tracks' scripted-driver
+    demos it roughly triples LP-GMR+I's closed-loop penalised path with 2-5 demos; on the
+    pipe it raises LP-GMR+I's references and stalls teaching against the FR3's joint
+    friction.
     """
     return "range" if pose_dim <= 3 else "all"
 
@@ -366,8 +365,8 @@ def fit_trajectory_model(demos, method: str, *, preset: str | None = None,
         by the same ``p``.
     normalize : {"auto", "all", "all-but-l", "none", "range"}
         Algorithm 1's NormalizeData (:func:`normalize_data`): which columns are
-        z-scored or range-scaled before EM; "auto" (the default) is
-        :func:`default_normalize`: "range" for planar poses, "all" for 6-D.
+        z-scored or range-scaled before EM; "auto" is :func:`default_normalize`:
+        "range" for planar poses, "all" for 6-D.
     reg_covar : float
         EM covariance floor: relative to each z-scored column's variance, in data units
         squared for the others (``"none"``: 1e-4 is a standard deviation of 0.01 in

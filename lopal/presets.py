@@ -40,10 +40,10 @@ PARAMETERS = {
                            "eq. 1's p (Sec. II-A: binary or continuous): 'penalty' the "
                            "demos' penalties, 'quality' 1 - their continuous quality "
                            "(p-gmr's prune_threshold then keeps quality >= 1 - it)"),
-    "normalize": ("fit", "auto", "range",
-                  "NormalizeData before EM (paper: not said how): 'auto' is 'range' for "
-                  "<= 3-D poses (car), 'all' for 6-D (pipe); 'all' z-scores every "
-                  "dimension; 'range' scales every pose dimension to [0, 1], phase and l "
+    "normalize": ("fit", "all", "range",
+                  "NormalizeData before EM (paper: not said how): 'all' z-scores every "
+                  "dimension; 'auto' is 'range' for <= 3-D poses (car), 'all' for 6-D "
+                  "(pipe); 'range' scales every pose dimension to [0, 1], phase and l "
                   "(in [0, 1] by definition) as they are; 'all-but-l' every one but l; "
                   "'none' fits the data as given (docs/imperfection.md)"),
     "reg_covar": ("fit", 1e-4, 1e-4, "EM covariance floor: a fraction of each "

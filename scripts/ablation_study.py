@@ -87,6 +87,7 @@ FACTORS = {
     "n-median": ({"n_samples": "median"}, ALL),
     "search-global": ({"search_window": None}, ALL),
     "search-window": ({"search_window": "auto"}, ALL),
+    "normalize-range": ({"normalize": "range"}, ALL),
 }
 #: name: (base, explicit parameters, methods it changes). Bases: "start" (STUDY_START),
 #: "default" (the project defaults, preset=None) and "paper" (the paper preset).
@@ -276,19 +277,19 @@ def track_range(numbers) -> str:
 
 
 def ship(out: Path, tracks, sessions: int, max_demos: int, seed: int, command: str,
-         path: Path = SHIPPED) -> int:
-    """The ``default`` variant's held-out means per method and training-set size, and
-    LP-GMR+I's closed loop against the best other method, as the shipped result file the
-    docs' held-out table is made from; returns its rows."""
+         path: Path = SHIPPED, variant: str = "default") -> int:
+    """A variant's (default: the defaults') held-out means per method and training-set
+    size, and LP-GMR+I's closed loop against the best other method, as the shipped result
+    file a docs' held-out table is made from; returns its rows."""
     held_out = [t for t in tracks if split_of(t) == "held-out"]
-    table, demo_sets = collect(out, ["default"], held_out, sessions, max_demos, seed)
+    table, demo_sets = collect(out, [variant], held_out, sessions, max_demos, seed)
     meta = rerun_provenance(" ".join(f"{t[0]}:{demo_sets[t[0]]}" for t in held_out
                                      if t[0] in demo_sets), command)
     rows = []
     for n in range(1, max_demos + 1):
-        versus = against_best_other(table, "default", "held-out", n)
+        versus = against_best_other(table, variant, "held-out", n)
         for method in ALL:
-            units = table.get(("default", "held-out", method, n), [])
+            units = table.get((variant, "held-out", method, n), [])
             if not units:
                 continue
             ours = method == "lp-gmr+i" and versus is not None
@@ -322,11 +323,20 @@ def main(argv=None) -> int:
                         help="also write the default variant's held-out means into "
                              "docs/results/heldout.csv (python scripts/make_tables.py "
                              "then regenerates the docs' table)")
+    parser.add_argument("--ship-variant", choices=list(VARIANTS), metavar="VARIANT",
+                        help="with --ship-to: write this variant's held-out means instead")
+    parser.add_argument("--ship-to", type=Path, metavar="PATH",
+                        help="write the shipped means into PATH instead (implies --ship)")
     args = parser.parse_args(argv)
+    args.ship = args.ship or args.ship_to is not None
+    ship_variant = args.ship_variant or "default"
     if args.sessions < 1 or args.max_demos < 1 or args.jobs < 1:
         parser.error("--sessions, --max-demos and --jobs must be >= 1")
-    if args.ship and ("default" not in args.variants or args.tracks == "default"):
-        parser.error("--ship needs the 'default' variant and the held-out tracks")
+    if args.ship and (ship_variant not in args.variants or args.tracks == "default"):
+        parser.error(f"--ship needs the {ship_variant!r} variant and the held-out tracks")
+    if args.ship_variant and args.ship_to is None:
+        parser.error("--ship-variant needs --ship-to (docs/results/heldout.csv holds the "
+                     "defaults)")
     cache = args.cache or args.out / "demos"
     tracks = {"all": (DEFAULT_TRACK, *HELD_OUT), "default": (DEFAULT_TRACK,),
               "heldout": HELD_OUT}[args.tracks]
@@ -342,11 +352,16 @@ def main(argv=None) -> int:
         fh.write(summary + "\n")
     print(summary)
     if args.ship:
-        command = shipped_command("python scripts/ablation_study.py",
-                                  sys.argv[1:] if argv is None else argv,
+        given = list(sys.argv[1:] if argv is None else argv)
+        for flag in ("--ship-to", "--ship-variant"):  # where the figures go, not how made
+            if flag in given:
+                del given[given.index(flag):given.index(flag) + 2]
+        command = shipped_command("python scripts/ablation_study.py", given,
                                   leave_out=("--ship", "--summary-only"))
-        n = ship(args.out, tracks, args.sessions, args.max_demos, args.seed, command)
-        print(f"wrote {n} rows to {SHIPPED}")
+        path = args.ship_to or SHIPPED
+        n = ship(args.out, tracks, args.sessions, args.max_demos, args.seed, command, path,
+                 ship_variant)
+        print(f"wrote {n} rows to {path}")
     return 0
 
 
