@@ -115,7 +115,7 @@ def _check_fields(demo, name: str):
             family = demo.meta.get("family")
             hint = ("" if family is None else
                     f" (pose-only demos of the imperfection family '{family}': python -m "
-                    f"lopal_envs.experiments.imperfection.families {family} --seed "
+                    f"lopal_envs.cli.families {family} --seed "
                     f"{demo.meta.get('seed', 0)} --minari ID writes them)")
             raise DemonstrationError(f"{name}: field '{field}' is missing; a Minari episode "
                                      f"needs observations, actions and rewards{hint}")

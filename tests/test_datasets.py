@@ -215,7 +215,7 @@ def test_a_family_set_round_trips_as_poses_and_their_velocities(root):
 
 
 def test_family_cli_refuses_in_one_line_and_writes_nothing(tmp_path, capsys, monkeypatch):
-    from lopal_envs.experiments.imperfection.families import main
+    from lopal_envs.cli.families import main
 
     root, out = tmp_path / "datasets", tmp_path / "demos"
     args = ["car-one-side", "--n-demos", "2", "--minari", "lopal/one-side-v0", "--root",
