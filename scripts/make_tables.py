@@ -106,9 +106,9 @@ def bold_where(cells: list[str], values: list[float], best) -> list[str]:
 CAR_SIZES = (1, 2, 5, 10, 15)
 
 
-def car_protocol() -> str:
-    """README: the car protocol (50 sessions), penalised path fraction of the reference."""
-    name = "car_protocol.csv"
+def car_protocol(name: str = "car_protocol.csv") -> str:
+    """README: the car protocol (50 sessions), penalised path fraction of the reference
+    (``name``: the defaults' file, or a variant's)."""
     rows = read(name)
     cell = {(int(r["n_demos"]), r["column"]): float(r["value"]) for r in rows}
     body = []
@@ -152,9 +152,9 @@ def p_text(p: float) -> str:
     return "p < 0.001" if p < 0.001 else f"p = {p:.2g}"
 
 
-def heldout() -> str:
-    """docs/fidelity_effects.md: the defaults on the held-out tracks, reference / closed loop."""
-    name = "heldout.csv"
+def heldout(name: str = "heldout.csv") -> str:
+    """docs/fidelity_effects.md: the defaults on the held-out tracks, reference / closed
+    loop (``name``: the defaults' file, or a variant's)."""
     rows = read(name)
     labels = dict(METHODS)
     body = []
@@ -515,6 +515,9 @@ def bench_rlpd_breakdown() -> str:
 TABLES = {
     "car_protocol": car_protocol,
     "heldout": heldout,
+    "heldout_normalize_range": partial(heldout, "heldout_normalize_range.csv"),
+    "car_protocol_normalize_range": partial(car_protocol,
+                                            "car_protocol_normalize_range.csv"),
     "paper_preset": paper_preset,
     "normalize_check": normalize_check,
     "pipe_lfd": pipe_lfd,

@@ -56,6 +56,8 @@ CHANGED_FIGURE = {
     "car_protocol.csv": ("value", "0.5"),
     "car_reward.csv": ("steps", "1"),
     "heldout.csv": ("ref", "0.5"),
+    "heldout_normalize_range.csv": ("ref", "0.5"),
+    "car_protocol_normalize_range.csv": ("value", "0.5"),
     "paper_preset.csv": ("value", "0.5"),
     "normalize_check.csv": ("all", "0.5"),
     "pipe_lfd.csv": ("traced_without_penalty", "50"),
