@@ -111,7 +111,7 @@ CANDIDATES = (
     Candidates("performance_source", (),
                note="N/A: the families' demos are generated geometrically with binary "
                     "penalties and carry no quality (generate() records none)"),
-    Candidates("normalize", ("range", "all", "all-but-l", "none"),
+    Candidates("normalize", ("range", "auto", "all-but-l", "none"),
                note="'auto' is 'range' on the car, 'all' on the pipe"),
     Candidates("reg_covar", (1e-3, 1e-6)),
     Candidates("prune_threshold", (0.5, 1.0), method="p-gmr",
