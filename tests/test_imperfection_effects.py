@@ -81,6 +81,19 @@ def test_candidate_rows_by_hand():
     assert alternative["lofo_pick_score"] == pytest.approx(alternative["mean"])
 
 
+def test_a_change_within_rounding_is_no_change():
+    rows = []
+    for family in SCOPES["pipe"]:
+        for session in range(3):
+            rows.append(_row(family, session, 1, {}, 0.1 * session))
+            rows.append(_row(family, session, 1, {"rotation_length": 0.2},
+                             0.1 * session + 1e-12))
+    c = Candidates("rotation_length", (0.2,), scope="pipe")
+    _, alternative = candidate_rows(c, scores_of(rows))
+    assert alternative["changed_pairs"] == 0 and alternative["p_value"] == 1.0
+    assert 0 < alternative["max_change"] < 1e-11
+
+
 def test_a_parameter_not_measured_is_one_row_saying_why():
     (row,) = candidate_rows(next(c for c in CANDIDATES if not c.values), {})
     assert row["is_default"] and row["note"] and "mean" not in row

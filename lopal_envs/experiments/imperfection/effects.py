@@ -47,8 +47,8 @@ EFFECTS_COLUMNS = ["parameter", "scope", "method", "metric", "value", "is_defaul
                    "changed_pairs", "max_change", "r", "p_value", "lofo_picks",
                    "lofo_default_picks", "lofo_families", "lofo_pick_score", "note",
                    "toolkit_version", "demo_sets", "command"]
-#: A change of a pair's score beyond rounding (``changed_pairs``): ``em="sklearn"``
-#: differs from the batched EM by about 1e-12 where nothing else changes
+#: A change of a pair's score beyond rounding (``changed_pairs``; smaller ones are ties
+#: to the Wilcoxon test): ``em="sklearn"`` differs from the batched EM by about 1e-12
 CHANGE_TOL = 1e-9
 _FROM_PARAMETERS = object()
 
@@ -216,14 +216,15 @@ def candidate_rows(c: Candidates, scores: dict) -> list[dict]:
                  if p in table[configs[0]][f]]
         x = np.array([table[config][f][p] for f, p in pairs])
         y = np.array([table[configs[0]][f][p] for f, p in pairs])
-        test = paired_test(x, y, n_resamples=999)
+        changed = np.abs(x - y) > CHANGE_TOL
+        test = paired_test(np.where(changed, x, y), y, n_resamples=999)  # rounding: ties
         mean = float(np.mean([means[f][config] for f in families]))
         row = default_row if config == configs[0] else {
             **base, "value": _label(value), "is_default": False,
             "is_paper": value == c.paper_value}
         out.append({**row, "families": len(families), "pairs": len(pairs), "mean": mean,
                     "default_mean": default_mean, "difference": mean - default_mean,
-                    "changed_pairs": int(np.count_nonzero(np.abs(x - y) > CHANGE_TOL)),
+                    "changed_pairs": int(np.count_nonzero(changed)),
                     "max_change": float(np.max(np.abs(x - y))), "r": test["r"],
                     "p_value": test["p_value"],
                     "lofo_picks": sum(pick == config for pick in choices.values()), **lofo})
