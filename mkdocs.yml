@@ -17,6 +17,7 @@ nav:
       - Paper fidelity: fidelity.md
       - "Fidelity: equation by equation": fidelity_equations.md
       - "Fidelity: measured effects": fidelity_effects.md
+      - "Fidelity: every parameter on the benchmark": fidelity_benchmark.md
   - Car:
       - lopal/CarTrack-v0: car.md
       - Physics, tracks, progress: car_model.md

@@ -3,8 +3,9 @@
 Every ``<!-- imperfection:NAME -->`` ... ``<!-- /imperfection -->`` block of the pages is
 replaced by table NAME, made from ``docs/results/imperfection/*.csv`` (written by
 ``lopal-evaluate --benchmark imperfection``, the selection module and
-``scripts/paper_preset_cause.py``); ``--check`` fails if a page differs (a test runs
-it). The pages: docs/imperfection.md, docs/imperfection_results.md.
+``scripts/paper_preset_cause.py``, the effects module); ``--check`` fails if a page
+differs (a test runs it). The pages: docs/imperfection.md, docs/imperfection_results.md,
+docs/fidelity_benchmark.md.
 
     python scripts/imperfection_tables.py [--check]
 """
@@ -20,7 +21,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "results" / "imperfection"
-DOCS = (ROOT / "docs" / "imperfection.md", ROOT / "docs" / "imperfection_results.md")
+DOCS = (ROOT / "docs" / "imperfection.md", ROOT / "docs" / "imperfection_results.md",
+        ROOT / "docs" / "fidelity_benchmark.md")
 SHORT = {"gmr": "G", "p-gmr": "P", "lp-gmr": "L", "lp-gmr+i": "I"}
 
 
@@ -105,6 +107,61 @@ def paper_cause_table() -> str:
     return "\n".join(lines)
 
 
+def _p(cell: str) -> str:
+    return "<0.001" if float(cell) < 0.001 else _f(cell, 3)
+
+
+def _effect(row: dict) -> str:
+    """One alternative: its value, its mean's change against the default (rank-biserial
+    r, Wilcoxon p; pairs changed beyond rounding)."""
+    paper = " (paper)" if row["is_paper"] == "1" else ""
+    if row["changed_pairs"] == "0":
+        return f"`{row['value']}`{paper} identical"
+    return (f"`{row['value']}`{paper} {float(row['difference']):+.4f} "
+            f"(r {float(row['r']):+.2f}, p {_p(row['p_value'])}; "
+            f"{row['changed_pairs']}/{row['pairs']})")
+
+
+def _lofo(rows: list) -> str:
+    """The values the leave-one-family-out choice picks (how often), and the held-out
+    score of the picks against the default's."""
+    picks = ", ".join(f"`{r['value']}` {r['lofo_picks']}" for r in rows
+                      if r["lofo_picks"] not in ("", "0"))
+    return (f"{picks} of {rows[0]['lofo_families']}: {_f(rows[0]['lofo_pick_score'], 4)} "
+            f"/ {_f(rows[0]['mean'], 4)}")
+
+
+def effects_table() -> str:
+    """One row per parameter: the default's mean, every alternative's change, what the
+    leave-one-family-out choice picks and how that scores held out."""
+    by_parameter = defaultdict(lambda: defaultdict(list))
+    for r in _read("effects.csv"):
+        by_parameter[r["parameter"]][r["scope"]].append(r)
+    lines = ["| parameter | scored | default: mean | alternatives: change of the mean (r, p; "
+             "pairs changed) | LOFO picks: held-out pick / default |",
+             "|---|---|---|---|---|"]
+    for name, scopes in by_parameter.items():
+        first = next(iter(scopes.values()))[0]
+        scored = ("ref" if first["metric"].startswith("ref") else "closed") + (
+            "" if first["method"] == "lp-gmr+i" else ", P-GMR") + (
+            "" if list(scopes) == ["all"] else f" ({', '.join(scopes)})")
+        cells = [[], [], []]
+        for scope, (default, *others) in scopes.items():
+            where = "" if scope == "all" else f"{scope}: "
+            mark = " (paper)" if default["is_paper"] == "1" else ""
+            if not others:
+                cells[0].append(f"{where}`{default['value']}`{mark}")
+                cells[1].append(default["note"])
+                cells[2].append("-")
+                continue
+            cells[0].append(f"{where}`{default['value']}`{mark} {_f(default['mean'], 4)}")
+            cells[1].append(where + "; ".join(_effect(r) for r in others))
+            cells[2].append(where + _lofo([default, *others]))
+        lines.append(f"| `{name}` | {scored} | " + " | ".join("; ".join(c) for c in cells)
+                     + " |")
+    return "\n".join(lines)
+
+
 def walltime_table() -> str:
     lines = ["| run | units | wall | CPU (user + sys) | machine | command |",
              "|---|---|---|---|---|---|"]
@@ -115,7 +172,8 @@ def walltime_table() -> str:
 
 
 TABLES = {"families": families_table, "results": results_table, "lofo": lofo_table,
-          "paper-cause": paper_cause_table, "walltime": walltime_table}
+          "paper-cause": paper_cause_table, "walltime": walltime_table,
+          "effects": effects_table}
 
 
 def sync(text: str) -> str:

@@ -34,3 +34,23 @@ def test_a_changed_csv_cell_shows_in_the_doc(tmp_path, monkeypatch):
     monkeypatch.setattr(tables, "RESULTS", tmp_path)
     text = tables.DOCS[0].read_text(encoding="utf-8")
     assert tables.sync(text) != text
+
+
+def test_a_changed_effect_shows_in_the_fidelity_benchmark_page(tmp_path, monkeypatch):
+    import csv
+
+    tables = _tables()
+    for name in (p.name for p in tables.RESULTS.glob("*.csv")):
+        (tmp_path / name).write_text((tables.RESULTS / name).read_text(encoding="utf-8"))
+    with open(tables.RESULTS / "effects.csv", newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    changed = next(r for r in rows if r["is_default"] == "0" and r["changed_pairs"] != "0")
+    changed["difference"] = "0.5"
+    with open(tmp_path / "effects.csv", "w", newline="", encoding="utf-8") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+    monkeypatch.setattr(tables, "RESULTS", tmp_path)
+    page = next(d for d in tables.DOCS if d.name == "fidelity_benchmark.md")
+    text = page.read_text(encoding="utf-8")
+    assert "+0.5000" in tables.sync(text) and "+0.5000" not in text
