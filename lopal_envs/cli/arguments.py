@@ -12,7 +12,13 @@ import json
 import math
 from pathlib import Path
 
-from lopal_envs._parser import OneLineParser
+from lopal_envs._parser import (
+    OneLineParser,
+    check_output_folder,
+    folder_path,
+    nonnegative_int,
+    positive_int,
+)
 
 __all__ = [
     "OneLineParser",
@@ -55,36 +61,6 @@ def method_key_value(text: str) -> tuple[str, str, object]:
     return method.lower(), param, value
 
 
-def _int(text: str) -> int:
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got '{text}'") from None
-
-
-def positive_int(text: str) -> int:
-    """An integer >= 1."""
-    value = _int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
-
-
-def nonnegative_int(text: str) -> int:
-    """An integer >= 0 (seeds: numpy's SeedSequence takes no negative words)."""
-    value = _int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
-    return value
-
-
-def folder_path(text: str) -> Path:
-    """A folder path; an empty one is refused (``Path("")`` would be the working folder)."""
-    if not text.strip():
-        raise argparse.ArgumentTypeError("expected a folder, got an empty path")
-    return Path(text)
-
-
 def unit_interval(text: str) -> float:
     """A finite number in (0, 1]."""
     try:
@@ -102,41 +78,6 @@ def one_line(exc: BaseException) -> str:
     if isinstance(exc, KeyError) and len(exc.args) == 1:
         text = str(exc.args[0])
     return text or type(exc).__name__
-
-
-def _writable(folder: Path) -> bool:
-    """Whether a file can be created in ``folder`` (tried for real: ``os.access`` says
-    yes to root everywhere, even on read-only or virtual file systems)."""
-    import tempfile
-
-    try:
-        with tempfile.TemporaryFile(dir=folder):
-            return True
-    except OSError:
-        return False
-
-
-def check_output_folder(parser: argparse.ArgumentParser, folder: Path,
-                        option: str = "--out", files=()) -> None:
-    """Fail (exit 2) unless ``folder`` is, or can be created as, a writable folder whose
-    ``files`` (names inside it) are files or absent. Leaves nothing behind."""
-    folder = Path(folder)
-    if folder.exists():
-        if not folder.is_dir():
-            parser.error(f"{option} {folder}: is a file, not a folder")
-        if not _writable(folder):
-            parser.error(f"{option} {folder}: folder is not writable")
-        for name in files:
-            if (folder / name).exists() and not (folder / name).is_file():
-                parser.error(f"{option} {folder}: {folder / name} is not a file")
-        return
-    parent = folder.parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        parser.error(f"{option} {folder}: {parent} is a file, not a folder")
-    if not _writable(parent):
-        parser.error(f"{option} {folder}: cannot create it ({parent} is not writable)")
 
 
 def check_env(parser: argparse.ArgumentParser, env_id: str, env_kwargs: dict,

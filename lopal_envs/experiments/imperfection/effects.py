@@ -256,7 +256,7 @@ def main(argv=None) -> int:
     import os
     import time
 
-    from lopal_envs.cli.arguments import (
+    from lopal_envs._parser import (
         OneLineParser,
         check_output_folder,
         folder_path,

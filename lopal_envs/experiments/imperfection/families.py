@@ -25,7 +25,7 @@ from typing import Callable
 import numpy as np
 
 __all__ = ["CAR_ENV", "FAMILIES", "Family", "PIPE_ENV", "export_family_minari", "family_env",
-           "generate", "main"]
+           "generate"]
 
 MODULE = "lopal_envs.experiments.imperfection.families"
 CAR_ENV = "lopal/CarTrack-v0"
