@@ -18,6 +18,7 @@ nav:
       - "Fidelity: equation by equation": fidelity_equations.md
       - "Fidelity: measured effects": fidelity_effects.md
       - "Fidelity: every parameter on the benchmark": fidelity_benchmark.md
+      - "Fidelity: candidate defaults": fidelity_candidates.md
   - Car:
       - lopal/CarTrack-v0: car.md
       - Physics, tracks, progress: car_model.md

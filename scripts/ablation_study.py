@@ -88,6 +88,8 @@ FACTORS = {
     "search-global": ({"search_window": None}, ALL),
     "search-window": ({"search_window": "auto"}, ALL),
     "normalize-range": ({"normalize": "range"}, ALL),
+    # the two reference winners of the parameter study together (scripts/candidate_check.py)
+    "candidate": ({"performance_bandwidth": 0.1, "l_th": 0.9}, ("lp-gmr+i",)),
 }
 #: name: (base, explicit parameters, methods it changes). Bases: "start" (STUDY_START),
 #: "default" (the project defaults, preset=None) and "paper" (the paper preset).

@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import csv
 import importlib.util
+import math
 import inspect
 import re
 import statistics
@@ -160,10 +161,11 @@ def heldout(name: str = "heldout.csv") -> str:
     body = []
     for n in sorted({int(r["n_demos"]) for r in rows} & set(HELDOUT_SIZES)):
         group = {r["method"]: r for r in rows if int(r["n_demos"]) == n}
+        # a variant that changes one method only ships that one and the ones it meets
         cells = [f"{fraction(float(group[m]['ref']))} / {fraction(float(group[m]['closed']))}"
-                 for m, _ in METHODS]
+                 if m in group else "-" for m, _ in METHODS]
         sums = [round(float(group[m]["ref"]), 4) + round(float(group[m]["closed"]), 4)
-                for m, _ in METHODS]
+                if m in group else math.inf for m, _ in METHODS]
         ours, first = group["lp-gmr+i"], group[METHODS[0][0]]
         versus = (f"{signed(float(ours['closed_minus_best_other']))} vs "
                   f"{labels[ours['best_other']]} ({p_text(float(ours['p_value']))})")
@@ -315,6 +317,23 @@ def normalize_check() -> str:
                      f"{r['range_lower']} / {r['range_higher']}",
                      p_text(float(r["p_value"]))])
     header = ["method", "metric", "`all`", "`range`", "range lower / higher", "Wilcoxon"]
+    return markdown(header, body) + "\n\n" + provenance(name, rows)
+
+
+def candidate_check() -> str:
+    """docs/fidelity_benchmark.md: the candidate default (two reference winners together)
+    against the defaults in the closed-loop checks."""
+    name = "candidate_check.csv"
+    rows = read(name)
+    body = []
+    for r in rows:
+        a, b = float(r["default"]), float(r["candidate"])
+        laps_or_percent = r["metric"] == "laps" or r["metric"].startswith("after")
+        cells = ([f"{a:.0%}", f"{b:.0%}"] if r["metric"] == "laps" else
+                 [f"{a:.1f}", f"{b:.1f}"] if laps_or_percent else [fraction(a), fraction(b)])
+        p = p_text(float(r["p_value"])) if r["p_value"] else "-"
+        body.append([r["check"], r["metric"], *cells, r["pairs"], p])
+    header = ["check", "metric", "defaults", "candidate", "pairs", "Wilcoxon"]
     return markdown(header, body) + "\n\n" + provenance(name, rows)
 
 
@@ -516,6 +535,8 @@ TABLES = {
     "car_protocol": car_protocol,
     "heldout": heldout,
     "heldout_normalize_range": partial(heldout, "heldout_normalize_range.csv"),
+    "heldout_candidate": partial(heldout, "heldout_candidate.csv"),
+    "candidate_check": candidate_check,
     "car_protocol_normalize_range": partial(car_protocol,
                                             "car_protocol_normalize_range.csv"),
     "paper_preset": paper_preset,

@@ -57,6 +57,8 @@ CHANGED_FIGURE = {
     "car_reward.csv": ("steps", "1"),
     "heldout.csv": ("ref", "0.5"),
     "heldout_normalize_range.csv": ("ref", "0.5"),
+    "heldout_candidate.csv": ("ref", "0.5"),
+    "candidate_check.csv": ("default", "0.5"),
     "car_protocol_normalize_range.csv": ("value", "0.5"),
     "paper_preset.csv": ("value", "0.5"),
     "normalize_check.csv": ("all", "0.5"),
