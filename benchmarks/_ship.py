@@ -48,13 +48,8 @@ def destination(args: argparse.Namespace) -> Path | None:
 def command_line(script: str, argv: Sequence[str]) -> str:
     """``python benchmarks/<script>`` with ``argv``, without ``--ship`` and
     ``--ship-to DIR`` (they say where the figures go, not how they were made)."""
-    kept, args = [], iter(argv)
-    for arg in args:
-        if arg == "--ship-to":
-            next(args, None)  # its DIR
-        elif not arg.startswith("--ship-to="):
-            kept.append(arg)
-    return shipped_command(f"python benchmarks/{script}", kept, leave_out=("--ship",))
+    return shipped_command(f"python benchmarks/{script}", argv, leave_out=("--ship",),
+                           leave_out_with_value=("--ship-to",))
 
 
 def machine() -> str:

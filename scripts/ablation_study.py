@@ -354,12 +354,10 @@ def main(argv=None) -> int:
         fh.write(summary + "\n")
     print(summary)
     if args.ship:
-        given = list(sys.argv[1:] if argv is None else argv)
-        for flag in ("--ship-to", "--ship-variant"):  # where the figures go, not how made
-            if flag in given:
-                del given[given.index(flag):given.index(flag) + 2]
-        command = shipped_command("python scripts/ablation_study.py", given,
-                                  leave_out=("--ship", "--summary-only"))
+        command = shipped_command("python scripts/ablation_study.py",
+                                  sys.argv[1:] if argv is None else argv,
+                                  leave_out=("--ship", "--summary-only"),
+                                  leave_out_with_value=("--ship-to", "--ship-variant"))
         path = args.ship_to or SHIPPED
         n = ship(args.out, tracks, args.sessions, args.max_demos, args.seed, command, path,
                  ship_variant)

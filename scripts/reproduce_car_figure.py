@@ -40,6 +40,7 @@ from pathlib import Path
 import lopal
 from lopal_envs.cli import evaluate
 from lopal_envs.experiments.leaderboard import parse_float, read_rows
+from lopal_envs.experiments.provenance import shipped_command
 from lopal_envs.experiments.statistics import format_table
 
 SHIPPED = Path(__file__).parents[1] / "docs" / "results" / "car_protocol.csv"
@@ -154,13 +155,11 @@ def main(argv=None) -> int:
                   f"(n_demos {weakest['n_demos']}, {weakest['pair']}), CI95 "
                   f"[{weakest['ci_low']:.2f}, {weakest['ci_high']:.2f}]")
     if args.ship or args.ship_to:
-        given = list(argv if argv is not None else sys.argv[1:])
-        if "--ship-to" in given:  # the command that computes the figures, not where to
-            del given[given.index("--ship-to"):given.index("--ship-to") + 2]
-        command = "python scripts/reproduce_car_figure.py " + " ".join(
-            a for a in given if a != "--ship")
+        command = shipped_command("python scripts/reproduce_car_figure.py",
+                                  argv if argv is not None else sys.argv[1:],
+                                  leave_out=("--ship",), leave_out_with_value=("--ship-to",))
         path = args.ship_to or SHIPPED
-        n = ship(args.out, args.sessions, command.strip(), path)
+        n = ship(args.out, args.sessions, command, path)
         print(f"wrote {n} rows to {path}")
         if path == SHIPPED:
             shutil.copyfile(args.out / f"{METRIC}_vs_demos.png", FIGURE)

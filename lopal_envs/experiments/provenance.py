@@ -84,7 +84,17 @@ def rerun_provenance(demo_set: str, command: str) -> dict:
             "source": "rerun"}
 
 
-def shipped_command(program: str, argv: Sequence[str], leave_out: Sequence[str] = ()) -> str:
+def shipped_command(program: str, argv: Sequence[str], leave_out: Sequence[str] = (),
+                    leave_out_with_value: Sequence[str] = ()) -> str:
     """``program`` and ``argv`` as one shell line, without the flags in ``leave_out``
-    (those that only say where the figures go, e.g. ``--ship``)."""
-    return " ".join([program, *(shlex.quote(a) for a in argv if a not in leave_out)])
+    and the options in ``leave_out_with_value`` with their value (``--opt V`` or
+    ``--opt=V``): those that only say where the figures go, e.g. ``--ship``,
+    ``--ship-to PATH``."""
+    kept, args = [], iter(argv)
+    for arg in args:
+        if arg in leave_out_with_value:
+            next(args, None)  # its value
+        elif arg not in leave_out and not any(arg.startswith(f"{o}=")
+                                              for o in leave_out_with_value):
+            kept.append(arg)
+    return " ".join([program, *(shlex.quote(a) for a in kept)])
