@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import hashlib
 import json
 import os
 import subprocess
@@ -34,7 +33,7 @@ import numpy as np
 
 from lopal_envs.experiments import leaderboard
 from lopal_envs.experiments.imperfection.study import ImperfectionStudy, Variant
-from lopal_envs.experiments.provenance import HASH_LENGTH, rerun_provenance
+from lopal_envs.experiments.provenance import combined_hash, rerun_provenance
 from lopal_envs.experiments.runner import run_study, study_rows
 from lopal_envs.experiments.statistics import paired_test
 
@@ -111,9 +110,8 @@ def main(argv=None) -> int:
     board = args.out / "benchmark_leaderboard.csv"
     failures = run_study(benchmark(), board, jobs=args.jobs)
     units = study_rows(benchmark(), board)
-    sets = sorted({r["demo_set"] for r in units})
-    combined = hashlib.sha256(" ".join(sets).encode()).hexdigest()[:HASH_LENGTH]
-    meta = rerun_provenance(f"{combined} (the hash of the benchmark's {len(sets)} sets' "
+    sets = {r["demo_set"] for r in units}
+    meta = rerun_provenance(f"{combined_hash(sets)} (the hash of the benchmark's {len(sets)} sets' "
                             "hashes; teaching: its generated initial demonstration)", COMMAND)
     rows = benchmark_rows(units) + teaching_rows(args.out)
     leaderboard.write_csv(SHIPPED, [{**r, **meta} for r in rows], COLUMNS)

@@ -15,7 +15,6 @@ Wilcoxon p over them (:func:`lopal_envs.experiments.statistics.paired_test`).
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
 import sys
@@ -27,7 +26,7 @@ import numpy as np
 from lopal_envs.experiments import leaderboard
 from lopal_envs.experiments.imperfection.families import FAMILIES
 from lopal_envs.experiments.imperfection.study import ImperfectionStudy, Variant
-from lopal_envs.experiments.provenance import HASH_LENGTH, rerun_provenance
+from lopal_envs.experiments.provenance import combined_hash, rerun_provenance
 from lopal_envs.experiments.runner import run_study, study_rows
 from lopal_envs.experiments.statistics import paired_test
 
@@ -83,10 +82,9 @@ def main(argv=None) -> int:
     board = args.out / "leaderboard.csv"
     failures = run_study(study(), board, jobs=args.jobs)
     rows = study_rows(study(), board)
-    sets = sorted({r["demo_set"] for r in rows})
-    combined = hashlib.sha256(" ".join(sets).encode()).hexdigest()[:HASH_LENGTH]
-    meta = rerun_provenance(f"{combined} (the hash of the {len(sets)} car sets' hashes)",
-                            COMMAND)
+    sets = {r["demo_set"] for r in rows}
+    meta = rerun_provenance(f"{combined_hash(sets)} (the hash of the {len(sets)} car sets' "
+                            "hashes)", COMMAND)
     rows = comparison(rows)
     leaderboard.write_csv(args.ship_to, [{**r, **meta} for r in rows], COLUMNS)
     print(f"wrote {args.ship_to}")

@@ -23,15 +23,15 @@ from __future__ import annotations
 import hashlib
 import shlex
 from datetime import datetime, timezone
-from typing import Sequence
+from typing import Iterable, Sequence
 
 import numpy as np
 
 import lopal
 from lopal_envs.fingerprint import platform_summary
 
-__all__ = ["HASH_LENGTH", "RESULT_COLUMNS", "demo_hash", "demo_set_hash", "rerun_provenance",
-           "row_provenance", "shipped_command"]
+__all__ = ["HASH_LENGTH", "RESULT_COLUMNS", "combined_hash", "demo_hash", "demo_set_hash",
+           "rerun_provenance", "row_provenance", "shipped_command"]
 
 HASH_LENGTH = 16  # hex digits: 64 bits, ample to tell demo sets apart
 #: the provenance columns of every shipped result file's rows: ``source`` is ``rerun`` or
@@ -67,6 +67,12 @@ def demo_set_hash(demos: Sequence) -> str:
     for demo in demos:
         h.update(demo_hash(demo).encode())
     return h.hexdigest()[:HASH_LENGTH]
+
+
+def combined_hash(hashes: Iterable[str]) -> str:
+    """One hash (:data:`HASH_LENGTH` hex digits) for many demo sets: SHA-256 of their
+    distinct hashes, sorted and space-separated (a study's units each fit their own set)."""
+    return hashlib.sha256(" ".join(sorted(set(hashes))).encode()).hexdigest()[:HASH_LENGTH]
 
 
 def row_provenance() -> dict:
