@@ -23,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 __all__ = ["EMResult", "GaussianFeatures", "em_full", "kmeans_plusplus_indices",
            "normalize_rows", "precision_cholesky"]
 

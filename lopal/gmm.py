@@ -22,9 +22,8 @@ from dataclasses import dataclass
 from typing import Iterator, Sequence
 
 import numpy as np
-from scipy.special import logsumexp
 
-from lopal.em import GaussianFeatures, em_full, normalize_rows, precision_cholesky
+from lopal.em import GaussianFeatures, em_full, exp_rows, normalize_rows, precision_cholesky
 
 __all__ = ["EM_ENGINES", "GMM", "bic", "condition", "fit_gmm", "fit_gmm_by_bic",
            "log_likelihood", "n_free_parameters", "shared_fits"]
@@ -276,16 +275,14 @@ def log_likelihood(gmm: GMM, data) -> float:
     float
     """
     x = np.asarray(data, dtype=np.float64)
-    prec_chol = precision_cholesky(gmm.covariances)                    # (K, D, D)
-    # (x - mu_k)^T P_k for every sample and component: (N, K, D)
-    y = (np.einsum("nd,kde->nke", x, prec_chol)
-         - np.einsum("kd,kde->ke", gmm.means, prec_chol)[None])
-    log_det = np.log(np.diagonal(prec_chol, axis1=1, axis2=2)).sum(axis=1)
+    # the E-step's weighted log-densities (lopal.em), about the data's mean
+    origin = x.mean(axis=0)
+    features = GaussianFeatures(x - origin)
     with np.errstate(divide="ignore"):  # a zero weight: a component that never wins
         log_weights = np.maximum(np.log(gmm.weights), _LOG_ZERO_WEIGHT)
-    log_prob = (log_weights + log_det
-                - 0.5 * (gmm.n_dims * np.log(2.0 * np.pi) + np.einsum("nke,nke->nk", y, y)))
-    return float(logsumexp(log_prob, axis=1).sum())
+    log_norm, _, _ = exp_rows(features.table @ features.log_density_coefficients(
+        log_weights, gmm.means - origin, precision_cholesky(gmm.covariances)))
+    return float(log_norm.sum())
 
 
 def bic(gmm: GMM, data) -> float:

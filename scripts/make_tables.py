@@ -28,8 +28,8 @@ from __future__ import annotations
 import argparse
 import csv
 import importlib.util
-import math
 import inspect
+import math
 import re
 import statistics
 import sys
