@@ -20,7 +20,6 @@ The held-out tracks' closed loop is the ablation study's variant ``default+candi
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import os
@@ -31,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lopal_envs._parser import OneLineParser, check_output_folder, folder_path, positive_int
 from lopal_envs.experiments import leaderboard
 from lopal_envs.experiments.imperfection.study import ImperfectionStudy, Variant
 from lopal_envs.experiments.provenance import combined_hash, rerun_provenance
@@ -99,13 +99,12 @@ def teaching_rows(out: Path) -> list[dict]:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", type=Path, required=True, help="results folder")
-    parser.add_argument("--jobs", type=int, default=len(os.sched_getaffinity(0)),
+    parser = OneLineParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=folder_path, required=True, help="results folder")
+    parser.add_argument("--jobs", type=positive_int, default=len(os.sched_getaffinity(0)),
                         help="worker processes (default: the cores)")
     args = parser.parse_args(argv)
-    if args.jobs < 1:
-        parser.error("--jobs must be >= 1")
+    check_output_folder(parser, args.out)
     args.out.mkdir(parents=True, exist_ok=True)
     board = args.out / "benchmark_leaderboard.csv"
     failures = run_study(benchmark(), board, jobs=args.jobs)

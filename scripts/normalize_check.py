@@ -14,7 +14,6 @@ Wilcoxon p over them (:func:`lopal_envs.experiments.statistics.paired_test`).
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -23,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lopal_envs._parser import OneLineParser, check_output_folder, folder_path, positive_int
 from lopal_envs.experiments import leaderboard
 from lopal_envs.experiments.imperfection.families import FAMILIES
 from lopal_envs.experiments.imperfection.study import ImperfectionStudy, Variant
@@ -69,15 +69,14 @@ def comparison(rows) -> list[dict]:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", type=Path, required=True, help="results folder")
-    parser.add_argument("--jobs", type=int, default=len(os.sched_getaffinity(0)),
+    parser = OneLineParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=folder_path, required=True, help="results folder")
+    parser.add_argument("--jobs", type=positive_int, default=len(os.sched_getaffinity(0)),
                         help="worker processes (default: the cores)")
     parser.add_argument("--ship-to", type=Path, default=SHIPPED, metavar="PATH",
                         help="where the comparison is written (default: the shipped file)")
     args = parser.parse_args(argv)
-    if args.jobs < 1:
-        parser.error("--jobs must be >= 1")
+    check_output_folder(parser, args.out)
     args.out.mkdir(parents=True, exist_ok=True)
     board = args.out / "leaderboard.csv"
     failures = run_study(study(), board, jobs=args.jobs)
