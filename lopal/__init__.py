@@ -4,7 +4,7 @@ Plain functions over numpy arrays (numpy, scipy, scikit-learn only; never gymnas
 Equation numbers refer to the RA-L 2026 paper.
 """
 
-__version__ = "0.3.0"
+__version__ = "0.4.0"
 
 from lopal.alignment import align_demonstrations  # noqa: E402
 from lopal.autonomy import (  # noqa: E402

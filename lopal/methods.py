@@ -41,6 +41,7 @@ __all__ = [
     "condition_pose_on_performance",
     "default_n_components",
     "default_normalize",
+    "default_performance_bandwidth",
     "default_n_samples",
     "fit_trajectory_model",
     "normalize_data",
@@ -103,6 +104,20 @@ def default_normalize(pose_dim: int) -> str:
     friction.
     """
     return "range" if pose_dim <= 3 else "all"
+
+
+def default_performance_bandwidth(pose_dim: int) -> float:
+    """The ``eq3="widen"`` bandwidth of ``performance_bandwidth="auto"``: 0.1 for poses of
+    up to 3 numbers (the car's ``[x, y]``), 0.3 for 6-D poses (the pipe).
+
+    An empirical rule, measured (``docs/fidelity_candidates.md``): on the imperfection
+    benchmark 0.1 halves LP-GMR+I's reference and closed-loop penalties against 0.3 (the
+    default before 0.4.0), and on the car's held-out tracks it drives with less penalty
+    at 1-2 demos; on the shipped pipe demos (6-D poses) it breaks LP-GMR's references
+    (path traced without penalty 49-93 % against 81-100 % with 0.3) and costs LP-GMR+I
+    up to 24 points with 3-4 demos, while 0.3 with ``l_th`` 0.9 traces 97-100 %.
+    """
+    return 0.1 if pose_dim <= 3 else 0.3
 
 
 #: The K that ``n_components="bic"`` tries (roughly 1.6x apart up to Table I's 95); those
@@ -202,8 +217,9 @@ class TrajectoryModel:
         Seconds the reference takes at full speed (mean demo duration ``N dt``).
     eq3 : {"paper", "clip", "widen"}
         What eq. 3 conditions on (:func:`condition_pose_on_performance`).
-    performance_bandwidth : float
-        Standard deviation of ``eq3="widen"``; eq. 2 uses ``gmm`` as fitted.
+    performance_bandwidth : float or "auto"
+        Standard deviation of ``eq3="widen"``; eq. 2 uses ``gmm`` as fitted. "auto":
+        :func:`default_performance_bandwidth` of ``pose_dim``.
     l_th : float
         Interpolation threshold (lp-gmr+i).
     lowpass : {"single-pass", "zero-phase", "none"}
@@ -223,13 +239,20 @@ class TrajectoryModel:
     pose_dim: int
     duration: float
     eq3: str = _DEFAULT["eq3"]
-    performance_bandwidth: float = _DEFAULT["performance_bandwidth"]
+    performance_bandwidth: float | str = _DEFAULT["performance_bandwidth"]
     l_th: float = _DEFAULT["l_th"]
     lowpass: str = _DEFAULT["lowpass"]
     cutoff_hz: float = _DEFAULT["cutoff_hz"]
     lowpass_rate: float | str = _DEFAULT["lowpass_rate"]
     rotation_length: float = _DEFAULT["rotation_length"]
     policy_params: dict = field(default_factory=dict)
+
+    @property
+    def bandwidth(self) -> float:
+        """:attr:`performance_bandwidth` with "auto" resolved for :attr:`pose_dim`."""
+        if self.performance_bandwidth == "auto":
+            return default_performance_bandwidth(self.pose_dim)
+        return float(self.performance_bandwidth)
 
     @property
     def encodes_performance(self) -> bool:
@@ -257,7 +280,7 @@ class TrajectoryModel:
             l_mean, l_cov = condition(self.gmm, phi, [0], [1])
             l_ref = l_mean[:, 0] + 2.0 * np.sqrt(np.maximum(l_cov[:, 0, 0], 0.0))  # eq. 2
             poses = condition_pose_on_performance(self.gmm, phi, l_ref, pose_out, self.eq3,
-                                                  self.performance_bandwidth)  # eq. 3
+                                                  self.bandwidth)  # eq. 3
         else:
             l_ref = np.ones(M)
             poses, _ = condition(self.gmm, phi, [0], pose_out)
@@ -297,7 +320,8 @@ def _check_params(p: dict) -> None:
         raise ValueError(f"q must be an integer >= 1, got {p['q']!r}")
     if p["dt"] is not None and not (np.isfinite(p["dt"]) and p["dt"] > 0):
         raise ValueError(f"dt must be a positive number, got {p['dt']}")
-    if not p["performance_bandwidth"] >= 0:
+    if p["performance_bandwidth"] != "auto" and not (
+            _is_number(p["performance_bandwidth"]) and p["performance_bandwidth"] >= 0):
         raise ValueError(f"performance_bandwidth must be >= 0, got {p['performance_bandwidth']}")
     if not 0.0 <= p["l_th"] <= 1.0:
         raise ValueError(f"l_th must lie in [0, 1], got {p['l_th']}")
@@ -374,10 +398,11 @@ def fit_trajectory_model(demos, method: str, *, preset: str | None = None,
     eq3 : {"paper", "clip", "widen"}
         What eq. 3 conditions the pose on (lp-gmr, lp-gmr+i); see
         :func:`condition_pose_on_performance`.
-    performance_bandwidth : float
+    performance_bandwidth : float or "auto"
         Standard deviation added to every component's ``l`` for ``eq3="widen"``. eq. 2
         uses the GMM as fitted, so the bandwidth does not raise ``l_ref`` where every
-        demo is bad.
+        demo is bad. "auto" (the default) is :func:`default_performance_bandwidth`: 0.1
+        for planar poses, 0.3 for 6-D.
     prune_threshold : float
         p-gmr drops aligned samples with penalty above this.
     l_th : float
@@ -461,9 +486,12 @@ def fit_trajectory_model(demos, method: str, *, preset: str | None = None,
     dt = p["dt"]
     durations = [len(d) * (dt if dt is not None else (d.dt or DEFAULT_DT)) for d in demos]
     lowpass_rate = p["lowpass_rate"]
+    bandwidth = p["performance_bandwidth"]
+    if bandwidth == "auto":
+        bandwidth = default_performance_bandwidth(pose_dim)
     return TrajectoryModel(
         method=method, gmm=gmm, pose_dim=pose_dim, duration=float(np.mean(durations)),
-        eq3=p["eq3"], performance_bandwidth=float(p["performance_bandwidth"]),
+        eq3=p["eq3"], performance_bandwidth=float(bandwidth),
         l_th=float(p["l_th"]), lowpass=p["lowpass"], cutoff_hz=float(p["cutoff_hz"]),
         lowpass_rate=lowpass_rate if lowpass_rate == "reference" else float(lowpass_rate),
         rotation_length=float(p["rotation_length"]), policy_params=policy_params)

@@ -64,9 +64,13 @@ PARAMETERS = {
             "what eq. 3 conditions on: 'paper' [phase, l_ref] (l_ref unclipped), 'clip' "
             "[phase, min(l_ref, 1)], 'widen' [phase, l_ref] with every component's l "
             "variance widened by performance_bandwidth^2"),
-    "performance_bandwidth": ("fit", 0.3, 0.3, "std added to l for eq3='widen'"),
+    "performance_bandwidth": ("fit", "auto", 0.3,
+                              "std added to l for eq3='widen'; 'auto' (since 0.4.0; 0.3 "
+                              "before): 0.1 for <= 3-D poses (car), 0.3 for 6-D (pipe), "
+                              "measured in docs/fidelity_candidates.md"),
     # ---- eq. 4 and its low-pass (Sec. III-A, lp-gmr+i)
-    "l_th": ("fit", 0.7, 0.7, "eq. 4 threshold (Table I, the FR3 pipe; car: assumed)"),
+    "l_th": ("fit", 0.9, 0.7, "eq. 4 threshold (Table I, the FR3 pipe: 0.7; 0.9 since "
+             "0.4.0, measured in docs/fidelity_candidates.md)"),
     "lowpass": ("fit", "zero-phase", "single-pass",
                 "2nd-order Butterworth after eq. 4: 'single-pass' (sosfilt, the paper's), "
                 "'zero-phase' (filtfilt, forward and backward), 'none'"),

@@ -92,6 +92,8 @@ def ship(out: Path, sessions: int, command: str, path: Path = SHIPPED) -> int:
                   "rollout_completed": f"{r['method']} laps"}.get(r["metric"])
         if column is None or (column.startswith("demos") and r["method"] != "gmr"):
             continue  # the demos' figures are the same in every method's rows
+        if not math.isfinite(parse_float(r["mean"])):
+            continue  # a metric of the closed loop, which this run did not drive
         rows.append({"n_demos": int(r["n_demos"]), "column": column, "value": r["mean"],
                      "sessions": sessions, "date": date.today().isoformat(),
                      "code": code or "unknown", "toolkit_version": lopal.__version__,

@@ -267,6 +267,24 @@ def test_n_samples_median_keeps_the_demo_resolution():
         lopal.fit(demos, "gmr", n_samples="all")
 
 
+def test_performance_bandwidth_auto_is_0_1_for_planar_and_0_3_for_6d_poses():
+    demos = [straight(), straight(offset=0.2, penalized=(1, 2))]
+    six = [Demonstration(poses=np.column_stack([d.poses, np.zeros((len(d), 4))]),
+                         penalties=d.penalties) for d in demos]
+    assert lopal.fit(demos, "lp-gmr", n_components=10).performance_bandwidth == 0.1
+    assert lopal.fit(six, "lp-gmr", n_components=10).performance_bandwidth == 0.3
+    assert lopal.fit(six, "lp-gmr", n_components=10,
+                     performance_bandwidth=0.2).performance_bandwidth == 0.2
+    # The fit resolves "auto" to the same reference as the number it stands for.
+    model = lopal.fit(demos, "lp-gmr", n_components=10)
+    unresolved = TrajectoryModel("lp-gmr", model.gmm, 2, model.duration,
+                                 performance_bandwidth="auto")
+    np.testing.assert_array_equal(unresolved.reference(50).poses, model.reference(50).poses)
+    assert PRESETS["paper"]["performance_bandwidth"] == 0.3  # unused: eq3="paper"
+    with pytest.raises(ValueError, match="performance_bandwidth"):
+        lopal.fit(demos, "lp-gmr", performance_bandwidth="wide")
+
+
 def test_resolve_preset_splits_fit_and_policy_parameters():
     fit_params, policy_params = resolve_preset("paper", {"search_window": 7, "q": 2})
     assert policy_params["search_window"] == 7 and fit_params["q"] == 2

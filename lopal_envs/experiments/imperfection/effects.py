@@ -127,8 +127,10 @@ CANDIDATES = (
     Candidates("n_init", (3,)),
     Candidates("em", ("sklearn",), note="the same algorithm: must be equal"),
     Candidates("eq3", ("paper", "clip")),
-    Candidates("performance_bandwidth", (0.1, 0.5), note="acts with eq3='widen' only"),
-    Candidates("l_th", (0.5, 0.9)),
+    Candidates("performance_bandwidth", (0.05, 0.1, 0.3),
+               note="acts with eq3='widen' only; 'auto' is 0.1 on the car, 0.3 on the "
+                    "pipe (0.3 everywhere before 0.4.0)"),
+    Candidates("l_th", (0.7, 0.95), note="0.7: Table I and the default before 0.4.0"),
     Candidates("lowpass", ("single-pass", "none")),
     Candidates("cutoff_hz", (1.0, 4.0)),
     Candidates("lowpass_rate", (50.0, 100.0),

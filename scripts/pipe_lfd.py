@@ -1,0 +1,86 @@
+"""The pipe's LfD protocol: the four methods on the shipped pipe demonstrations.
+
+Runs ``lopal-evaluate`` on ``lopal/PipeTrace-v0`` (the 24 shipped demos, 6 participant
+sets of 4, fitted on the first 1-4 of each) with the closed loop, resumable, and with
+``--ship`` writes the mean percentage of the pipe traced without penalty of every method
+and training-set size into ``docs/results/pipe_lfd.csv`` (the table of docs/results.md,
+``python scripts/make_tables.py``) and copies the run's figure to
+``docs/images/pipe_lfd_traced.png``.
+
+    python scripts/pipe_lfd.py --out runs/pipe_lfd [--jobs N] [--ship]
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import shutil
+import subprocess
+import sys
+from datetime import date
+from pathlib import Path
+
+import lopal
+from lopal.methods import METHODS
+from lopal_envs._parser import OneLineParser, folder_path, positive_int
+from lopal_envs.cli import evaluate
+from lopal_envs.experiments.provenance import shipped_command
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ROOT / "docs/results/pipe_lfd.csv"
+FIGURE = ROOT / "docs/images/pipe_lfd_traced.png"
+METRIC = "rollout_traced_without_penalty"
+COLUMNS = ["n_demos", "method", "traced_without_penalty", "datasets", "date", "code",
+           "toolkit_version", "demo_set", "command", "source"]
+
+
+def ship(out: Path, command: str, path: Path = SHIPPED) -> int:
+    """The means of ``out/summary.csv`` for :data:`METRIC` as the shipped file; returns
+    its rows."""
+    with open(out / "summary.csv", newline="") as fh:
+        summary = [r for r in csv.DictReader(fh) if r["metric"] == METRIC]
+    with open(out / "leaderboard.csv", newline="") as fh:
+        demo_set = " ".join(sorted({r["demo_set"] for r in csv.DictReader(fh)}))
+    code = subprocess.run(["git", "log", "-1", "--format=%h"], capture_output=True,
+                          text=True, cwd=ROOT).stdout.strip()
+    rows = [{"n_demos": int(r["n_demos"]), "method": r["method"],
+             "traced_without_penalty": r["mean"], "datasets": r["n"],
+             "date": date.today().isoformat(), "code": code or "unknown",
+             "toolkit_version": lopal.__version__, "demo_set": demo_set,
+             "command": command, "source": "rerun"} for r in summary]
+    order = {m: i for i, m in enumerate(METHODS)}
+    rows.sort(key=lambda r: (r["n_demos"], order.get(r["method"], len(order))))
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+    return len(rows)
+
+
+def main(argv=None) -> int:
+    parser = OneLineParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=folder_path, default=Path("runs/pipe_lfd"),
+                        help="results folder (resumes what is there)")
+    parser.add_argument("--jobs", type=positive_int, default=len(os.sched_getaffinity(0)),
+                        help="worker processes (default: the cores)")
+    parser.add_argument("--ship", action="store_true",
+                        help="write docs/results/pipe_lfd.csv and copy the figure")
+    args = parser.parse_args(argv)
+    code = evaluate.main(["--env", "lopal/PipeTrace-v0", "--dataset-size", "4",
+                          "--jobs", str(args.jobs), "--out", str(args.out),
+                          "--plot-metric", METRIC, "--stat-metrics", METRIC,
+                          "ref_penalty_path_fraction"])
+    if code not in (0, 1):
+        return code
+    if args.ship:
+        command = shipped_command("python scripts/pipe_lfd.py",
+                                  argv if argv is not None else sys.argv[1:],
+                                  leave_out=("--ship",))
+        print(f"wrote {ship(args.out, command)} rows to {SHIPPED}")
+        shutil.copyfile(args.out / f"{METRIC}_vs_demos.png", FIGURE)
+        print(f"copied the run's figure to {FIGURE}")
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
