@@ -191,6 +191,31 @@ def pipe_lfd() -> str:
     return markdown(header, body) + "\n\n" + provenance(name, rows)
 
 
+#: The pipe's LfD protocol under each setting of LP-GMR(+I) that docs/fidelity_candidates.md
+#: compares: file, label
+PIPE_SETTINGS = (("pipe_lfd_030.csv", "0.3.0 (`l_th` 0.7, bandwidth 0.3)"),
+                 ("pipe_lfd_candidate.csv", "the candidate (0.9, 0.1)"),
+                 ("pipe_lfd.csv", "0.4.0 (0.9, `auto` = 0.3)"))
+
+
+def pipe_lfd_settings() -> str:
+    """docs/fidelity_candidates.md: the pipe's LfD protocol (% of the pipe traced without
+    penalty) under 0.3.0's defaults, the candidate and 0.4.0's, a row per n and setting."""
+    cells, lines = {}, []
+    for name, label in PIPE_SETTINGS:
+        rows = read(name)
+        for r in rows:
+            cells[int(r["n_demos"]), label, r["method"]] = float(r["traced_without_penalty"])
+        lines.append(provenance(name, rows))
+    body = []
+    for n in sorted({k[0] for k in cells}):
+        for _, label in PIPE_SETTINGS:
+            values = [round(cells[n, label, m], 1) for m, _ in METHODS]
+            body.append([str(n), label, *(f"{v:.1f}" for v in values)])
+    header = ["n demos", "LP-GMR(+I) setting", *(label for _, label in METHODS)]
+    return markdown(header, body) + "\n\n" + " ".join(lines)
+
+
 def teaching_claims() -> str:
     """docs/teach_results.md: every Sec. V-C claim, without and with joint friction."""
     name = "teaching_claims.csv"
@@ -542,6 +567,7 @@ TABLES = {
     "paper_preset": paper_preset,
     "normalize_check": normalize_check,
     "pipe_lfd": pipe_lfd,
+    "pipe_lfd_settings": pipe_lfd_settings,
     "teaching_claims": teaching_claims,
     "teaching_protocol": partial(teaching_protocol, "friction"),
     "teaching_protocol_no_friction": partial(teaching_protocol, "no_friction"),

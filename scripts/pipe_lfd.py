@@ -5,13 +5,17 @@ sets of 4, fitted on the first 1-4 of each) with the closed loop, resumable, and
 ``--ship`` writes the mean percentage of the pipe traced without penalty of every method
 and training-set size into ``docs/results/pipe_lfd.csv`` (the table of docs/results.md,
 ``python scripts/make_tables.py``) and copies the run's figure to
-``docs/images/pipe_lfd_traced.png``.
+``docs/images/pipe_lfd_traced.png``; ``--ship-to PATH`` writes the means to another file
+(no figure), e.g. for other parameters given to ``lopal-evaluate`` after ``--``.
 
     python scripts/pipe_lfd.py --out runs/pipe_lfd [--jobs N] [--ship]
+    python scripts/pipe_lfd.py --out runs/pipe_bw --ship-to docs/results/pipe_lfd_bw.csv \
+        -- --param lp-gmr+i.performance_bandwidth=0.1
 """
 
 from __future__ import annotations
 
+import argparse
 import csv
 import os
 import shutil
@@ -65,20 +69,27 @@ def main(argv=None) -> int:
                         help="worker processes (default: the cores)")
     parser.add_argument("--ship", action="store_true",
                         help="write docs/results/pipe_lfd.csv and copy the figure")
+    parser.add_argument("--ship-to", type=Path, metavar="PATH",
+                        help="write the means into PATH instead (implies --ship)")
+    parser.add_argument("extra", nargs=argparse.REMAINDER, metavar="-- LOPAL_EVALUATE_ARGS",
+                        help="further lopal-evaluate options, after '--'")
     args = parser.parse_args(argv)
+    extra = args.extra[1:] if args.extra[:1] == ["--"] else args.extra
     code = evaluate.main(["--env", "lopal/PipeTrace-v0", "--dataset-size", "4",
                           "--jobs", str(args.jobs), "--out", str(args.out),
                           "--plot-metric", METRIC, "--stat-metrics", METRIC,
-                          "ref_penalty_path_fraction"])
+                          "ref_penalty_path_fraction", *extra])
     if code not in (0, 1):
         return code
-    if args.ship:
+    if args.ship or args.ship_to:
         command = shipped_command("python scripts/pipe_lfd.py",
                                   argv if argv is not None else sys.argv[1:],
-                                  leave_out=("--ship",))
-        print(f"wrote {ship(args.out, command)} rows to {SHIPPED}")
-        shutil.copyfile(args.out / f"{METRIC}_vs_demos.png", FIGURE)
-        print(f"copied the run's figure to {FIGURE}")
+                                  leave_out=("--ship",), leave_out_with_value=("--ship-to",))
+        path = args.ship_to or SHIPPED
+        print(f"wrote {ship(args.out, command, path)} rows to {path}")
+        if path == SHIPPED:
+            shutil.copyfile(args.out / f"{METRIC}_vs_demos.png", FIGURE)
+            print(f"copied the run's figure to {FIGURE}")
     return code
 
 

@@ -63,6 +63,8 @@ CHANGED_FIGURE = {
     "paper_preset.csv": ("value", "0.5"),
     "normalize_check.csv": ("all", "0.5"),
     "pipe_lfd.csv": ("traced_without_penalty", "50"),
+    "pipe_lfd_030.csv": ("traced_without_penalty", "50"),
+    "pipe_lfd_candidate.csv": ("traced_without_penalty", "50"),
     "quality_threshold.csv": ("ref_penalty_path_fraction", "0.5"),
     "rlpd.csv": ("episode", "99"),
     "rlpd_closed_loop.csv": ("lap_time_min_s", "1"),
