@@ -237,9 +237,8 @@ def teaching_claims() -> str:
     return markdown(header, body) + "\n\n" + provenance(name, rows)
 
 
-def teaching_protocol(condition: str) -> str:
+def teaching_protocol(condition: str, name: str = "teaching_protocol.csv") -> str:
     """docs/teach_results.md: the default teaching protocol's means per mode."""
-    name = "teaching_protocol.csv"
     rows = [r for r in read(name) if r["condition"] == condition]
     if not rows:
         raise ValueError(f"docs/results/{name} has no rows of condition {condition}")
@@ -571,6 +570,7 @@ TABLES = {
     "teaching_claims": teaching_claims,
     "teaching_protocol": partial(teaching_protocol, "friction"),
     "teaching_protocol_no_friction": partial(teaching_protocol, "no_friction"),
+    "teaching_protocol_030": partial(teaching_protocol, "friction", "teaching_protocol_030.csv"),
     "quality_threshold": quality_threshold,
     "rlpd": rlpd,
     "rlpd_closed_loop": rlpd_closed_loop,

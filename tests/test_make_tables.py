@@ -72,6 +72,7 @@ CHANGED_FIGURE = {
     "sb3_tuning.csv": ("outcome", "changed"),
     "teaching_claims.csv": ("median_low", "9"),
     "teaching_protocol.csv": ("performance_t0", "9"),
+    "teaching_protocol_030.csv": ("performance_t0", "9"),
     "tlfsd_car.csv": ("path_m", "1"),
 }
 

@@ -1,0 +1,91 @@
+"""The teaching check of the normalisation and eq. 3 options: LOPAL in the pipe's study.
+
+The leave-one-family-out pick of the imperfection benchmark (docs/imperfection.md) is
+checked where no default was chosen: ``lopal-teach`` in ``lopal`` mode, participants
+P1-P4, 2 trials, for each (``normalize``, ``eq3``) of LP-GMR+I in :data:`SETTINGS`
+(everything else the defaults), with the FR3's joint friction; ``--frictionless`` runs
+:data:`FRICTIONLESS_SETTINGS` with ``joint_friction=false``. Writes the mean and spread
+over the participants of the autonomous performance after each trial into
+``docs/results/imperfection/teaching_check.csv`` (``teaching_frictionless.csv``), the
+tables of docs/imperfection.md and docs/normalization.md
+(``python scripts/make_tables.py``).
+
+    python scripts/teaching_check.py --out runs/teaching_check [--jobs N] [--frictionless]
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+import sys
+from datetime import date
+from pathlib import Path
+
+import numpy as np
+
+import lopal
+from lopal_envs._parser import OneLineParser, folder_path, positive_int
+
+RESULTS = Path(__file__).resolve().parents[1] / "docs/results/imperfection"
+#: (normalize, eq3) of LP-GMR+I: the defaults, then the pick's parts
+SETTINGS = (("all", "widen"), ("all", "clip"), ("all-but-l", "clip"), ("range", "clip"))
+FRICTIONLESS_SETTINGS = (("all", "widen"), ("range", "clip"))
+TEACH = ["--modes", "lopal", "--participants", "P1", "P2", "P3", "P4", "--trials", "2"]
+COLUMNS = ["normalize", "eq3", "trial", "participants", "performance_mean",
+           "performance_std", "date", "toolkit_version", "demo_set", "command", "source"]
+
+
+def teach_arguments(normalize: str, eq3: str, frictionless: bool) -> list[str]:
+    """The ``lopal-teach`` options of one setting (without ``--out``, ``--jobs``)."""
+    extra = ["--env-kwarg", "joint_friction=false"] if frictionless else []
+    return [*TEACH, "--param", f"lp-gmr+i.normalize={normalize}",
+            "--param", f"lp-gmr+i.eq3={eq3}", *extra]
+
+
+def setting_rows(folder: Path, normalize: str, eq3: str, command: str) -> list[dict]:
+    """One row per trial: the mean and std over the participants of ``performance``."""
+    with open(folder / "leaderboard.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    by_trial: dict = {}
+    for r in rows:
+        by_trial.setdefault(int(r["trial"]), []).append(float(r["performance"]))
+    demo_set = " ".join(sorted({r["demo_set"] for r in rows}))
+    return [{"normalize": normalize, "eq3": eq3, "trial": trial,
+             "participants": len(values), "performance_mean": round(float(np.mean(values)), 3),
+             "performance_std": round(float(np.std(values)), 3),
+             "date": date.today().isoformat(), "toolkit_version": lopal.__version__,
+             "demo_set": demo_set, "command": command, "source": "rerun"}
+            for trial, values in sorted(by_trial.items())]
+
+
+def main(argv=None) -> int:
+    parser = OneLineParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=folder_path, default=Path("runs/teaching_check"),
+                        help="results folder, one subfolder a setting (resumes)")
+    parser.add_argument("--jobs", type=positive_int, default=len(os.sched_getaffinity(0)),
+                        help="worker processes of lopal-teach (default: the cores)")
+    parser.add_argument("--frictionless", action="store_true",
+                        help="without the joint friction: teaching_frictionless.csv")
+    args = parser.parse_args(argv)
+    settings = FRICTIONLESS_SETTINGS if args.frictionless else SETTINGS
+    rows = []
+    for normalize, eq3 in settings:
+        folder = args.out / f"{normalize}_{eq3}{'_frictionless' if args.frictionless else ''}"
+        teach = teach_arguments(normalize, eq3, args.frictionless)
+        subprocess.run([sys.executable, "-m", "lopal_envs.cli.teach", *teach, "--no-plots",
+                        "--no-progress", "--jobs", str(args.jobs), "--out", str(folder)],
+                       check=True)
+        rows += setting_rows(folder, normalize, eq3, " ".join(["lopal-teach", *teach]))
+    path = RESULTS / ("teaching_frictionless.csv" if args.frictionless else
+                      "teaching_check.csv")
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+    print(f"wrote {len(rows)} rows to {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
