@@ -1,0 +1,69 @@
+"""The scripts that write a shipped results file from a run: scripts/pipe_lfd.py (the
+pipe's LfD protocol) and scripts/teaching_check.py (the normalisation teaching checks),
+on hand-made run outputs."""
+
+import csv
+from pathlib import Path
+
+import pytest
+
+import lopal
+from lopal_envs.experiments.leaderboard import read_rows, write_csv
+
+
+def test_pipe_lfd_ship_keeps_the_traced_metric_in_method_order(script, tmp_path):
+    pipe_lfd = script("pipe_lfd")
+    out = tmp_path / "run"
+    out.mkdir()
+    summary = [{"method": m, "n_demos": n, "metric": metric, "n": 6, "mean": value}
+               for n in (2, 1) for m in ("lp-gmr+i", "gmr")
+               for metric, value in (("rollout_traced_without_penalty", 10 * n + len(m)),
+                                     ("ref_penalty_path_fraction", 0.5))]
+    write_csv(out / "summary.csv", summary, list(summary[0]))
+    write_csv(out / "leaderboard.csv", [{"demo_set": "b" * 16}, {"demo_set": "a" * 16}],
+              ["demo_set"])
+    path = tmp_path / "pipe_lfd.csv"
+    assert pipe_lfd.ship(out, "python scripts/pipe_lfd.py --out X", path) == 4
+    rows = read_rows(path)
+    assert [(r["n_demos"], r["method"]) for r in rows] == [
+        ("1", "gmr"), ("1", "lp-gmr+i"), ("2", "gmr"), ("2", "lp-gmr+i")]
+    assert [float(r["traced_without_penalty"]) for r in rows] == [13, 18, 23, 28]
+    assert rows[0]["demo_set"] == f"{'a' * 16} {'b' * 16}" and rows[0]["datasets"] == "6"
+    assert rows[0]["toolkit_version"] == lopal.__version__ and rows[0]["source"] == "rerun"
+
+
+def test_pipe_lfd_refuses_a_bad_jobs_in_one_line(script, capsys):
+    with pytest.raises(SystemExit):
+        script("pipe_lfd").main(["--jobs", "0"])
+    assert "--jobs: expected a positive integer, got 0" in capsys.readouterr().err
+
+
+def test_teaching_check_means_and_spreads_over_the_participants(script, tmp_path,
+                                                                monkeypatch):
+    check = script("teaching_check")
+    calls = []
+
+    def fake_teach(argv, check):
+        """lopal-teach's leaderboard: participant Pk scores 10 k + trial (+ 1 frictionless)."""
+        calls.append(argv)
+        out = Path(argv[argv.index("--out") + 1])
+        out.mkdir(parents=True)
+        shift = 1.0 if "joint_friction=false" in argv else 0.0
+        rows = [{"participant": f"P{k}", "trial": t, "demo_set": "c" * 16,
+                 "performance": 10 * k + t + shift} for k in (1, 2) for t in (0, 1, 2)]
+        write_csv(out / "leaderboard.csv", rows, list(rows[0]))
+
+    monkeypatch.setattr(check.subprocess, "run", fake_teach)
+    monkeypatch.setattr(check, "RESULTS", tmp_path)
+    monkeypatch.chdir(tmp_path)
+    assert check.main(["--out", "runs", "--jobs", "1", "--frictionless"]) == 0
+    with open(tmp_path / "teaching_frictionless.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [(r["normalize"], r["eq3"], r["trial"]) for r in rows] == [
+        (n, e, str(t)) for n, e in check.FRICTIONLESS_SETTINGS for t in (0, 1, 2)]
+    # P1, P2 after trial 1: 12 and 22 -> mean 17, population std 5
+    assert (float(rows[1]["performance_mean"]), float(rows[1]["performance_std"])) == (17, 5)
+    assert rows[0]["command"].startswith("lopal-teach --modes lopal --participants P1")
+    assert "joint_friction=false" in rows[0]["command"] and rows[0]["demo_set"] == "c" * 16
+    assert all("lp-gmr+i.normalize=range" in " ".join(c) or "lp-gmr+i.normalize=all" in
+               " ".join(c) for c in calls) and len(calls) == 2
