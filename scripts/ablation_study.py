@@ -90,6 +90,8 @@ FACTORS = {
     "normalize-range": ({"normalize": "range"}, ALL),
     # the two reference winners of the parameter study together (scripts/candidate_check.py)
     "candidate": ({"performance_bandwidth": 0.1, "l_th": 0.9}, ("lp-gmr+i",)),
+    # 0.4.0's leave-one-family-out pick on the imperfection benchmark (docs/imperfection.md)
+    "K30-range": ({"n_components": 30, "normalize": "range"}, ("lp-gmr+i",)),
 }
 #: name: (base, explicit parameters, methods it changes). Bases: "start" (STUDY_START),
 #: "default" (the project defaults, preset=None) and "paper" (the paper preset).

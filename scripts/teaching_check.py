@@ -2,7 +2,8 @@
 
 The leave-one-family-out pick of the imperfection benchmark (docs/imperfection.md) is
 checked where no default was chosen: ``lopal-teach`` in ``lopal`` mode, participants
-P1-P4, 2 trials, for each (``normalize``, ``eq3``) of LP-GMR+I in :data:`SETTINGS`
+P1-P4, 2 trials, for each (``normalize``, ``eq3``, ``n_components``) of LP-GMR+I in
+:data:`SETTINGS`
 (everything else the defaults), with the FR3's joint friction; ``--frictionless`` runs
 :data:`FRICTIONLESS_SETTINGS` with ``joint_friction=false``. Writes the mean and spread
 over the participants of the autonomous performance after each trial into
@@ -28,22 +29,27 @@ import lopal
 from lopal_envs._parser import OneLineParser, folder_path, positive_int
 
 RESULTS = Path(__file__).resolve().parents[1] / "docs/results/imperfection"
-#: (normalize, eq3) of LP-GMR+I: the defaults, then the pick's parts
-SETTINGS = (("all", "widen"), ("all", "clip"), ("all-but-l", "clip"), ("range", "clip"))
-FRICTIONLESS_SETTINGS = (("all", "widen"), ("range", "clip"))
+#: (normalize, eq3, n_components) of LP-GMR+I: the defaults, 0.3.0's pick (clip, range)
+#: and its parts, 0.4.0's pick (K 30, range)
+SETTINGS = (("all", "widen", "auto"), ("all", "clip", "auto"), ("all-but-l", "clip", "auto"),
+            ("range", "clip", "auto"), ("range", "widen", 30))
+FRICTIONLESS_SETTINGS = (("all", "widen", "auto"), ("range", "clip", "auto"))
 TEACH = ["--modes", "lopal", "--participants", "P1", "P2", "P3", "P4", "--trials", "2"]
-COLUMNS = ["normalize", "eq3", "trial", "participants", "performance_mean",
+COLUMNS = ["normalize", "eq3", "n_components", "trial", "participants", "performance_mean",
            "performance_std", "date", "toolkit_version", "demo_set", "command", "source"]
 
 
-def teach_arguments(normalize: str, eq3: str, frictionless: bool) -> list[str]:
+def teach_arguments(normalize: str, eq3: str, n_components, frictionless: bool) -> list[str]:
     """The ``lopal-teach`` options of one setting (without ``--out``, ``--jobs``)."""
-    extra = ["--env-kwarg", "joint_friction=false"] if frictionless else []
+    extra = [] if n_components == "auto" else ["--param",
+                                               f"lp-gmr+i.n_components={n_components}"]
+    if frictionless:
+        extra += ["--env-kwarg", "joint_friction=false"]
     return [*TEACH, "--param", f"lp-gmr+i.normalize={normalize}",
             "--param", f"lp-gmr+i.eq3={eq3}", *extra]
 
 
-def setting_rows(folder: Path, normalize: str, eq3: str, command: str) -> list[dict]:
+def setting_rows(folder: Path, setting: tuple, command: str) -> list[dict]:
     """One row per trial: the mean and std over the participants of ``performance``."""
     with open(folder / "leaderboard.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
@@ -51,7 +57,8 @@ def setting_rows(folder: Path, normalize: str, eq3: str, command: str) -> list[d
     for r in rows:
         by_trial.setdefault(int(r["trial"]), []).append(float(r["performance"]))
     demo_set = " ".join(sorted({r["demo_set"] for r in rows}))
-    return [{"normalize": normalize, "eq3": eq3, "trial": trial,
+    normalize, eq3, n_components = setting
+    return [{"normalize": normalize, "eq3": eq3, "n_components": n_components, "trial": trial,
              "participants": len(values), "performance_mean": round(float(np.mean(values)), 3),
              "performance_std": round(float(np.std(values)), 3),
              "date": date.today().isoformat(), "toolkit_version": lopal.__version__,
@@ -70,13 +77,14 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     settings = FRICTIONLESS_SETTINGS if args.frictionless else SETTINGS
     rows = []
-    for normalize, eq3 in settings:
-        folder = args.out / f"{normalize}_{eq3}{'_frictionless' if args.frictionless else ''}"
-        teach = teach_arguments(normalize, eq3, args.frictionless)
+    for setting in settings:
+        folder = args.out / ("_".join(map(str, setting))
+                             + ("_frictionless" if args.frictionless else ""))
+        teach = teach_arguments(*setting, args.frictionless)
         subprocess.run([sys.executable, "-m", "lopal_envs.cli.teach", *teach, "--no-plots",
                         "--no-progress", "--jobs", str(args.jobs), "--out", str(folder)],
                        check=True)
-        rows += setting_rows(folder, normalize, eq3, " ".join(["lopal-teach", *teach]))
+        rows += setting_rows(folder, setting, " ".join(["lopal-teach", *teach]))
     path = RESULTS / ("teaching_frictionless.csv" if args.frictionless else
                       "teaching_check.csv")
     with open(path, "w", newline="") as fh:

@@ -59,11 +59,14 @@ def test_teaching_check_means_and_spreads_over_the_participants(script, tmp_path
     assert check.main(["--out", "runs", "--jobs", "1", "--frictionless"]) == 0
     with open(tmp_path / "teaching_frictionless.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
-    assert [(r["normalize"], r["eq3"], r["trial"]) for r in rows] == [
-        (n, e, str(t)) for n, e in check.FRICTIONLESS_SETTINGS for t in (0, 1, 2)]
+    assert [(r["normalize"], r["eq3"], r["n_components"], r["trial"]) for r in rows] == [
+        (n, e, str(k), str(t)) for n, e, k in check.FRICTIONLESS_SETTINGS for t in (0, 1, 2)]
     # P1, P2 after trial 1: 12 and 22 -> mean 17, population std 5
     assert (float(rows[1]["performance_mean"]), float(rows[1]["performance_std"])) == (17, 5)
     assert rows[0]["command"].startswith("lopal-teach --modes lopal --participants P1")
     assert "joint_friction=false" in rows[0]["command"] and rows[0]["demo_set"] == "c" * 16
     assert all("lp-gmr+i.normalize=range" in " ".join(c) or "lp-gmr+i.normalize=all" in
                " ".join(c) for c in calls) and len(calls) == 2
+    assert "lp-gmr+i.n_components=30" in check.teach_arguments("range", "widen", 30, False)
+    assert not any("n_components" in a for a in check.teach_arguments("all", "widen", "auto",
+                                                                       False))
