@@ -1,26 +1,13 @@
 """scripts/ablation_study.py on the one runner: variants keyed by the parameters each
 method uses, resumed, summarised."""
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 
 from lopal_envs.experiments.leaderboard import read_rows
 
-SCRIPTS = Path(__file__).parents[1] / "scripts"
 
-
-def _script():
-    spec = importlib.util.spec_from_file_location("ablation_study",
-                                                  SCRIPTS / "ablation_study.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_a_variant_changes_only_the_methods_whose_parameters_it_changes():
-    ablation = _script()
+def test_a_variant_changes_only_the_methods_whose_parameters_it_changes(script):
+    ablation = script("ablation_study")
     start = ablation.variant_config("start", (7, 10.0), 1, 1, 0)
     cutoff = ablation.variant_config("start+cutoff-1", (7, 10.0), 1, 1, 0)
     assert cutoff.methods == ("lp-gmr+i",)
@@ -33,8 +20,8 @@ def test_a_variant_changes_only_the_methods_whose_parameters_it_changes():
     assert start.policy_params["gmr"]["search_window"] == "auto"
 
 
-def test_runs_resumes_and_summarises_on_the_default_track(tmp_path, capsys):
-    ablation = _script()
+def test_runs_resumes_and_summarises_on_the_default_track(tmp_path, capsys, script):
+    ablation = script("ablation_study")
     argv = ["--out", str(tmp_path), "--sessions", "1", "--max-demos", "1",
             "--variants", "start", "start+eq3-clip", "--tracks", "default"]
     assert ablation.main(argv) == 0
@@ -48,17 +35,11 @@ def test_runs_resumes_and_summarises_on_the_default_track(tmp_path, capsys):
     assert len(read_rows(tmp_path / "leaderboard.csv")) == 6
 
 
-def _make_tables():
-    spec = importlib.util.spec_from_file_location("make_tables", SCRIPTS / "make_tables.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_ship_writes_the_held_out_file_the_docs_table_is_made_from(tmp_path, monkeypatch):
+def test_ship_writes_the_held_out_file_the_docs_table_is_made_from(tmp_path, monkeypatch,
+                                                                   script):
     """--ship's file: the default variant's held-out means per method and size, LP-GMR+I
     against the best other, the per-track demo-set hashes; make_tables renders it."""
-    ablation = _script()
+    ablation = script("ablation_study")
     tracks = ((7, 10.0), (101, 8.0), (102, 9.0))
     offset = {"gmr": 0.08, "p-gmr": 0.04, "lp-gmr": 0.05, "lp-gmr+i": 0.01}
     table = {("default", "held-out", m, n): [(((t, w), s), offset[m] + 0.001 * s,
@@ -77,7 +58,7 @@ def test_ship_writes_the_held_out_file_the_docs_table_is_made_from(tmp_path, mon
     assert float(ours[0]["closed_minus_best_other"]) == pytest.approx(-0.03)
     assert all(r["source"] == "rerun" and r["command"] == command
                and r["demo_set"] == f"101:{'a' * 16} 102:{'b' * 16}" for r in rows)
-    tables = _make_tables()
+    tables = script("make_tables")
     monkeypatch.setattr(tables, "RESULTS", results)
     text = tables.heldout()
     assert "| 1 | 6 (tracks 101, 102) |" in text and "-0.030 vs P-GMR (p = 0.031)" in text

@@ -35,11 +35,11 @@ def benchmarks(monkeypatch):
 
 
 @pytest.fixture
-def tables(monkeypatch, tmp_path):
+def tables(monkeypatch, tmp_path, script):
     """scripts/make_tables.py reading a copy of docs/results/ in ``tmp_path``."""
     shutil.copytree(RESULTS, tmp_path, dirs_exist_ok=True,
                     ignore=shutil.ignore_patterns("imperfection"))
-    module = load(ROOT / "scripts" / "make_tables.py", "make_tables")
+    module = script("make_tables")
     monkeypatch.setattr(module, "RESULTS", tmp_path)
     return module
 

@@ -2,11 +2,9 @@
 
 import copy
 import csv
-import importlib.util
 import math
 import pickle
 import warnings
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -25,7 +23,6 @@ from lopal_envs.car.env import (
 from lopal_envs.rollout import rollout
 
 RECTANGLE = np.array([[0.0, 0.0], [200.0, 0.0], [200.0, 60.0], [0.0, 60.0]])
-SCRIPTS = Path(__file__).parents[1] / "scripts"
 
 
 def quiet_env(**kw):
@@ -209,12 +206,8 @@ def test_legacy_reward_is_the_raw_projection_formula():
 
 
 @pytest.fixture(scope="module")
-def reward_table():
-    spec = importlib.util.spec_from_file_location("car_reward_table",
-                                                  SCRIPTS / "car_reward_table.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def reward_table(script):
+    return script("car_reward_table")
 
 
 @pytest.fixture(scope="module")

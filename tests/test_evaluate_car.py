@@ -1,31 +1,20 @@
 """lopal-evaluate on the real car env, methods and shipped demos (small), and the paper script."""
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 
 import lopal_envs
 from lopal_envs.experiments import leaderboard
 
 ENV = "lopal/CarTrack-v0"
-SCRIPT = Path(__file__).parents[1] / "scripts" / "reproduce_car_figure.py"
 pytestmark = pytest.mark.skipif(
     not any(lopal_envs.default_demos_dir(ENV).glob("*.npz")), reason="car demos not shipped")
 
 
-def _script():
-    spec = importlib.util.spec_from_file_location("reproduce_car_figure", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_reproduce_script_on_two_sessions(tmp_path, capsys):
+def test_reproduce_script_on_two_sessions(tmp_path, capsys, script):
     out = tmp_path / "paper"
-    code = _script().main(["--sessions", "2", "--jobs", "1", "--out", str(out), "--",
-                           "--max-demos", "2", "--no-progress", "--bootstrap-resamples", "100",
-                           "--ref-points", "300"])
+    code = script("reproduce_car_figure").main(
+        ["--sessions", "2", "--jobs", "1", "--out", str(out), "--", "--max-demos", "2",
+         "--no-progress", "--bootstrap-resamples", "100", "--ref-points", "300"])
     assert code == 0
     printed = capsys.readouterr().out
     assert "P-GMR and LP-GMR vs GMR; paper: p < 0.001" in printed

@@ -1,22 +1,9 @@
 """The imperfection pages' tables are what the shipped CSVs of docs/results/imperfection/
 give (scripts/imperfection_tables.py)."""
 
-import importlib.util
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-
-
-def _tables():
-    spec = importlib.util.spec_from_file_location("imperfection_tables",
-                                                  ROOT / "scripts" / "imperfection_tables.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_doc_tables_are_generated_from_the_shipped_csvs():
-    tables = _tables()
+def test_doc_tables_are_generated_from_the_shipped_csvs(script):
+    tables = script("imperfection_tables")
     texts = [doc.read_text(encoding="utf-8") for doc in tables.DOCS]
     for text in texts:
         assert tables.sync(text) == text, "run python scripts/imperfection_tables.py"
@@ -24,8 +11,8 @@ def test_doc_tables_are_generated_from_the_shipped_csvs():
         assert any(f"<!-- imperfection:{name} -->" in text for text in texts)
 
 
-def test_a_changed_csv_cell_shows_in_the_doc(tmp_path, monkeypatch):
-    tables = _tables()
+def test_a_changed_csv_cell_shows_in_the_doc(tmp_path, monkeypatch, script):
+    tables = script("imperfection_tables")
     source = tables.RESULTS / "lofo.csv"
     changed = source.read_text(encoding="utf-8").replace(",clip,", ",widen,", 1)
     for name in (p.name for p in tables.RESULTS.glob("*.csv")):
@@ -36,10 +23,10 @@ def test_a_changed_csv_cell_shows_in_the_doc(tmp_path, monkeypatch):
     assert tables.sync(text) != text
 
 
-def test_a_changed_effect_shows_in_the_fidelity_benchmark_page(tmp_path, monkeypatch):
+def test_a_changed_effect_shows_in_the_fidelity_benchmark_page(tmp_path, monkeypatch, script):
     import csv
 
-    tables = _tables()
+    tables = script("imperfection_tables")
     for name in (p.name for p in tables.RESULTS.glob("*.csv")):
         (tmp_path / name).write_text((tables.RESULTS / name).read_text(encoding="utf-8"))
     with open(tables.RESULTS / "effects.csv", newline="", encoding="utf-8") as fh:

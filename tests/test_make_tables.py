@@ -2,7 +2,6 @@
 the CSVs shipped in docs/results/ (rerun or transcribed, each row saying which)."""
 
 import csv
-import importlib.util
 import shutil
 from pathlib import Path
 
@@ -12,11 +11,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def tables():
-    spec = importlib.util.spec_from_file_location("make_tables", ROOT / "scripts" / "make_tables.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def tables(script):
+    return script("make_tables")
 
 
 def test_every_doc_table_is_regenerated_from_the_shipped_results(tables):
@@ -32,11 +28,9 @@ def files_read(tables) -> dict:
             read.setdefault(table, set()).add(name)
             return original(name)
 
-        tables.read = spy
-        try:
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(tables, "read", spy)
             make()
-        finally:
-            tables.read = original
     return read
 
 

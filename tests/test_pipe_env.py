@@ -365,16 +365,10 @@ def test_default_demos_are_imperfect_in_different_places():
         env.close()
 
 
-def test_shipped_demo_regenerates():
+def test_shipped_demo_regenerates(script):
     """Bit-exact on the platform the set was recorded on, else within the documented
     tolerance (``script.compare``, ``lopal_envs.fingerprint``)."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).parents[1] / "scripts" / "make_default_pipe_demos.py"
-    spec = importlib.util.spec_from_file_location("make_default_pipe_demos", path)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = script("make_default_pipe_demos")
     (new,) = script.make_demos(n_sets=1, per_set=1, pipe=0, progress=False)
     shipped = lopal_envs.default_demos(ENV_ID)[0]
     assert script.compare([new], [shipped]) == []

@@ -1,19 +1,11 @@
 """scripts/ppo_curve.py: the shipped PPO learning curve (CSV) and its plot."""
 
-import importlib.util
-from pathlib import Path
-
 import pytest
-
-SCRIPTS = Path(__file__).parents[1] / "scripts"
 
 
 @pytest.fixture(scope="module")
-def ppo_curve():
-    spec = importlib.util.spec_from_file_location("ppo_curve", SCRIPTS / "ppo_curve.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def ppo_curve(script):
+    return script("ppo_curve")
 
 
 def episode(steps, ret, progress, penalised, completed):

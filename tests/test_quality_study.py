@@ -1,22 +1,13 @@
 """The threshold study's shipped result file (docs/quality.md's table is made from it by
 scripts/make_tables.py, tested in tests/test_make_tables.py)."""
 
-import importlib.util
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _study():
-    spec = importlib.util.spec_from_file_location(
-        "quality_threshold_study", ROOT / "scripts" / "quality_threshold_study.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_the_shipped_file_holds_every_method_of_every_unit_and_its_command():
-    study = _study()
+def test_the_shipped_file_holds_every_method_of_every_unit_and_its_command(script):
+    study = script("quality_threshold_study")
     rows = study.read_csv()
     assert study.CSV.parent == ROOT / "docs" / "results"
     units = {(r["track"], r["session"]) for r in rows}
@@ -28,8 +19,8 @@ def test_the_shipped_file_holds_every_method_of_every_unit_and_its_command():
     assert len((ROOT / "docs" / "quality.md").read_text().encode()) <= 8192
 
 
-def test_study_methods_map_thresholds_to_pruning_of_one_minus_quality():
-    study = _study()
+def test_study_methods_map_thresholds_to_pruning_of_one_minus_quality(script):
+    study = script("quality_threshold_study")
     assert study._fit_params("p-gmr@0.8") == (
         "p-gmr", {"performance_source": "quality", "prune_threshold": 1.0 - 0.8})
     assert study._fit_params("lp-gmr+i") == ("lp-gmr+i", {"performance_source": "quality"})

@@ -1,23 +1,14 @@
 """scripts/reproduce_teaching.py --ship: both conditions' means and claims as the shipped
 files docs/teach_results.md's tables are made from (scripts/make_tables.py)."""
 
-import importlib.util
 from pathlib import Path
 
 import pytest
 
 from lopal_envs.experiments.leaderboard import read_rows, write_csv
 
-SCRIPTS = Path(__file__).parents[1] / "scripts"
 EFFORT = ("user_energy", "user_impulse", "user_force_sq_integral", "user_correction_time",
           "user_corrections", "user_peak_force")
-
-
-def _script(name):
-    spec = importlib.util.spec_from_file_location(name, SCRIPTS / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def fake_run(out: Path, jobs, seed, extra) -> int:
@@ -37,8 +28,8 @@ def fake_run(out: Path, jobs, seed, extra) -> int:
     return 0
 
 
-def test_ship_writes_both_conditions_and_the_tables_read_them(tmp_path, monkeypatch):
-    teaching, tables = _script("reproduce_teaching"), _script("make_tables")
+def test_ship_writes_both_conditions_and_the_tables_read_them(tmp_path, monkeypatch, script):
+    teaching, tables = script("reproduce_teaching"), script("make_tables")
     monkeypatch.setattr(teaching, "run", fake_run)
     monkeypatch.setattr(teaching, "RESULTS", tmp_path / "results")
     (tmp_path / "results").mkdir()
@@ -61,7 +52,7 @@ def test_ship_writes_both_conditions_and_the_tables_read_them(tmp_path, monkeypa
     assert "| no | 0.5 / 1.5, r -1.00, p 0.008 | **yes** |" in tables.teaching_claims()
 
 
-def test_ship_takes_no_further_lopal_teach_options(capsys):
+def test_ship_takes_no_further_lopal_teach_options(capsys, script):
     with pytest.raises(SystemExit):
-        _script("reproduce_teaching").main(["--ship", "--", "--trials", "1"])
+        script("reproduce_teaching").main(["--ship", "--", "--trials", "1"])
     assert "--ship runs the default protocol only" in capsys.readouterr().err

@@ -1,6 +1,5 @@
 """scripts/train_sb3.py: the shipped rl-zoo style hyperparameter files and the lap metric."""
 
-import importlib.util
 import math
 from pathlib import Path
 
@@ -18,11 +17,8 @@ RECTANGLE = np.array([[0.0, 0.0], [200.0, 0.0], [200.0, 60.0], [0.0, 60.0]])
 
 
 @pytest.fixture(scope="module")
-def train_sb3():
-    spec = importlib.util.spec_from_file_location("train_sb3", SCRIPTS / "train_sb3.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def train_sb3(script):
+    return script("train_sb3")
 
 
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
