@@ -14,7 +14,9 @@ def test_doc_tables_are_generated_from_the_shipped_csvs(script):
 def test_a_changed_csv_cell_shows_in_the_doc(tmp_path, monkeypatch, script):
     tables = script("imperfection_tables")
     source = tables.RESULTS / "lofo.csv"
-    changed = source.read_text(encoding="utf-8").replace(",clip,", ",widen,", 1)
+    text = source.read_text(encoding="utf-8")
+    changed = text.replace(",widen,", ",clip,", 1)
+    assert changed != text  # a cell the table shows was changed
     for name in (p.name for p in tables.RESULTS.glob("*.csv")):
         (tmp_path / name).write_text((tables.RESULTS / name).read_text(encoding="utf-8"))
     (tmp_path / "lofo.csv").write_text(changed, encoding="utf-8")
