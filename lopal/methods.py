@@ -99,9 +99,9 @@ def default_normalize(pose_dim: int) -> str:
     An option, not the default (``docs/normalization.md``): on the car ``"range"`` lowers
     every method's reference penalties (the benchmark's car families, the held-out tracks,
     the shipped demos), most of all P-GMR's, but on the held-out tracks' scripted-driver
-    demos it roughly triples LP-GMR+I's closed-loop penalised path with 2-5 demos; on the
-    pipe it raises LP-GMR+I's references and stalls teaching against the FR3's joint
-    friction.
+    demos it makes LP-GMR+I's closed-loop penalised path three to four times as large;
+    on the pipe it raises LP-GMR+I's references, and with ``l_th`` 0.7 (before 0.4.0) it
+    stalled teaching against the FR3's joint friction.
     """
     return "range" if pose_dim <= 3 else "all"
 

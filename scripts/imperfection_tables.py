@@ -172,20 +172,20 @@ def walltime_table() -> str:
 
 
 def teaching_check_table() -> str:
-    """LOPAL's autonomous performance in the pipe's teaching study per (normalize, eq3),
+    """LOPAL's autonomous performance in the pipe's teaching study per (normalize, eq3, K),
     with and without joint friction (``scripts/teaching_check.py``)."""
-    lines = ["| joint friction | normalize | eq3 | after trial 0 / 1 / 2, % (std over P1-P4) |",
-             "|---|---|---|---|"]
+    lines = ["| joint friction | normalize | eq3 | K | after trial 0 / 1 / 2, % (std over "
+             "P1-P4) |", "|---|---|---|---|---|"]
     for name, friction in (("teaching_check.csv", "yes"), ("teaching_frictionless.csv", "no")):
         by_setting: dict = {}
         for r in _read(name):
-            by_setting.setdefault((r["normalize"], r["eq3"]), []).append(r)
-        for (normalize, eq3), rows in by_setting.items():
+            by_setting.setdefault((r["normalize"], r["eq3"], r["n_components"]), []).append(r)
+        for (normalize, eq3, k), rows in by_setting.items():
             cells = " / ".join(f"{float(r['performance_mean']):.1f}"
                                for r in sorted(rows, key=lambda r: int(r["trial"])))
             spread = " / ".join(f"{float(r['performance_std']):.1f}"
                                 for r in sorted(rows, key=lambda r: int(r["trial"])))
-            lines.append(f"| {friction} | `{normalize}` | `{eq3}` | {cells} ({spread}) |")
+            lines.append(f"| {friction} | `{normalize}` | `{eq3}` | {k} | {cells} ({spread}) |")
     return "\n".join(lines)
 
 

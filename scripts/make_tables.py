@@ -166,10 +166,11 @@ def heldout(name: str = "heldout.csv") -> str:
                  if m in group else "-" for m, _ in METHODS]
         sums = [round(float(group[m]["ref"]), 4) + round(float(group[m]["closed"]), 4)
                 if m in group else math.inf for m, _ in METHODS]
-        ours, first = group["lp-gmr+i"], group[METHODS[0][0]]
+        ours = group["lp-gmr+i"]
         versus = (f"{signed(float(ours['closed_minus_best_other']))} vs "
-                  f"{labels[ours['best_other']]} ({p_text(float(ours['p_value']))})")
-        body.append([str(n), f"{first['pairs']} (tracks {first['tracks']})",
+                  f"{labels[ours['best_other']]} ({p_text(float(ours['p_value']))})"
+                  if ours["best_other"] else "-")  # a variant of LP-GMR+I alone
+        body.append([str(n), f"{ours['pairs']} (tracks {ours['tracks']})",
                      *bold_where(cells, sums, min), versus])
     header = ["n demos", "pairs", *(label for _, label in METHODS),
               "LP-GMR+I minus the best other, closed loop (Wilcoxon)"]
@@ -560,6 +561,7 @@ TABLES = {
     "heldout": heldout,
     "heldout_normalize_range": partial(heldout, "heldout_normalize_range.csv"),
     "heldout_candidate": partial(heldout, "heldout_candidate.csv"),
+    "heldout_lofo_pick": partial(heldout, "heldout_lofo_pick.csv"),
     "candidate_check": candidate_check,
     "car_protocol_normalize_range": partial(car_protocol,
                                             "car_protocol_normalize_range.csv"),

@@ -52,6 +52,7 @@ CHANGED_FIGURE = {
     "heldout.csv": ("ref", "0.5"),
     "heldout_normalize_range.csv": ("ref", "0.5"),
     "heldout_candidate.csv": ("ref", "0.5"),
+    "heldout_lofo_pick.csv": ("ref", "0.5"),
     "candidate_check.csv": ("default", "0.5"),
     "car_protocol_normalize_range.csv": ("value", "0.5"),
     "paper_preset.csv": ("value", "0.5"),
