@@ -5,7 +5,7 @@ replaced by table NAME, made from ``docs/results/imperfection/*.csv`` (written b
 ``lopal-evaluate --benchmark imperfection``, the selection module and
 ``scripts/paper_preset_cause.py``, the effects module); ``--check`` fails if a page
 differs (a test runs it). The pages: docs/imperfection.md, docs/imperfection_results.md,
-docs/fidelity_benchmark.md.
+docs/fidelity_benchmark.md, docs/normalization.md, docs/fidelity.md.
 
     python scripts/imperfection_tables.py [--check]
 """
@@ -22,7 +22,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "results" / "imperfection"
 DOCS = (ROOT / "docs" / "imperfection.md", ROOT / "docs" / "imperfection_results.md",
-        ROOT / "docs" / "fidelity_benchmark.md")
+        ROOT / "docs" / "fidelity_benchmark.md", ROOT / "docs" / "normalization.md",
+        ROOT / "docs" / "fidelity.md")
 SHORT = {"gmr": "G", "p-gmr": "P", "lp-gmr": "L", "lp-gmr+i": "I"}
 
 
