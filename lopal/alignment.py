@@ -110,8 +110,8 @@ def check_demos(demos, q: int = 1,
 
 
 def align_demonstrations(demos: Sequence[Demonstration], n_samples: int, q: int = 3,
-                         rotation_length: float = DEFAULT_ROTATION_LENGTH
-                         ) -> AlignedDemonstrations:
+                         rotation_length: float = DEFAULT_ROTATION_LENGTH, *,
+                         checked: bool = False) -> AlignedDemonstrations:
     """Compute phase and local performance per demo, then resample uniformly in phase.
 
     Phase is non-decreasing and flat where a demo pauses; for resampling it is made
@@ -129,12 +129,17 @@ def align_demonstrations(demos: Sequence[Demonstration], n_samples: int, q: int 
         Half-window of eq. 1.
     rotation_length : float
         Metres per radian in the phase distance (6-D poses).
+    checked : bool
+        True: ``demos`` is a list that :func:`check_demos` returned for the same ``q``
+        and ``rotation_length`` (as in :func:`lopal.methods.fit_trajectory_model`), so
+        it is not validated twice.
 
     Returns
     -------
     AlignedDemonstrations
     """
-    demos = check_demos(demos, q=q, rotation_length=rotation_length)
+    if not checked:
+        demos = check_demos(demos, q=q, rotation_length=rotation_length)
     if int(n_samples) != n_samples or n_samples < 2:
         raise ValueError(f"align_demonstrations: n_samples must be an integer >= 2, "
                          f"got {n_samples}")

@@ -354,7 +354,8 @@ def _as_dims(dims, n_dims: int, name: str) -> np.ndarray:
     return arr
 
 
-def condition(gmm: GMM, inputs, in_dims: Sequence[int], out_dims: Sequence[int]):
+def condition(gmm: GMM, inputs, in_dims: Sequence[int], out_dims: Sequence[int],
+              covariance: bool = True):
     """Gaussian mixture regression: the distribution of ``out_dims`` given ``in_dims``.
 
     For every query ``a`` (Sec. II-B):
@@ -376,11 +377,14 @@ def condition(gmm: GMM, inputs, in_dims: Sequence[int], out_dims: Sequence[int])
         Dimensions of the GMM conditioned on.
     out_dims : sequence of int, length o
         Dimensions regressed; disjoint from ``in_dims``.
+    covariance : bool
+        False skips ``cov(a)`` (most of the cost for a 2-D output): for callers that
+        use the mean only (eq. 3, GMR's reference).
 
     Returns
     -------
     means : ndarray, shape (M, o)
-    covariances : ndarray, shape (M, o, o)
+    covariances : ndarray, shape (M, o, o), or None if ``covariance`` is False
 
     Raises
     ------
@@ -432,9 +436,9 @@ def condition(gmm: GMM, inputs, in_dims: Sequence[int], out_dims: Sequence[int])
     mu_hat = (a @ gain.transpose(2, 0, 1).reshape(a.shape[1], k * o)).reshape(-1, k, o)
     mu_hat += offset
     mean = np.einsum("mk,mko->mo", h, mu_hat)
+    if not covariance:
+        return mean, None
     cond_cov = s_bb - gain @ s_ba.transpose(0, 2, 1)               # (K, o, o)
     spread = mu_hat - mean[:, None, :]
-    covariance = h @ cond_cov.reshape(k, o * o)                    # (M, o o)
-    covariance = covariance.reshape(-1, o, o) + (h[:, :, None] * spread).transpose(
-        0, 2, 1) @ spread
-    return mean, covariance
+    within = h @ cond_cov.reshape(k, o * o)                        # (M, o o)
+    return mean, within.reshape(-1, o, o) + (h[:, :, None] * spread).transpose(0, 2, 1) @ spread

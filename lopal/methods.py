@@ -197,7 +197,8 @@ def condition_pose_on_performance(gmm: GMM, phi, l_ref, pose_out, eq3: str = "pa
         covariances = gmm.covariances.copy()
         covariances[:, 1, 1] += performance_bandwidth ** 2
         gmm = GMM(gmm.weights, gmm.means, covariances)
-    poses, _ = condition(gmm, np.column_stack([phi, target]), [0, 1], pose_out)
+    poses, _ = condition(gmm, np.column_stack([phi, target]), [0, 1], pose_out,
+                         covariance=False)
     return poses
 
 
@@ -283,7 +284,7 @@ class TrajectoryModel:
                                                   self.bandwidth)  # eq. 3
         else:
             l_ref = np.ones(M)
-            poses, _ = condition(self.gmm, phi, [0], pose_out)
+            poses, _ = condition(self.gmm, phi, [0], pose_out, covariance=False)
         times = phi * self.duration
         if self.method == "lp-gmr+i":
             position, _ = pose_dims(self.pose_dim)
@@ -457,7 +458,7 @@ def fit_trajectory_model(demos, method: str, *, preset: str | None = None,
     elif n_samples == "median":
         n_samples = int(np.median(lengths))
     aligned = align_demonstrations(demos, n_samples, q=p["q"],
-                                   rotation_length=p["rotation_length"])
+                                   rotation_length=p["rotation_length"], checked=True)
     n_demos, n_samples, pose_dim = aligned.poses.shape
     phi = np.broadcast_to(aligned.phase, (n_demos, n_samples))
     if method in ("lp-gmr", "lp-gmr+i"):

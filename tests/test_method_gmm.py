@@ -58,6 +58,10 @@ def test_gmr_matches_gmr_package(in_dims, out_dims):
         np.testing.assert_allclose(mean[m], mvn.mean[pick], rtol=1e-8, atol=1e-10)
         np.testing.assert_allclose(cov[m], mvn.covariance[np.ix_(pick, pick)], rtol=1e-8,
                                    atol=1e-10)
+    # the mean alone (eq. 3's callers) is the same mean, bit for bit
+    mean_only, none = condition(gmm, inputs, in_dims, out_dims, covariance=False)
+    assert none is None
+    np.testing.assert_array_equal(mean_only, mean)
 
 
 def test_gmr_log_domain_far_query_picks_nearest_component():

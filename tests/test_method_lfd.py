@@ -196,6 +196,19 @@ def test_bad_demo_sets_raise_clear_errors():
         lopal.fit([good], "gmr").reference(M=1)
 
 
+def test_align_demonstrations_checks_its_demos_unless_told_they_are_checked():
+    from lopal.alignment import align_demonstrations, check_demos
+
+    broken = straight_demo(0.0)
+    broken.poses[5, 1] = np.nan
+    with pytest.raises(DemonstrationError, match="NaN"):
+        align_demonstrations([broken], 50)
+    demos = check_demos([straight_demo(0.0), straight_demo(0.3)], q=3)
+    once, twice = (align_demonstrations(demos, 50, checked=c) for c in (True, False))
+    np.testing.assert_array_equal(once.poses, twice.poses)
+    np.testing.assert_array_equal(once.performance, twice.performance)
+
+
 def test_lopal_does_not_import_gymnasium():
     code = "import sys, lopal; lopal.fit; sys.exit('gymnasium' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
