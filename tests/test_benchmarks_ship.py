@@ -110,3 +110,49 @@ def test_every_benchmark_script_takes_the_ship_options():
     for script in sorted((ROOT / "benchmarks").glob("bench_*.py")):
         text = script.read_text()
         assert "add_options(parser)" in text and "ship(folder, __file__" in text, script.name
+
+
+def test_bench_suite_ships_the_suite_wall_against_its_tests_summed_time(
+        benchmarks, tables, tmp_path, monkeypatch, capsys):
+    bench_suite = benchmarks("bench_suite")
+    xml = ('<testsuites><testsuite name="pytest">'
+           '<testcase classname="tests.test_a" name="test_x" time="3.0"/>'
+           '<testcase classname="tests.test_a" name="test_y" time="1.0"/>'
+           '<testcase classname="tests.test_b" name="test_z[1]" time="0.5"/>'
+           '</testsuite></testsuites>')
+
+    def fake_pytest(argv, cwd):
+        report = next(a for a in argv if a.startswith("--junitxml="))
+        Path(report.split("=", 1)[1]).write_text(xml)
+        return subprocess_done(0)
+
+    class subprocess_done:
+        def __init__(self, code):
+            self.returncode = code
+
+    assert bench_suite.test_times(_write(tmp_path / "r.xml", xml)) == {
+        "tests/test_a.py::test_x": 3.0, "tests/test_a.py::test_y": 1.0,
+        "tests/test_b.py::test_z[1]": 0.5}
+    monkeypatch.setattr(bench_suite.subprocess, "run", fake_pytest)
+    clock = iter([10.0, 13.6])  # the suite's wall: 3.6 s
+    monkeypatch.setattr(bench_suite.time, "perf_counter", lambda: next(clock))
+    assert bench_suite.main(["--top", "1", "--ship-to", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    # 4.5 s of tests over 2 workers: 2.25 s; 3.6 / 2.25 = 1.60x; the slowest is 67 %
+    assert "wall / that = 1.60x" in out and "67 % of the summed time" in out
+    old, new = rows(RESULTS / "benchmarks.csv"), rows(tmp_path / "benchmarks.csv")
+    others = [r for r in old if r["benchmark"] != "bench_suite.py"]
+    assert [r for r in new if r["benchmark"] != "bench_suite.py"] == others
+    row, = [r for r in new if r["benchmark"] == "bench_suite.py"]
+    assert row["command"] == "python benchmarks/bench_suite.py --top 1"
+    assert row["headline"] == ("default suite 4 s wall with -n 2 (1.60x its tests' summed "
+                               "time / 2); the 1 slowest 67 % of it")
+    monkeypatch.setattr(bench_suite.subprocess, "run",
+                        lambda argv, cwd: subprocess_done(1))
+    clock = iter([0.0, 1.0])
+    assert bench_suite.main([]) == 1
+
+
+def _write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
