@@ -5,7 +5,9 @@
 :meth:`~lopal.methods.TrajectoryModel.policy`, with its value in each preset:
 
 - ``"default"`` (also ``preset=None``): the project's defaults, chosen by the ablation
-  study on held-out tracks (``scripts/ablation_study.py``, ``docs/fidelity.md``);
+  study on held-out tracks (``scripts/ablation_study.py``) and, since 0.4.0 for ``l_th``
+  and ``performance_bandwidth``, on the imperfection benchmark with closed-loop checks
+  (``docs/fidelity.md``, ``docs/fidelity_candidates.md``);
 - ``"paper"``: the method as the paper writes it (Sec. II-III, Algorithms 1-2 and
   Table I): K = 95, q = 3, l_th = 0.7, eq. 3 conditioned on the unclipped ``l_ref``,
   a single-pass 2nd-order Butterworth at 2 Hz, the nearest reference sample of the
