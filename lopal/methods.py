@@ -113,9 +113,10 @@ def default_performance_bandwidth(pose_dim: int) -> float:
     An empirical rule, measured (``docs/fidelity_candidates.md``): on the imperfection
     benchmark 0.1 halves LP-GMR+I's reference and closed-loop penalties against 0.3 (the
     default before 0.4.0), and on the car's held-out tracks it drives with less penalty
-    at 1-2 demos; on the shipped pipe demos (6-D poses) it breaks LP-GMR's references
-    (path traced without penalty 49-93 % against 81-100 % with 0.3) and costs LP-GMR+I
-    up to 24 points with 3-4 demos, while 0.3 with ``l_th`` 0.9 traces 97-100 %.
+    at 1-2 demos; on the shipped pipe demos (6-D poses) the references are no worse
+    but the driven probe stops short of the pipe's end (LP-GMR traces 49-93 % without
+    penalty against 81-100 % with 0.3, LP-GMR+I loses up to 24 points with 3-4 demos),
+    while 0.3 with ``l_th`` 0.9 traces 97-100 %.
     """
     return 0.1 if pose_dim <= 3 else 0.3
 
