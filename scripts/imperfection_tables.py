@@ -77,7 +77,7 @@ def results_table() -> str:
 
 def lofo_table() -> str:
     lines = ["| held out | K | eq3 | normalize | others | held-out LP-GMR+I | best other | "
-             "r (p) | verdict | at the old default |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "r (p) | verdict | at the defaults |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in _read("lofo.csv"):
         if r["held_out"] == "(none)":  # the choice on every family: nothing held out
             lines.append(f"| (all: the default) | {r['n_components']} | {r['eq3']} | "
