@@ -16,19 +16,17 @@ and training-set size into ``docs/results/pipe_lfd.csv`` (the table of docs/resu
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import shutil
 import subprocess
 import sys
-from datetime import date
 from pathlib import Path
 
-import lopal
 from lopal.methods import METHODS
 from lopal_envs._parser import OneLineParser, folder_path, positive_int
 from lopal_envs.cli import evaluate
-from lopal_envs.experiments.provenance import shipped_command
+from lopal_envs.experiments.leaderboard import read_rows, write_csv
+from lopal_envs.experiments.provenance import rerun_provenance, shipped_command
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "docs/results/pipe_lfd.csv"
@@ -41,23 +39,17 @@ COLUMNS = ["n_demos", "method", "traced_without_penalty", "datasets", "date", "c
 def ship(out: Path, command: str, path: Path = SHIPPED) -> int:
     """The means of ``out/summary.csv`` for :data:`METRIC` as the shipped file; returns
     its rows."""
-    with open(out / "summary.csv", newline="") as fh:
-        summary = [r for r in csv.DictReader(fh) if r["metric"] == METRIC]
-    with open(out / "leaderboard.csv", newline="") as fh:
-        demo_set = " ".join(sorted({r["demo_set"] for r in csv.DictReader(fh)}))
+    summary = [r for r in read_rows(out / "summary.csv") if r["metric"] == METRIC]
+    demo_set = " ".join(sorted({r["demo_set"] for r in read_rows(out / "leaderboard.csv")}))
     code = subprocess.run(["git", "log", "-1", "--format=%h"], capture_output=True,
                           text=True, cwd=ROOT).stdout.strip()
+    meta = {"code": code or "unknown", **rerun_provenance(demo_set, command)}
     rows = [{"n_demos": int(r["n_demos"]), "method": r["method"],
-             "traced_without_penalty": r["mean"], "datasets": r["n"],
-             "date": date.today().isoformat(), "code": code or "unknown",
-             "toolkit_version": lopal.__version__, "demo_set": demo_set,
-             "command": command, "source": "rerun"} for r in summary]
+             "traced_without_penalty": r["mean"], "datasets": r["n"], **meta}
+            for r in summary]
     order = {m: i for i, m in enumerate(METHODS)}
     rows.sort(key=lambda r: (r["n_demos"], order.get(r["method"], len(order))))
-    with open(path, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=COLUMNS)
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(path, rows, COLUMNS)
     return len(rows)
 
 

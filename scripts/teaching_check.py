@@ -16,17 +16,16 @@ tables of docs/imperfection.md and docs/normalization.md
 
 from __future__ import annotations
 
-import csv
 import os
 import subprocess
 import sys
-from datetime import date
 from pathlib import Path
 
 import numpy as np
 
-import lopal
 from lopal_envs._parser import OneLineParser, folder_path, positive_int
+from lopal_envs.experiments.leaderboard import read_rows, write_csv
+from lopal_envs.experiments.provenance import rerun_provenance
 
 RESULTS = Path(__file__).resolve().parents[1] / "docs/results/imperfection"
 #: (normalize, eq3, n_components) of LP-GMR+I: the defaults, 0.3.0's pick (clip, range)
@@ -51,18 +50,15 @@ def teach_arguments(normalize: str, eq3: str, n_components, frictionless: bool) 
 
 def setting_rows(folder: Path, setting: tuple, command: str) -> list[dict]:
     """One row per trial: the mean and std over the participants of ``performance``."""
-    with open(folder / "leaderboard.csv", newline="") as fh:
-        rows = list(csv.DictReader(fh))
+    rows = read_rows(folder / "leaderboard.csv")
     by_trial: dict = {}
     for r in rows:
         by_trial.setdefault(int(r["trial"]), []).append(float(r["performance"]))
-    demo_set = " ".join(sorted({r["demo_set"] for r in rows}))
+    meta = rerun_provenance(" ".join(sorted({r["demo_set"] for r in rows})), command)
     normalize, eq3, n_components = setting
     return [{"normalize": normalize, "eq3": eq3, "n_components": n_components, "trial": trial,
              "participants": len(values), "performance_mean": round(float(np.mean(values)), 3),
-             "performance_std": round(float(np.std(values)), 3),
-             "date": date.today().isoformat(), "toolkit_version": lopal.__version__,
-             "demo_set": demo_set, "command": command, "source": "rerun"}
+             "performance_std": round(float(np.std(values)), 3), **meta}
             for trial, values in sorted(by_trial.items())]
 
 
@@ -87,10 +83,7 @@ def main(argv=None) -> int:
         rows += setting_rows(folder, setting, " ".join(["lopal-teach", *teach]))
     path = RESULTS / ("teaching_frictionless.csv" if args.frictionless else
                       "teaching_check.csv")
-    with open(path, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=COLUMNS)
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(path, rows, COLUMNS)
     print(f"wrote {len(rows)} rows to {path}")
     return 0
 
