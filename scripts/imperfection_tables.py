@@ -182,10 +182,9 @@ def teaching_check_table() -> str:
         for r in _read(name):
             by_setting.setdefault((r["normalize"], r["eq3"], r["n_components"]), []).append(r)
         for (normalize, eq3, k), rows in by_setting.items():
-            cells = " / ".join(f"{float(r['performance_mean']):.1f}"
-                               for r in sorted(rows, key=lambda r: int(r["trial"])))
-            spread = " / ".join(f"{float(r['performance_std']):.1f}"
-                                for r in sorted(rows, key=lambda r: int(r["trial"])))
+            rows.sort(key=lambda r: int(r["trial"]))
+            cells = " / ".join(f"{float(r['performance_mean']):.1f}" for r in rows)
+            spread = " / ".join(f"{float(r['performance_std']):.1f}" for r in rows)
             lines.append(f"| {friction} | `{normalize}` | `{eq3}` | {k} | {cells} ({spread}) |")
     return "\n".join(lines)
 

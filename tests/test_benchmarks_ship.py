@@ -5,6 +5,7 @@ scripts/make_tables.py reads."""
 import csv
 import importlib.util
 import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -124,13 +125,10 @@ def test_bench_suite_ships_the_suite_wall_against_its_tests_summed_time(
     def fake_pytest(argv, cwd):
         report = next(a for a in argv if a.startswith("--junitxml="))
         Path(report.split("=", 1)[1]).write_text(xml)
-        return subprocess_done(0)
+        return subprocess.CompletedProcess(argv, 0)
 
-    class subprocess_done:
-        def __init__(self, code):
-            self.returncode = code
-
-    assert bench_suite.test_times(_write(tmp_path / "r.xml", xml)) == {
+    (tmp_path / "r.xml").write_text(xml)
+    assert bench_suite.test_times(tmp_path / "r.xml") == {
         "tests/test_a.py::test_x": 3.0, "tests/test_a.py::test_y": 1.0,
         "tests/test_b.py::test_z[1]": 0.5}
     monkeypatch.setattr(bench_suite.subprocess, "run", fake_pytest)
@@ -148,11 +146,6 @@ def test_bench_suite_ships_the_suite_wall_against_its_tests_summed_time(
     assert row["headline"] == ("default suite 4 s wall with -n 2 (1.60x its tests' summed "
                                "time / 2); the 1 slowest 67 % of it")
     monkeypatch.setattr(bench_suite.subprocess, "run",
-                        lambda argv, cwd: subprocess_done(1))
+                        lambda argv, cwd: subprocess.CompletedProcess(argv, 1))
     clock = iter([0.0, 1.0])
     assert bench_suite.main([]) == 1
-
-
-def _write(path: Path, text: str) -> Path:
-    path.write_text(text)
-    return path
