@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lopal_envs._parser import OneLineParser, folder_path, positive_int
+from lopal_envs._parser import OneLineParser, check_output_folder, folder_path, positive_int
 from lopal_envs.experiments.leaderboard import read_rows, write_csv
 from lopal_envs.experiments.provenance import rerun_provenance
 
@@ -71,15 +71,20 @@ def main(argv=None) -> int:
     parser.add_argument("--frictionless", action="store_true",
                         help="without the joint friction: teaching_frictionless.csv")
     args = parser.parse_args(argv)
+    check_output_folder(parser, args.out)
     settings = FRICTIONLESS_SETTINGS if args.frictionless else SETTINGS
     rows = []
     for setting in settings:
         folder = args.out / ("_".join(map(str, setting))
                              + ("_frictionless" if args.frictionless else ""))
         teach = teach_arguments(*setting, args.frictionless)
-        subprocess.run([sys.executable, "-m", "lopal_envs.cli.teach", *teach, "--no-plots",
-                        "--no-progress", "--jobs", str(args.jobs), "--out", str(folder)],
-                       check=True)
+        done = subprocess.run([sys.executable, "-m", "lopal_envs.cli.teach", *teach,
+                               "--no-plots", "--no-progress", "--jobs", str(args.jobs),
+                               "--out", str(folder)])
+        if done.returncode != 0:  # lopal-teach said why; the shipped file is left as it was
+            print(f"teaching_check.py: lopal-teach failed for {setting} (exit "
+                  f"{done.returncode}); nothing written", file=sys.stderr)
+            return done.returncode
         rows += setting_rows(folder, setting, " ".join(["lopal-teach", *teach]))
     path = RESULTS / ("teaching_frictionless.csv" if args.frictionless else
                       "teaching_check.csv")

@@ -3,6 +3,7 @@ pipe's LfD protocol) and scripts/teaching_check.py (the normalisation teaching c
 on hand-made run outputs."""
 
 import csv
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -43,7 +44,7 @@ def test_teaching_check_means_and_spreads_over_the_participants(script, tmp_path
     check = script("teaching_check")
     calls = []
 
-    def fake_teach(argv, check):
+    def fake_teach(argv):
         """lopal-teach's leaderboard: participant Pk scores 10 k + trial (+ 1 frictionless)."""
         calls.append(argv)
         out = Path(argv[argv.index("--out") + 1])
@@ -52,6 +53,7 @@ def test_teaching_check_means_and_spreads_over_the_participants(script, tmp_path
         rows = [{"participant": f"P{k}", "trial": t, "demo_set": "c" * 16,
                  "performance": 10 * k + t + shift} for k in (1, 2) for t in (0, 1, 2)]
         write_csv(out / "leaderboard.csv", rows, list(rows[0]))
+        return subprocess.CompletedProcess(argv, 0)
 
     monkeypatch.setattr(check.subprocess, "run", fake_teach)
     monkeypatch.setattr(check, "RESULTS", tmp_path)
@@ -70,3 +72,20 @@ def test_teaching_check_means_and_spreads_over_the_participants(script, tmp_path
     assert "lp-gmr+i.n_components=30" in check.teach_arguments("range", "widen", 30, False)
     assert not any("n_components" in a for a in check.teach_arguments("all", "widen", "auto",
                                                                        False))
+
+
+def test_teaching_check_stops_at_a_failed_run_and_leaves_the_shipped_file(script, tmp_path,
+                                                                         monkeypatch, capsys):
+    check = script("teaching_check")
+    shipped = tmp_path / "teaching_check.csv"
+    shipped.write_text("as before\n")
+    monkeypatch.setattr(check, "RESULTS", tmp_path)
+    monkeypatch.setattr(check.subprocess, "run",
+                        lambda argv: subprocess.CompletedProcess(argv, 2))
+    assert check.main(["--out", str(tmp_path / "runs")]) == 2
+    assert "lopal-teach failed for ('all', 'widen', 'auto') (exit 2)" in capsys.readouterr().err
+    assert shipped.read_text() == "as before\n"
+    (tmp_path / "file").write_text("")
+    with pytest.raises(SystemExit):
+        check.main(["--out", str(tmp_path / "file")])
+    assert "--out" in capsys.readouterr().err
