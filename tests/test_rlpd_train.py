@@ -319,3 +319,43 @@ def test_car_demos_end_at_penalties_when_the_env_does():
     assert penalised.any()
     np.testing.assert_array_equal(dones[True], np.maximum(dones[False], penalised))
     assert dones[False].sum() == 2  # the two laps' last steps only
+
+
+
+def test_stop_at_penalty_free_ends_after_that_episode_and_resumes_exactly(demo_dir, tmp_path):
+    def train(out, *extra):
+        main(["--env", CLI_ENV, "--demos", str(demo_dir), "--out", str(out), "--steps",
+              str(STEPS), "--checkpoint-every", "100", "--eval-every", "0", "--utd", "4",
+              "--learning-starts", "50", "--net-arch", "16", "16", "--batch-size", "32",
+              "--n-critics", "4", "--seed", str(seed), "--quiet", *extra])
+        (row,) = read_rows(out / "leaderboard.csv")
+        return row, latest_checkpoint(out / "checkpoints")
+
+    # a seed whose first clean episode ends mid-run, after a checkpoint (5 here: step 229;
+    # the others in case another machine's rounding moves it)
+    for seed in (5, 6, 2, 8):
+        full, final_full = train(tmp_path / f"full_{seed}")
+        first = float(full["steps_to_penalty_free"])
+        if 100 < first < STEPS:
+            break
+    else:
+        pytest.fail("no seed has a penalty-free episode between steps 100 and STEPS")
+    first = int(first)
+    stopped, final = train(tmp_path / "stopped", "--stop-at-penalty-free")
+    assert int(stopped["steps"]) == first and stopped["steps_to_penalty_free"] == str(first)
+    assert stopped["episodes_to_penalty_free"] == full["episodes_to_penalty_free"]
+    assert final.name == f"step_{first:09d}"
+    with np.load(final / "buffer.npz") as buffer:
+        assert int(buffer["pos"]) == first  # the episode's last step is stored
+    _, again = train(tmp_path / "stopped", "--stop-at-penalty-free", "--resume")
+    assert again.name == final.name  # a stopped run resumed with the flag takes no step
+    _, final = train(tmp_path / "stopped", "--resume")
+    assert final.name == final_full.name
+    with np.load(final_full / "buffer.npz") as a, np.load(final / "buffer.npz") as b:
+        for name in a.files:
+            np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    pa = th.load(final_full / "policy.pt", weights_only=False)["state_dict"]
+    pb = th.load(final / "policy.pt", weights_only=False)["state_dict"]
+    assert all(th.equal(pa[key], pb[key]) for key in pa)
+    assert (tmp_path / f"full_{seed}" / "episodes.csv").read_text() \
+        == (tmp_path / "stopped" / "episodes.csv").read_text()

@@ -116,6 +116,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--success-progress", type=float, default=1.0,
                         help="final info['progress'] at which a terminated episode counts "
                              "as complete (envs that report info['is_success'] use that)")
+    parser.add_argument("--stop-at-penalty-free", action="store_true",
+                        help="end the run after its first penalty-free complete episode (the "
+                             "step that ended it stored and trained on: --resume with a "
+                             "larger --steps and without this flag continues exactly); "
+                             "--steps stays the budget")
     parser.add_argument("--leaderboard", default=None,
                         help="leaderboard CSV to append the result row to; None: "
                              "OUT/leaderboard.csv")

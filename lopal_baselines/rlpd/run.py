@@ -174,6 +174,8 @@ class TrainingMonitor(BaseCallback):
                     and episode["penalty"] == 0.0:
                 self.state["first_penalty_free"] = {"episodes": self.state["episodes"],
                                                     "steps": self.model.num_timesteps}
+                if self.args.stop_at_penalty_free:
+                    self.model.request_stop()
             if self.progress is not None:
                 self.progress.set_postfix(ep=self.state["episodes"], ret=f"{episode['return']:.1f}",
                                           pen=f"{episode['penalty']:.0f}")
@@ -367,6 +369,8 @@ def train_run(args, demos: list[Demonstration], out: Path) -> dict:
         mininterval=0.1 if sys.stderr.isatty() else 30.0)  # a log file: a line per 30 s
     monitor = TrainingMonitor(args, out, recorder, eval_env, state, progress)
     remaining = args.steps - model.num_timesteps
+    if args.stop_at_penalty_free and state["first_penalty_free"] is not None:
+        remaining = 0  # a resumed run that had stopped there
     if remaining > 0:
         model.learn(total_timesteps=remaining, callback=monitor, reset_num_timesteps=False,
                     log_interval=None)

@@ -19,6 +19,7 @@ from typing import Any, Callable
 import numpy as np
 import torch as th
 from stable_baselines3 import SAC
+from stable_baselines3.common.type_aliases import RolloutReturn
 from torch.func import grad_and_value
 from torch.nn import functional as F
 
@@ -198,6 +199,7 @@ class RLPD(SAC):
         self.compile_critic = compile_critic if compile_critic == "loss" else bool(compile_critic)
         self.n_target_critics = int(n_target_critics)
         self.backup_entropy = bool(backup_entropy)
+        self._stop_requested = False
         super().__init__(policy, env, learning_rate=learning_rate, buffer_size=buffer_size,
                          learning_starts=learning_starts, batch_size=batch_size, tau=tau,
                          gamma=gamma, train_freq=1, gradient_steps=utd,
@@ -234,7 +236,24 @@ class RLPD(SAC):
             self._critic_step_fn = _CompiledOrEager(critic_step, fullgraph=True)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_critic_loss_fn", "_critic_step_fn"]
+        return [*super()._excluded_save_params(), "_critic_loss_fn", "_critic_step_fn",
+                "_stop_requested"]
+
+    def request_stop(self) -> None:
+        """End ``learn`` before the next env step (e.g. from a callback's ``_on_step``).
+
+        SB3's own way, ``_on_step`` returning False, ends it before the step is stored;
+        here the step is stored and trained on first, so the model stops in the state
+        ``learn`` with that many ``total_timesteps`` would have left: a checkpoint of it
+        resumes exactly.
+        """
+        self._stop_requested = True
+
+    def collect_rollouts(self, *args, **kwargs) -> RolloutReturn:
+        if self._stop_requested:
+            self._stop_requested = False
+            return RolloutReturn(0, 0, continue_training=False)
+        return super().collect_rollouts(*args, **kwargs)
 
     def _compiled_critic_updates(self, batches, next_actions: th.Tensor,
                                  next_log_prob: th.Tensor, ent_coef: th.Tensor) -> list[th.Tensor]:
