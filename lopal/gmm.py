@@ -14,6 +14,7 @@ than one batched evaluation (the factor: ``benchmarks/bench_methods.py``, docs/m
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import contextvars
 import hashlib
@@ -25,7 +26,7 @@ import numpy as np
 
 from lopal.em import GaussianFeatures, em_full, exp_rows, normalize_rows, precision_cholesky
 
-__all__ = ["EM_ENGINES", "GMM", "bic", "condition", "fit_gmm", "fit_gmm_by_bic",
+__all__ = ["EM_ENGINES", "GMM", "FitCache", "bic", "condition", "fit_gmm", "fit_gmm_by_bic",
            "log_likelihood", "n_free_parameters", "shared_fits"]
 
 #: ``em=`` of :func:`fit_gmm`: the batched EM (:mod:`lopal.em`) or scikit-learn's.
@@ -93,8 +94,40 @@ class GMM:
 _SHARED: contextvars.ContextVar = contextvars.ContextVar("lopal_shared_fits", default=None)
 
 
+class FitCache(collections.OrderedDict):
+    """Fits kept across :func:`shared_fits` blocks: the ``maxsize`` most recently used.
+
+    A worker of a study passes one to every unit's block, so a unit that fits the same
+    data as an earlier one (a protocol's sessions may draw the same ordered subset)
+    reuses that GMM. The bound keeps a long run's memory flat (a K = 95 fit of 4-D
+    samples is about 20 KB).
+
+    Parameters
+    ----------
+    maxsize : int
+        Fits kept, at least 1 (default 512).
+    """
+
+    def __init__(self, maxsize: int = 512):
+        super().__init__()
+        if int(maxsize) != maxsize or maxsize < 1:
+            raise ValueError(f"FitCache: maxsize must be a positive integer, got {maxsize!r}")
+        self.maxsize = int(maxsize)
+
+    def __getitem__(self, key):
+        value = super().__getitem__(key)
+        self.move_to_end(key)
+        return value
+
+    def __setitem__(self, key, value):
+        super().__setitem__(key, value)
+        self.move_to_end(key)
+        if len(self) > self.maxsize:
+            self.popitem(last=False)
+
+
 @contextlib.contextmanager
-def shared_fits() -> Iterator[dict]:
+def shared_fits(fits: dict | None = None) -> Iterator[dict]:
     """Within the block, :func:`fit_gmm` fits each distinct input once.
 
     A fit is a pure function of its data and arguments, so a second call with the same
@@ -104,12 +137,18 @@ def shared_fits() -> Iterator[dict]:
     ``random_state`` is part of it, any other (a RandomState, whose draws depend on its
     history) bypasses the cache. Blocks nest; each has its own fits.
 
+    Parameters
+    ----------
+    fits : dict or FitCache, optional
+        Where the block keeps its fits, and finds earlier blocks' (a :class:`FitCache`
+        carried across a worker's units); default a new dict, gone with the block.
+
     Yields
     ------
     dict
         The block's fits by key (for inspection).
     """
-    fits: dict = {}
+    fits = {} if fits is None else fits
     token = _SHARED.set(fits)
     try:
         yield fits

@@ -126,3 +126,52 @@ def test_shared_fits_fit_each_distinct_input_once(monkeypatch):
         lopal.fit(demos, "gmr", n_components=10, random_state=np.random.RandomState(0))
         lopal.fit(demos, "gmr", n_components=10, random_state=np.random.RandomState(0))
     assert len(calls) == 6  # a RandomState's draws depend on its past: never shared
+
+
+def test_fit_cache_keeps_the_most_recently_used_fits():
+    from lopal.gmm import FitCache
+
+    cache = FitCache(maxsize=2)
+    cache["a"], cache["b"] = 1, 2
+    assert cache["a"] == 1  # a used last: b is the oldest
+    cache["c"] = 3
+    assert list(cache) == ["a", "c"]
+    with pytest.raises(ValueError, match="maxsize must be a positive integer"):
+        FitCache(0)
+
+
+def test_a_worker_reuses_the_fits_of_its_earlier_units(monkeypatch):
+    import lopal.gmm
+    from lopal_envs.experiments.lfd import EvaluationConfig, LfDStudy, session_order
+
+    calls = []
+    real = lopal.gmm.em_full
+    monkeypatch.setattr(lopal.gmm, "em_full",
+                        lambda *a, **k: calls.append(a[1]) or real(*a, **k))
+    demos = lopal_envs.default_demos("lopal/CarTrack-v0")[:3]
+    config = EvaluationConfig(methods=("gmr", "lp-gmr", "lp-gmr+i"), sessions=4, max_demos=1,
+                              rollout=False, ref_points=100,
+                              method_params={m: {"n_components": 8}
+                                             for m in ("gmr", "lp-gmr", "lp-gmr+i")})
+    study = LfDStudy(config, demos)
+    firsts = [int(session_order(3, config.seed, s)[0]) for s in range(4)]
+    assert len(set(firsts)) < 4  # 4 sessions from 3 demos: some start with the same one
+    units = study.plan()
+
+    def run(unit_list):
+        context = study.open()
+        try:
+            return [r for u in unit_list for r in study.run(u.spec, frozenset(u.keys),
+                                                            context).rows]
+        finally:
+            study.close(context)
+
+    rows = run(units)
+    # gmr fits [phase, pose], lp-gmr and lp-gmr+i share one [phase, l, pose] fit: two per
+    # distinct first demo, none for a session that repeats an earlier one's
+    assert len(calls) == 2 * len(set(firsts))
+    alone = [r for u in units for r in run([u])]  # a fresh worker each
+    assert len(calls) == 2 * len(set(firsts)) + 2 * 4
+    for shared, fresh in zip(rows, alone, strict=True):
+        for column in ("ref_penalty_fraction", "ref_path_length", "train_demos"):
+            assert shared[column] == fresh[column]

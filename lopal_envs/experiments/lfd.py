@@ -35,7 +35,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 import lopal
-from lopal.gmm import shared_fits
+from lopal.gmm import FitCache, shared_fits
 from lopal_envs.experiments import leaderboard
 from lopal_envs.experiments.contract import check_contract, make_study_env
 from lopal_envs.experiments.metrics import (
@@ -56,6 +56,7 @@ __all__ = [
     "EvaluationConfig",
     "LfDStudy",
     "VideoOptions",
+    "WorkerCache",
     "evaluate_unit",
     "import_plugins",
     "rollout_seed",
@@ -281,6 +282,19 @@ class EnvCache:
         self._envs.clear()
 
 
+@dataclass
+class WorkerCache:
+    """What a worker keeps across a run's units: its envs, and its GMM fits (a unit
+    that fits the data of an earlier one on the same worker reuses that fit)."""
+
+    envs: EnvCache
+    fits: FitCache = field(default_factory=FitCache)
+
+    def close(self):
+        self.envs.close()
+        self.fits.clear()
+
+
 def video_path(method: str, session: int, n_demos: int) -> str:
     """Where a unit's video of ``method`` goes, relative to the run folder."""
     return f"videos/{method}_session{session}_n{n_demos}.mp4"
@@ -394,11 +408,11 @@ class LfDStudy:
                      if index < self.config.videos.units else ())
                 for index, (s, k) in enumerate(units)]
 
-    def open(self) -> EnvCache:
+    def open(self) -> WorkerCache:
         import_plugins(self.config.plugins)
-        return EnvCache(self.config.env_id, self.config.env_kwargs)
+        return WorkerCache(EnvCache(self.config.env_id, self.config.env_kwargs))
 
-    def run(self, spec, todo: frozenset, context: EnvCache) -> UnitResult:
+    def run(self, spec, todo: frozenset, context: WorkerCache) -> UnitResult:
         import tempfile
         from pathlib import Path
 
@@ -408,12 +422,13 @@ class LfDStudy:
                    if self.row_key(m, n_demos, session) in todo]
         index = next(i for i, u in enumerate(self.plan()) if u.spec == spec)
         if index >= self.config.videos.units:
-            rows, failures = evaluate_unit(self, session, n_demos, methods, context)
+            rows, failures = evaluate_unit(self, session, n_demos, methods, context.envs,
+                                           fits=context.fits)
             return UnitResult(rows=rows, failures=failures)
         # films are made here and sent back as bytes: the driver writes every file
         with tempfile.TemporaryDirectory() as tmp:
-            rows, failures = evaluate_unit(self, session, n_demos, methods, context,
-                                           video_dir=Path(tmp))
+            rows, failures = evaluate_unit(self, session, n_demos, methods, context.envs,
+                                           video_dir=Path(tmp), fits=context.fits)
             artifacts = {}
             for method in methods:
                 made = Path(tmp) / Path(video_path(method, session, n_demos)).name
@@ -422,13 +437,14 @@ class LfDStudy:
                         made.read_bytes())
         return UnitResult(rows=rows, failures=failures, artifacts=artifacts)
 
-    def close(self, context: EnvCache) -> None:
+    def close(self, context: WorkerCache) -> None:
         context.close()
 
 
 def evaluate_unit(study: LfDStudy, session: int, n_demos: int,
                   methods: Sequence[str] | None = None, envs: EnvCache | None = None,
-                  video_dir=None) -> tuple[list[dict], list[UnitFailure]]:
+                  video_dir=None, fits: FitCache | None = None
+                  ) -> tuple[list[dict], list[UnitFailure]]:
     """Fit and evaluate ``methods`` on the first ``n_demos`` demos of ``session``'s order.
 
     Parameters
@@ -442,6 +458,9 @@ def evaluate_unit(study: LfDStudy, session: int, n_demos: int,
     video_dir : path-like, optional
         Film each method's closed-loop episode into this folder
         (``<method>_session<s>_n<n>.mp4``).
+    fits : FitCache, optional
+        Fits of earlier units to reuse and add to (:class:`WorkerCache`); else the
+        unit's methods share their fits only with each other.
 
     Returns
     -------
@@ -461,7 +480,7 @@ def evaluate_unit(study: LfDStudy, session: int, n_demos: int,
     unit = f"session {session}, n_demos {n_demos}"
     rows, failures = [], []
     try:
-        with shared_fits():  # LP-GMR and LP-GMR+I encode the same samples: one EM
+        with shared_fits(fits):  # LP-GMR and LP-GMR+I encode the same samples: one EM
             for method in (config.methods if methods is None else methods):
                 video = None if video_dir is None else {
                     "path": f"{video_dir}/{method}_session{session}_n{n_demos}.mp4",

@@ -26,6 +26,7 @@ from lopal_envs.experiments.lfd import (
     EnvCache,
     EvaluationConfig,
     LfDStudy,
+    WorkerCache,
     evaluate_unit,
 )
 from lopal_envs.experiments.units import Unit, UnitResult
@@ -123,25 +124,28 @@ class ImperfectionStudy:
         return units
 
     def open(self) -> dict:
-        return {}  # EnvCache per family, made on first use
+        return {}  # a WorkerCache per family, made on first use
 
     def run(self, spec, todo: frozenset, context: dict) -> UnitResult:
         family, session, n = spec
         f = FAMILIES[family]
-        envs = context.setdefault(family, EnvCache(f.env_id, f.env_kwargs))
+        cache = context.get(family)
+        if cache is None:
+            cache = context[family] = WorkerCache(EnvCache(f.env_id, f.env_kwargs))
         result = UnitResult()
         for variant in self.variants:
             study = self.protocol(family, session, variant)
             methods = [m for m in variant.methods if study.row_key(m, n, session) in todo]
             if methods:
-                rows, failures = evaluate_unit(study, session, n, methods, envs)
+                rows, failures = evaluate_unit(study, session, n, methods, cache.envs,
+                                               fits=cache.fits)
                 result.rows += rows
                 result.failures += failures
         return result
 
     def close(self, context: dict) -> None:
-        for envs in context.values():
-            envs.close()
+        for cache in context.values():
+            cache.close()
 
 
 def main(out, *, jobs: int | None = None, progress: bool = True, backend=None) -> int:
