@@ -27,6 +27,7 @@ from pathlib import Path
 from _ship import add_options, destination, ship
 
 import lopal_envs
+from lopal_envs._parser import positive_int
 from lopal_envs.experiments.leaderboard import read_rows
 from lopal_envs.experiments.lfd import SCHEMA, EvaluationConfig, LfDStudy
 from lopal_envs.experiments.local_backend import ProcessPoolBackend
@@ -72,9 +73,9 @@ def _ray(study, jobs: int, folder: Path) -> tuple[float, float, float]:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--sessions", type=int, default=2)
-    parser.add_argument("--jobs", type=int, default=2, help="workers of either backend")
-    parser.add_argument("--repeats", type=int, default=1, help="runs of each (best kept)")
+    parser.add_argument("--sessions", type=positive_int, default=2)
+    parser.add_argument("--jobs", type=positive_int, default=2, help="workers of either backend")
+    parser.add_argument("--repeats", type=positive_int, default=1, help="runs of each (best kept)")
     add_options(parser)
     args = parser.parse_args(argv)
     demos = tuple(lopal_envs.default_demos(ENV))

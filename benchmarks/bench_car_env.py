@@ -23,6 +23,7 @@ import pymunk
 from _ship import add_options, destination, ship
 
 import lopal_envs  # noqa: F401
+from lopal_envs._parser import positive_int
 from lopal_envs.car.env import CarTrackEnv
 
 
@@ -68,8 +69,8 @@ def env_loop(env, actions):
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=100_000, help="steps per timed run")
-    parser.add_argument("--repeats", type=int, default=3, help="timed runs (best is kept)")
+    parser.add_argument("--steps", type=positive_int, default=100_000, help="steps per timed run")
+    parser.add_argument("--repeats", type=positive_int, default=3, help="timed runs (best is kept)")
     add_options(parser)
     args = parser.parse_args(argv)
 

@@ -31,6 +31,7 @@ import lopal
 import lopal_envs
 from lopal.alignment import align_demonstrations
 from lopal.em import em_full, kmeans_plusplus_indices
+from lopal_envs._parser import positive_int
 from lopal_envs.experiments.provenance import demo_set_hash
 
 
@@ -45,8 +46,8 @@ def lp_data(demos, n_samples: int = 200) -> np.ndarray:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=5, help="best of N (default 5)")
-    parser.add_argument("-K", type=int, default=95, help="components (default 95)")
+    parser.add_argument("--repeats", type=positive_int, default=5, help="best of N (default 5)")
+    parser.add_argument("-K", type=positive_int, default=95, help="components (default 95)")
     add_options(parser)
     args = parser.parse_args(argv)
     demos = lopal_envs.default_demos("lopal/CarTrack-v0")

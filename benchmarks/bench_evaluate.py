@@ -33,6 +33,7 @@ from threadpoolctl import threadpool_limits
 import lopal
 import lopal_envs
 from lopal.methods import METHODS
+from lopal_envs._parser import positive_int
 from lopal_envs.experiments.leaderboard import Leaderboard, read_rows
 from lopal_envs.experiments.lfd import SCHEMA, EnvCache, EvaluationConfig, LfDStudy, evaluate_unit
 from lopal_envs.experiments.local_backend import InProcessBackend, ProcessPoolBackend
@@ -54,8 +55,8 @@ def _compute_seconds(study, backend) -> float:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--demos", type=int, default=5, help="training-set size")
-    parser.add_argument("--repeats", type=int, default=3, help="repeats (best is kept)")
+    parser.add_argument("--demos", type=positive_int, default=5, help="training-set size")
+    parser.add_argument("--repeats", type=positive_int, default=3, help="repeats (best is kept)")
     add_options(parser)
     args = parser.parse_args(argv)
     all_demos = lopal_envs.default_demos(ENV)

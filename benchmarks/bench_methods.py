@@ -37,6 +37,7 @@ import lopal  # noqa: E402
 from lopal.alignment import align_demonstrations  # noqa: E402
 from lopal.gmm import condition  # noqa: E402
 from lopal.methods import METHODS, default_n_components, default_n_samples  # noqa: E402
+from lopal_envs._parser import positive_int
 
 
 def step_latencies(policy, poses):
@@ -51,11 +52,11 @@ def step_latencies(policy, poses):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--repeats", type=int, default=3,
+    parser.add_argument("--repeats", type=positive_int, default=3,
                         help="repetitions of each fit; the best is reported (default 3)")
-    parser.add_argument("--M", type=int, default=1000,
+    parser.add_argument("--M", type=positive_int, default=1000,
                         help="reference samples (default 1000)")
-    parser.add_argument("--steps", type=int, default=5000,
+    parser.add_argument("--steps", type=positive_int, default=5000,
                         help="DS control steps timed (default 5000)")
     add_options(parser)
     args = parser.parse_args(argv)

@@ -28,6 +28,7 @@ import pybullet
 from _ship import add_options, destination, ship
 from tqdm import tqdm
 
+from lopal_envs._parser import positive_int
 from lopal_envs.pipe.env import PipeTraceEnv
 from lopal_envs.pipe.robot import ARM_JOINTS, TIP_LINK
 from lopal_envs.pipe.task import PIPE_RADIUS, TIP_RADIUS
@@ -86,9 +87,9 @@ def env_loop(env: PipeTraceEnv, n_env_steps: int, controller) -> float:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=600,
+    parser.add_argument("--steps", type=positive_int, default=600,
                         help="env steps per measurement (x10 control steps; default 600)")
-    parser.add_argument("--repeats", type=int, default=3,
+    parser.add_argument("--repeats", type=positive_int, default=3,
                         help="interleaved repetitions; the best of each is reported (default 3)")
     add_options(parser)
     args = parser.parse_args(argv)

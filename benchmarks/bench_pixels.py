@@ -28,6 +28,7 @@ import numpy as np  # noqa: E402
 from _ship import add_options, destination, ship  # noqa: E402
 
 import lopal_envs  # noqa: F401, E402
+from lopal_envs._parser import positive_int
 
 ENVS = ("CarRacing-v3", "lopal/CarTrackPixels-v0", "lopal/CarTrack-v0")
 
@@ -51,8 +52,8 @@ def runner(env_id: str, steps: int, seed: int = 0):
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=2000, help="steps a round (default 2000)")
-    parser.add_argument("--repeats", type=int, default=3, help="rounds, best kept (default 3)")
+    parser.add_argument("--steps", type=positive_int, default=2000, help="steps a round (default 2000)")
+    parser.add_argument("--repeats", type=positive_int, default=3, help="rounds, best kept (default 3)")
     add_options(parser)
     args = parser.parse_args(argv)
     env_ids = list(ENVS)

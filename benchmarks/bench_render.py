@@ -36,6 +36,7 @@ from _timing import best_of
 from threadpoolctl import threadpool_limits
 
 import lopal_envs
+from lopal_envs._parser import positive_int
 from lopal_envs.experiments.lfd import (
     EnvCache,
     EvaluationConfig,
@@ -188,9 +189,9 @@ def summary(frames: dict, costs: list[dict]) -> dict:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", choices=["car", "pipe", "both"], default="both")
-    parser.add_argument("--steps", type=int, default=2000, help="steps of the step rates")
-    parser.add_argument("--demos", type=int, default=5, help="n_demos of the unit")
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--steps", type=positive_int, default=2000, help="steps of the step rates")
+    parser.add_argument("--demos", type=positive_int, default=5, help="n_demos of the unit")
+    parser.add_argument("--repeats", type=positive_int, default=3)
     add_options(parser)
     args = parser.parse_args(argv)
     folder = destination(args)

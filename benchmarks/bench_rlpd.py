@@ -49,6 +49,7 @@ from torch import nn
 import lopal_envs  # noqa: F401  (registers the envs)
 from lopal_baselines.rlpd import RLPD, RLPDPolicy
 from lopal_baselines.rlpd.policies import DEFAULT_NET_ARCH
+from lopal_envs._parser import positive_int
 from lopal_envs.rollout import rollout
 
 #: the update paths the shipped table compares: eager, the compiled loss, the compiled step
@@ -150,8 +151,8 @@ def matmul_bound(arch, obs_dim: int, act_dim: int, batch: int = 256, n_critics: 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--env", default="lopal/CarTrack-v0", help="env id")
-    parser.add_argument("--steps", type=int, default=20, help="timed env steps per chunk")
-    parser.add_argument("--repeats", type=int, default=3, help="timed chunks per variant (best)")
+    parser.add_argument("--steps", type=positive_int, default=20, help="timed env steps per chunk")
+    parser.add_argument("--repeats", type=positive_int, default=3, help="timed chunks per variant (best)")
     parser.add_argument("--warmup", type=int, default=300, help="random steps before timing")
     parser.add_argument("--arch", type=int, nargs="+", action="append",
                         help="hidden sizes (repeatable); default: the project default and 256 256")

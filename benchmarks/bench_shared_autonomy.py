@@ -25,6 +25,7 @@ from lopal.demonstration import Reference
 from lopal.ds import DSPolicy
 from lopal.rotations import twist_from_poses
 from lopal.shared_autonomy import SharedAutonomyPolicy
+from lopal_envs._parser import positive_int
 
 BUDGET_S = 1e-3  # one step of a 1 kHz control loop
 GOAL_S = 20e-6
@@ -66,8 +67,8 @@ def time_per_step(step, poses, wrenches, reset) -> float:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--steps", type=int, default=20000, help="control steps per repeat")
-    parser.add_argument("--repeats", type=int, default=5,
+    parser.add_argument("--steps", type=positive_int, default=20000, help="control steps per repeat")
+    parser.add_argument("--repeats", type=positive_int, default=5,
                         help="repeats; the best median is reported")
     parser.add_argument("--seed", type=int, default=0, help="seed of the poses and wrenches")
     add_options(parser)

@@ -26,6 +26,8 @@ from pathlib import Path
 
 from _ship import add_options, destination, ship
 
+from lopal_envs._parser import positive_int
+
 ROOT = Path(__file__).resolve().parents[1]
 GOAL_S = 120.0
 
@@ -41,8 +43,8 @@ def test_times(report: Path) -> dict[str, float]:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--jobs", type=int, default=2, help="pytest-xdist workers (-n)")
-    parser.add_argument("--top", type=int, default=10, help="slowest tests listed")
+    parser.add_argument("--jobs", type=positive_int, default=2, help="pytest-xdist workers (-n)")
+    parser.add_argument("--top", type=positive_int, default=10, help="slowest tests listed")
     add_options(parser)
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:

@@ -33,6 +33,7 @@ import lopal_envs
 from lopal import DemonstrationError, load_demos
 from lopal.methods import DegenerateDataWarning
 from lopal_baselines import tlfsd
+from lopal_envs._parser import positive_int
 
 ENV_ID = "lopal/CarTrack-v0"
 
@@ -179,13 +180,13 @@ def bench_car(directory: str | None, n_iterations: int) -> None:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--points", type=int, default=400,
+    parser.add_argument("--points", type=positive_int, default=400,
                         help="points N of the timed quadratic problems (default 400)")
-    parser.add_argument("--repeats", type=int, default=5,
+    parser.add_argument("--repeats", type=positive_int, default=5,
                         help="timing repeats; the best is reported (default 5)")
     parser.add_argument("--demos", default=None,
                         help="folder of car demonstrations (.npz); default: the shipped set")
-    parser.add_argument("--iterations", type=int, default=5,
+    parser.add_argument("--iterations", type=positive_int, default=5,
                         help="iterations of iterative generative learning (default 5)")
     add_options(parser)
     args = parser.parse_args(argv)

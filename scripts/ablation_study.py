@@ -43,6 +43,7 @@ import lopal  # noqa: E402
 import lopal_envs  # noqa: E402
 from lopal.atomic import atomic_write  # noqa: E402
 from lopal.presets import POLICY_PARAMETERS, resolve_preset  # noqa: E402
+from lopal_envs._parser import positive_int
 from lopal_envs.car.demonstrator import DEFAULT_DEMOS, record_demo  # noqa: E402
 from lopal_envs.car.env import CarTrackEnv  # noqa: E402
 from lopal_envs.experiments.leaderboard import read_rows, write_csv  # noqa: E402
@@ -314,9 +315,9 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, required=True, help="results folder")
     parser.add_argument("--cache", type=Path, default=None,
                         help="held-out demo sets (default: OUT/demos)")
-    parser.add_argument("--sessions", type=int, default=10)
-    parser.add_argument("--max-demos", type=int, default=5)
-    parser.add_argument("--jobs", type=int, default=1)
+    parser.add_argument("--sessions", type=positive_int, default=10)
+    parser.add_argument("--max-demos", type=positive_int, default=5)
+    parser.add_argument("--jobs", type=positive_int, default=1)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS),
                         choices=list(VARIANTS))

@@ -31,6 +31,7 @@ from tqdm import tqdm
 
 import lopal_envs
 from lopal import load_demos, save_demos
+from lopal_envs._parser import positive_int
 from lopal_envs.fingerprint import regeneration_differences
 from lopal_envs.pipe.user import PARTICIPANTS
 from lopal_envs.rollout import rollout
@@ -85,8 +86,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=lopal_envs.default_demos_dir(ENV_ID),
                         help="output folder (default: the shipped lopal_envs/data/pipe_default)")
-    parser.add_argument("--sets", type=int, default=6, help="number of demo sets (default 6)")
-    parser.add_argument("--per-set", type=int, default=4, help="demos per set (default 4)")
+    parser.add_argument("--sets", type=positive_int, default=6, help="number of demo sets (default 6)")
+    parser.add_argument("--per-set", type=positive_int, default=4, help="demos per set (default 4)")
     parser.add_argument("--pipe", type=int, default=0, help="pipe seed (default 0, the env default)")
     parser.add_argument("--check", action="store_true",
                         help="regenerate into a temporary folder and compare with --out (the "

@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
-import subprocess
 import sys
 from pathlib import Path
 
@@ -26,7 +24,7 @@ from lopal.methods import METHODS
 from lopal_envs._parser import OneLineParser, folder_path, positive_int
 from lopal_envs.cli import evaluate
 from lopal_envs.experiments.leaderboard import read_rows, write_csv
-from lopal_envs.experiments.provenance import rerun_provenance, shipped_command
+from lopal_envs.experiments.provenance import git_revision, rerun_provenance, ship_result
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "docs/results/pipe_lfd.csv"
@@ -41,9 +39,7 @@ def ship(out: Path, command: str, path: Path = SHIPPED) -> int:
     its rows."""
     summary = [r for r in read_rows(out / "summary.csv") if r["metric"] == METRIC]
     demo_set = " ".join(sorted({r["demo_set"] for r in read_rows(out / "leaderboard.csv")}))
-    code = subprocess.run(["git", "log", "-1", "--format=%h"], capture_output=True,
-                          text=True, cwd=ROOT).stdout.strip()
-    meta = {"code": code or "unknown", **rerun_provenance(demo_set, command)}
+    meta = {"code": git_revision(ROOT), **rerun_provenance(demo_set, command)}
     rows = [{"n_demos": int(r["n_demos"]), "method": r["method"],
              "traced_without_penalty": r["mean"], "datasets": r["n"], **meta}
             for r in summary]
@@ -74,14 +70,11 @@ def main(argv=None) -> int:
     if code not in (0, 1):
         return code
     if args.ship or args.ship_to:
-        command = shipped_command("python scripts/pipe_lfd.py",
-                                  argv if argv is not None else sys.argv[1:],
-                                  leave_out=("--ship",), leave_out_with_value=("--ship-to",))
         path = args.ship_to or SHIPPED
-        print(f"wrote {ship(args.out, command, path)} rows to {path}")
-        if path == SHIPPED:
-            shutil.copyfile(args.out / f"{METRIC}_vs_demos.png", FIGURE)
-            print(f"copied the run's figure to {FIGURE}")
+        ship_result("python scripts/pipe_lfd.py", argv if argv is not None else sys.argv[1:],
+                    path, lambda to, command: ship(args.out, command, to),
+                    figure=(args.out / f"{METRIC}_vs_demos.png", FIGURE)
+                    if path == SHIPPED else None)
     return code
 
 

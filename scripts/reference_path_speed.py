@@ -20,6 +20,7 @@ import numpy as np
 import lopal
 import lopal_envs
 from lopal.methods import METHODS
+from lopal_envs._parser import positive_int
 
 
 def speeds(twist: np.ndarray) -> np.ndarray:
@@ -29,7 +30,7 @@ def speeds(twist: np.ndarray) -> np.ndarray:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, nargs="+", default=[1, 2, 5, 15])
-    parser.add_argument("--M", type=int, default=1000)
+    parser.add_argument("--M", type=positive_int, default=1000)
     parser.add_argument("--preset", default=None)
     args = parser.parse_args(argv)
     demos = lopal_envs.default_demos("lopal/CarTrack-v0")

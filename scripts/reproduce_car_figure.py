@@ -29,18 +29,14 @@ a fraction of the sessions).
 from __future__ import annotations
 
 import argparse
-import csv
 import math
-import shutil
-import subprocess
 import sys
-from datetime import date
 from pathlib import Path
 
-import lopal
+from lopal_envs._parser import positive_int
 from lopal_envs.cli import evaluate
-from lopal_envs.experiments.leaderboard import parse_float, read_rows
-from lopal_envs.experiments.provenance import shipped_command
+from lopal_envs.experiments.leaderboard import parse_float, read_rows, write_csv
+from lopal_envs.experiments.provenance import git_revision, rerun_provenance, ship_result
 from lopal_envs.experiments.statistics import format_table
 
 SHIPPED = Path(__file__).parents[1] / "docs" / "results" / "car_protocol.csv"
@@ -63,8 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0],
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument("--sessions", type=int, default=50, help="sessions (the paper: 50)")
-    parser.add_argument("--jobs", type=int, default=2, help="worker processes")
+    parser.add_argument("--sessions", type=positive_int, default=50, help="sessions (the paper: 50)")
+    parser.add_argument("--jobs", type=positive_int, default=2, help="worker processes")
     parser.add_argument("--out", type=Path, default=Path("results/paper"), help="output folder")
     parser.add_argument("--with-rollouts", action="store_true",
                         help="also run the closed-loop episodes (the paper's Fig. 5 scores "
@@ -81,9 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
 def ship(out: Path, sessions: int, command: str, path: Path = SHIPPED) -> int:
     """The means of ``out/summary.csv`` as the shipped result file; returns its rows."""
     summary = [r for r in read_rows(out / "summary.csv")]
-    demo_set = {r["demo_set"] for r in read_rows(out / "leaderboard.csv")}
-    code = subprocess.run(["git", "log", "-1", "--format=%h"], capture_output=True,
-                          text=True, cwd=Path(__file__).parent).stdout.strip()
+    demo_set = " ".join(sorted({r["demo_set"] for r in read_rows(out / "leaderboard.csv")}))
+    meta = {"sessions": sessions, "code": git_revision(Path(__file__).parent),
+            **rerun_provenance(demo_set, command)}
     rows = []
     for r in summary:
         column = {METRIC: r["method"], "demo_penalty_path_fraction_mean": "demos_mean",
@@ -95,14 +91,8 @@ def ship(out: Path, sessions: int, command: str, path: Path = SHIPPED) -> int:
         if not math.isfinite(parse_float(r["mean"])):
             continue  # a metric of the closed loop, which this run did not drive
         rows.append({"n_demos": int(r["n_demos"]), "column": column, "value": r["mean"],
-                     "sessions": sessions, "date": date.today().isoformat(),
-                     "code": code or "unknown", "toolkit_version": lopal.__version__,
-                     "demo_set": " ".join(sorted(demo_set)), "command": command,
-                     "source": "rerun"})
-    with open(path, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=COLUMNS)
-        writer.writeheader()
-        writer.writerows(sorted(rows, key=lambda r: (r["n_demos"], r["column"])))
+                     **meta})
+    write_csv(path, sorted(rows, key=lambda r: (r["n_demos"], r["column"])), COLUMNS)
     return len(rows)
 
 
@@ -157,15 +147,12 @@ def main(argv=None) -> int:
                   f"(n_demos {weakest['n_demos']}, {weakest['pair']}), CI95 "
                   f"[{weakest['ci_low']:.2f}, {weakest['ci_high']:.2f}]")
     if args.ship or args.ship_to:
-        command = shipped_command("python scripts/reproduce_car_figure.py",
-                                  argv if argv is not None else sys.argv[1:],
-                                  leave_out=("--ship",), leave_out_with_value=("--ship-to",))
         path = args.ship_to or SHIPPED
-        n = ship(args.out, args.sessions, command, path)
-        print(f"wrote {n} rows to {path}")
-        if path == SHIPPED:
-            shutil.copyfile(args.out / f"{METRIC}_vs_demos.png", FIGURE)
-            print(f"copied the run's figure to {FIGURE}")
+        ship_result("python scripts/reproduce_car_figure.py",
+                    argv if argv is not None else sys.argv[1:], path,
+                    lambda to, command: ship(args.out, args.sessions, command, to),
+                    figure=(args.out / f"{METRIC}_vs_demos.png", FIGURE)
+                    if path == SHIPPED else None)
     return code
 
 

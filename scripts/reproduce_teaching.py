@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lopal_envs._parser import positive_int
 from lopal_envs.cli import teach
 from lopal_envs.experiments.leaderboard import parse_float, read_rows, write_csv
 from lopal_envs.experiments.provenance import (
@@ -126,7 +127,7 @@ def main(argv=None) -> int:
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("runs/teach_paper"),
                         help="output folder (leaderboard, demos, statistics, plots)")
-    parser.add_argument("--jobs", type=int, default=2, help="parallel worker processes")
+    parser.add_argument("--jobs", type=positive_int, default=2, help="parallel worker processes")
     parser.add_argument("--seed", type=int, default=0, help="base seed")
     parser.add_argument("--ship", action="store_true",
                         help="run with and without joint friction (OUT/friction, "

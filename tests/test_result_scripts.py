@@ -1,6 +1,7 @@
 """The scripts that write a shipped results file from a run: scripts/pipe_lfd.py (the
-pipe's LfD protocol) and scripts/teaching_check.py (the normalisation teaching checks),
-on hand-made run outputs."""
+pipe's LfD protocol), scripts/reproduce_car_figure.py (the car protocol) and
+scripts/teaching_check.py (the normalisation teaching checks), on hand-made run outputs;
+their shared --ship step (provenance.ship_result, git_revision)."""
 
 import csv
 import subprocess
@@ -10,6 +11,7 @@ import pytest
 
 import lopal
 from lopal_envs.experiments.leaderboard import read_rows, write_csv
+from lopal_envs.experiments.provenance import git_revision, ship_result
 
 
 def test_pipe_lfd_ship_keeps_the_traced_metric_in_method_order(script, tmp_path):
@@ -31,6 +33,59 @@ def test_pipe_lfd_ship_keeps_the_traced_metric_in_method_order(script, tmp_path)
     assert [float(r["traced_without_penalty"]) for r in rows] == [13, 18, 23, 28]
     assert rows[0]["demo_set"] == f"{'a' * 16} {'b' * 16}" and rows[0]["datasets"] == "6"
     assert rows[0]["toolkit_version"] == lopal.__version__ and rows[0]["source"] == "rerun"
+
+
+
+def test_car_figure_ship_names_each_column_once_in_order(script, tmp_path):
+    car = script("reproduce_car_figure")
+    out = tmp_path / "run"
+    out.mkdir()
+    summary = [{"method": m, "n_demos": n, "metric": metric, "mean": value}
+               for n in (2, 1) for m in ("lp-gmr", "gmr")
+               for metric, value in (("ref_penalty_path_fraction", 0.1 * n),
+                                     ("demo_penalty_path_fraction_mean", 0.5),
+                                     ("rollout_completed", "nan"), ("fit_time_s", 1.0))]
+    write_csv(out / "summary.csv", summary, list(summary[0]))
+    write_csv(out / "leaderboard.csv", [{"demo_set": "c" * 16}], ["demo_set"])
+    path = tmp_path / "car_protocol.csv"
+    # per n: the two methods and the demos' mean once (not per method); the closed loop
+    # that did not run and metrics the table does not show are left out
+    assert car.ship(out, 50, "python scripts/reproduce_car_figure.py", path) == 6
+    rows = read_rows(path)
+    assert [(r["n_demos"], r["column"]) for r in rows] == [
+        ("1", "demos_mean"), ("1", "gmr"), ("1", "lp-gmr"),
+        ("2", "demos_mean"), ("2", "gmr"), ("2", "lp-gmr")]
+    assert float(rows[-1]["value"]) == pytest.approx(0.2) and rows[0]["sessions"] == "50"
+    assert rows[0]["demo_set"] == "c" * 16 and rows[0]["source"] == "rerun"
+    assert rows[0]["code"] == git_revision(Path(car.__file__).parent) != ""
+
+
+def test_ship_result_records_the_command_without_its_ship_options(tmp_path, capsys):
+    made, shipped = tmp_path / "made.png", tmp_path / "shipped.png"
+    made.write_bytes(b"new plot")
+    shipped.write_bytes(b"old plot")
+    written = {}
+
+    def write(path, command):
+        written.update(path=path, command=command)
+        return 3
+
+    ship_result("python scripts/x.py", ["--jobs", "2", "--ship-to", "A.csv", "--ship",
+                                        "--ship-to=B.csv", "--", "--preset", "paper"],
+                tmp_path / "x.csv", write, figure=(made, shipped))
+    assert written == {"path": tmp_path / "x.csv",
+                       "command": "python scripts/x.py --jobs 2 -- --preset paper"}
+    assert shipped.read_bytes() == b"new plot"
+    assert capsys.readouterr().out.splitlines() == [
+        f"wrote 3 rows to {tmp_path / 'x.csv'}", f"copied the run's figure to {shipped}"]
+
+
+def test_git_revision_is_the_checkouts_commit_or_unknown(tmp_path):
+    here = subprocess.run(["git", "log", "-1", "--format=%h"], capture_output=True,
+                          text=True, cwd=Path(__file__).parent)
+    if here.returncode == 0:
+        assert git_revision(Path(__file__).parent) == here.stdout.strip()
+    assert git_revision(tmp_path) == "unknown"  # no checkout there
 
 
 def test_pipe_lfd_refuses_a_bad_jobs_in_one_line(script, capsys):
@@ -89,3 +144,11 @@ def test_teaching_check_stops_at_a_failed_run_and_leaves_the_shipped_file(script
     with pytest.raises(SystemExit):
         check.main(["--out", str(tmp_path / "file")])
     assert "--out" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name, argv", [("reproduce_car_figure", ["--sessions", "0"]),
+                                        ("reproduce_car_figure", ["--jobs", "-1"])])
+def test_car_figure_refuses_a_count_below_one(script, capsys, name, argv):
+    with pytest.raises(SystemExit):
+        script(name).main(argv)
+    assert f"{argv[0]}: expected a positive integer, got {argv[1]}" in capsys.readouterr().err

@@ -14,16 +14,21 @@ node's) and the time.
 
 The result files shipped in ``docs/results/`` (the docs' tables are generated from them,
 ``scripts/make_tables.py``) carry :data:`RESULT_COLUMNS` in every row;
-:func:`rerun_provenance` gives them for figures this toolkit has just computed, and
-:func:`shipped_command` the command line that did it.
+:func:`rerun_provenance` gives them for figures this toolkit has just computed,
+:func:`shipped_command` the command line that did it, :func:`git_revision` the commit
+of the code, and :func:`ship_result` is a result script's ``--ship`` / ``--ship-to``.
 """
 
 from __future__ import annotations
 
 import hashlib
+import os
 import shlex
+import shutil
+import subprocess
 from datetime import datetime, timezone
-from typing import Iterable, Sequence
+from pathlib import Path
+from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -31,7 +36,8 @@ import lopal
 from lopal_envs.fingerprint import platform_summary
 
 __all__ = ["HASH_LENGTH", "RESULT_COLUMNS", "combined_hash", "demo_hash", "demo_set_hash",
-           "rerun_provenance", "row_provenance", "shipped_command"]
+           "git_revision", "rerun_provenance", "row_provenance", "ship_result",
+           "shipped_command"]
 
 HASH_LENGTH = 16  # hex digits: 64 bits, ample to tell demo sets apart
 #: the provenance columns of every shipped result file's rows: ``source`` is ``rerun`` or
@@ -104,3 +110,29 @@ def shipped_command(program: str, argv: Sequence[str], leave_out: Sequence[str] 
                                               for o in leave_out_with_value):
             kept.append(arg)
     return " ".join([program, *(shlex.quote(a) for a in kept)])
+
+
+def git_revision(folder: str | os.PathLike) -> str:
+    """The short commit of the git checkout holding ``folder``; "unknown" outside one
+    (an installed wheel) or without git."""
+    try:
+        done = subprocess.run(["git", "log", "-1", "--format=%h"], capture_output=True,
+                              text=True, cwd=folder)
+    except OSError:
+        return "unknown"
+    return done.stdout.strip() if done.returncode == 0 and done.stdout.strip() else "unknown"
+
+
+def ship_result(program: str, argv: Sequence[str], path: str | os.PathLike,
+                write: Callable[[Path, str], int],
+                figure: tuple[str | os.PathLike, str | os.PathLike] | None = None) -> None:
+    """A result script's ``--ship`` / ``--ship-to PATH``: ``write(path, command)`` writes
+    the rows and returns how many, ``command`` being ``program`` and ``argv`` without those
+    two options (:func:`shipped_command`); ``figure`` ``(made, shipped)`` copies the run's
+    plot over the shipped one too. Each step is printed."""
+    command = shipped_command(program, argv, leave_out=("--ship",),
+                              leave_out_with_value=("--ship-to",))
+    print(f"wrote {write(Path(path), command)} rows to {path}")
+    if figure is not None:
+        shutil.copyfile(*figure)
+        print(f"copied the run's figure to {figure[1]}")
