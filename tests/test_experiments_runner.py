@@ -19,14 +19,14 @@ from lopal_envs.experiments import leaderboard
 from lopal_envs.experiments.contract import INFO_KEYS, LfDEnv, check_contract
 from lopal_envs.experiments.lfd import SCHEMA, EvaluationConfig, LfDStudy
 from lopal_envs.experiments.local_backend import InProcessBackend
-from lopal_envs.experiments.metrics import METRICS
+from lopal_envs.experiments.metrics import wall_columns
 from lopal_envs.experiments.provenance import demo_hash, demo_set_hash
 from lopal_envs.experiments.runner import run_study
 from lopal_envs.experiments.units import Unit, UnitResult
 
 TESTS = Path(__file__).parent
 PLUGIN = "test_evaluate_fakes"
-WALL = {m.name for m in METRICS.values() if m.timing} | {"timestamp"}
+WALL = wall_columns()
 
 
 def _env():

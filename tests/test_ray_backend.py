@@ -26,7 +26,7 @@ import lopal  # noqa: E402
 from lopal_envs.experiments import leaderboard  # noqa: E402
 from lopal_envs.experiments.backends import make_backend  # noqa: E402
 from lopal_envs.experiments.lfd import SCHEMA  # noqa: E402
-from lopal_envs.experiments.metrics import METRICS  # noqa: E402
+from lopal_envs.experiments.metrics import wall_columns  # noqa: E402
 from lopal_envs.experiments.ray_backend import RayBackend  # noqa: E402
 from lopal_envs.experiments.runner import run_study  # noqa: E402
 from lopal_envs.experiments.units import Unit, UnitResult  # noqa: E402
@@ -34,7 +34,7 @@ from lopal_envs.experiments.units import Unit, UnitResult  # noqa: E402
 TESTS = Path(__file__).parent
 ROOT = TESTS.parent
 PLUGIN = "test_evaluate_fakes"
-WALL = {m.name for m in METRICS.values() if m.timing} | {"timestamp"}
+WALL = wall_columns()
 
 
 def _pythonpath() -> str:
@@ -473,7 +473,7 @@ def test_rlpd_seeds_on_ray_equal_the_local_backend(ray_instance, tmp_path):
         same_run(tmp_path / "ray" / f"seed_{seed}", tmp_path / "local" / f"seed_{seed}")
 
     def rows(folder):
-        return {RLPD.key(r): {k: v for k, v in r.items() if k != "timestamp"}
+        return {RLPD.key(r): {k: v for k, v in r.items() if k not in WALL}
                 for r in leaderboard.read_rows(folder / "leaderboard.csv")}
 
     assert len(rows(tmp_path / "local")) == len(SEEDS)

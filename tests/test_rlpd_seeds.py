@@ -19,6 +19,7 @@ from lopal_baselines.rlpd.cli import main
 from lopal_baselines.rlpd.run import SCHEMA
 from lopal_baselines.rlpd.seeds import summarize_seeds
 from lopal_envs.experiments.leaderboard import read_rows
+from lopal_envs.experiments.metrics import wall_columns
 
 TESTS = Path(__file__).parent
 CLI_ENV = f"test_rlpd_envs:{ENV_ID}"
@@ -48,7 +49,8 @@ def _env():
 
 
 def _without_time(rows):
-    return {SCHEMA.key(r): {k: v for k, v in r.items() if k != "timestamp"} for r in rows}
+    return {SCHEMA.key(r): {k: v for k, v in r.items() if k not in wall_columns()}
+            for r in rows}
 
 
 def same_run(a: Path, b: Path) -> None:

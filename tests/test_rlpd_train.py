@@ -94,6 +94,7 @@ def test_killed_run_resumes_exactly_where_its_checkpoint_left_it(runs):
     rows = [read_rows(runs[run] / "leaderboard.csv") for run in ("full", "killed")]
     for row in rows:
         assert len(row) == 1 and row[0].pop("timestamp")
+        assert float(row[0].pop("train_time_s")) > 0  # the killed run's: both its parts
     assert rows[0] == rows[1]
 
 

@@ -21,6 +21,7 @@ import csv
 import importlib.util
 import json
 import sys
+import time
 from pathlib import Path
 
 import gymnasium as gym
@@ -156,6 +157,7 @@ class TrainingMonitor(BaseCallback):
         self.args, self.out, self.recorder, self.eval_env = args, out, recorder, eval_env
         self.state = state
         self.progress = progress
+        self.started = (time.perf_counter(), float(state.get("train_time_s", 0.0)))
         self.episode_log = _log(out / "episodes.csv", EPISODE_COLUMNS, ["seed", "episode"])
         self.eval_log = _log(out / "eval.csv", EVAL_COLUMNS, ["seed", "timesteps"])
 
@@ -196,6 +198,8 @@ class TrainingMonitor(BaseCallback):
             logger.dump(t)
 
     def checkpoint_now(self) -> None:
+        clock, before = self.started
+        self.state["train_time_s"] = before + time.perf_counter() - clock
         save_checkpoint(self.out / "checkpoints", self.model, self.recorder, self.state,
                         keep=self.args.keep_checkpoints)
 
@@ -423,7 +427,8 @@ def _leaderboard_row(args, model, state: dict, demos: list[Demonstration]) -> di
         "steps_to_penalty_free": first.get("steps"),
         "episodes": state["episodes"], "steps": int(model.num_timesteps),
         "eval_return": last.get("return"), "eval_penalty": last.get("penalty"),
-        "eval_progress": last.get("progress"), **row_provenance(),
+        "eval_progress": last.get("progress"), "train_time_s": state.get("train_time_s"),
+        **row_provenance(),
     }
 
 

@@ -34,6 +34,7 @@ __all__ = [
     "study_metrics",
     "sync_markdown",
     "traced_without_penalty",
+    "wall_columns",
 ]
 
 
@@ -92,6 +93,12 @@ def study_metrics(study: str) -> list[Metric]:
         raise KeyError(f"no metric is declared for study '{study}'; studies: "
                        f"{', '.join(sorted({s for m in METRICS.values() for s in m.studies}))}")
     return out
+
+
+def wall_columns() -> set[str]:
+    """The row columns that differ between otherwise identical runs: the timing metrics
+    and the row's ``timestamp``."""
+    return {m.name for m in METRICS.values() if m.timing} | {"timestamp"}
 
 
 def markdown_table(study: str) -> str:
@@ -212,6 +219,8 @@ declare("steps", "", "env steps of the run", RLPD)
 declare("eval_return", "", "return of the last deterministic evaluation", RLPD)
 declare("eval_penalty", "", "step penalties of the last evaluation", RLPD)
 declare("eval_progress", "", "final progress of the last evaluation", RLPD)
+declare("train_time_s", "s", "wall time of the training, summed over its resumes (steps "
+        "redone after a kill count again)", RLPD, timing=True)
 
 
 # ------------------------------------------------------------------------- the maths
