@@ -295,7 +295,7 @@ def rlpd() -> str:
     name = "rlpd.csv"
     rows = read(name)
     body = [[r["seed"], r["episode"], f"{int(r['env_steps']):,}",
-             f"{int(r['budget_steps']):,} steps ({r['wall_min']} min on 2 cores)"] for r in rows]
+             f"{int(r['budget_steps']):,} steps ({r['wall_min']} min)"] for r in rows]
     seeds = markdown(["seed", "first penalty-free lap: episode", "env steps", "budget used"],
                      body)
     episodes = [int(r["episode"]) for r in rows]
@@ -305,7 +305,7 @@ def rlpd() -> str:
         f" +- {statistics.stdev(episodes):.1f}" if spread else "")
     mean_s = f"{statistics.mean(steps):,.0f}" + (
         f" +- {statistics.stdev(steps):,.0f}" if spread else "")
-    over = "seeds " + " and ".join(r["seed"] for r in rows)
+    over = "seeds " + ", ".join(r["seed"] for r in rows)
     summary = markdown(["first penalty-free lap", "episodes", "env steps", "over"],
                        [["the paper (RLPD, Sec. IV)", *PAPER_RLPD, "its runs"],
                         ["measured here, mean +- std (ddof 1)", mean_e, mean_s, over]])

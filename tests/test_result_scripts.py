@@ -4,6 +4,7 @@ scripts/teaching_check.py (the normalisation teaching checks), on hand-made run 
 their shared --ship step (provenance.ship_result, git_revision)."""
 
 import csv
+import json
 import subprocess
 from pathlib import Path
 
@@ -152,3 +153,59 @@ def test_car_figure_refuses_a_count_below_one(script, capsys, name, argv):
     with pytest.raises(SystemExit):
         script(name).main(argv)
     assert f"{argv[0]}: expected a positive integer, got {argv[1]}" in capsys.readouterr().err
+
+
+def _seeds_run(tmp_path, seeds):
+    """A ``lopal-train-rlpd --seeds`` folder as the script reads it: the leaderboard's
+    rows and each seed's config.json (as the run writes it)."""
+    from lopal_baselines.rlpd.cli import build_parser
+    from lopal_baselines.rlpd.run import config
+
+    run = tmp_path / "seeds"
+    rows = []
+    for seed, first in seeds.items():
+        folder = run / f"seed_{seed}"
+        folder.mkdir(parents=True)
+        args = build_parser().parse_args([
+            "--out", str(folder), "--seed", str(seed), "--steps", "150000",
+            "--env-kwargs", '{"reward": "legacy", "terminate_on_penalty": true}',
+            "--stop-at-penalty-free", "--net-arch", "64", "64"])
+        args.demos = str(Path(__file__).resolve().parents[1] / "lopal_envs/data/car_default")
+        (folder / "config.json").write_text(json.dumps(config(args)))
+        rows.append({"seed": seed, "episodes_to_penalty_free": first[0] if first else "nan",
+                     "steps_to_penalty_free": first[1] if first else "nan",
+                     "steps": first[1] if first else 150000, "demo_set": "d" * 16,
+                     "lopal_version": "9.9.9", "train_time_s": 3000.0})
+    write_csv(run / "leaderboard.csv", rows, list(rows[0]))
+    return run
+
+
+def test_rlpd_seeds_table_merges_the_runs_seeds_into_the_shipped_rows(script, tmp_path,
+                                                                       capsys):
+    table = script("rlpd_seeds_table")
+    run = _seeds_run(tmp_path, {3: (25, 70000), 2: (31, 80500), 4: None})
+    shipped = tmp_path / "rlpd.csv"
+    write_csv(shipped, [{"seed": s, "episode": 1, "env_steps": 1, "budget_steps": 1,
+                         "wall_min": 1, "toolkit_version": "0.2.0", "demo_set": "x",
+                         "command": "old", "source": "transcribed"} for s in (0, 1, 2)],
+              table.COLUMNS)
+    assert table.main(["--run", str(run), "--ship-to", str(shipped)]) == 0
+    assert "seed 4: no penalty-free complete episode in 150000 steps" in capsys.readouterr().err
+    rows = read_rows(shipped)
+    assert [r["seed"] for r in rows] == ["0", "1", "2", "3"]
+    assert [r["source"] for r in rows] == ["transcribed", "transcribed", "rerun", "rerun"]
+    two = rows[2]  # seed 2's old row replaced by the run's
+    assert (two["episode"], two["env_steps"], two["budget_steps"], two["wall_min"]) == (
+        "31", "80500", "80500", "50")
+    assert two["toolkit_version"] == "9.9.9" and two["demo_set"] == "d" * 16
+    # the seed's own command: its non-default options, the demos relative to the checkout
+    assert two["command"] == (
+        "lopal-train-rlpd --env-kwargs '{\"reward\": \"legacy\", \"terminate_on_penalty\": "
+        "true}' --demos lopal_envs/data/car_default --steps 150000 --stop-at-penalty-free "
+        "--seed 2")
+
+
+def test_rlpd_seeds_table_refuses_a_folder_without_seeds(script, tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        script("rlpd_seeds_table").main(["--run", str(tmp_path)])
+    assert "holds no leaderboard.csv" in capsys.readouterr().err
