@@ -101,31 +101,38 @@ def test_fit_gmm_engines_agree_in_data_units():
         fit_gmm(data, 5, em="fast")
 
 
-def test_shared_fits_fit_each_distinct_input_once(monkeypatch):
-    import lopal
+@pytest.fixture
+def em_calls(monkeypatch):
+    """The K of every EM that runs (fit_gmm's batched engine), in call order."""
     import lopal.gmm
-    from lopal.gmm import shared_fits
-    from lopal.methods import METHODS
 
     calls = []
     real = lopal.gmm.em_full
     monkeypatch.setattr(lopal.gmm, "em_full",
                         lambda *a, **k: calls.append(a[1]) or real(*a, **k))
+    return calls
+
+
+def test_shared_fits_fit_each_distinct_input_once(em_calls):
+    import lopal
+    from lopal.gmm import shared_fits
+    from lopal.methods import METHODS
+
     demos = lopal_envs.default_demos("lopal/CarTrack-v0")[:2]
     with shared_fits() as fits:
         models = {m: lopal.fit(demos, m, n_components=10) for m in METHODS}
     # gmr and p-gmr fit [phase, pose] (p-gmr without the penalised samples); lp-gmr and
     # lp-gmr+i the same [phase, l, pose]
-    assert len(calls) == 3 and len(fits) == 3
+    assert len(em_calls) == 3 and len(fits) == 3
     assert models["lp-gmr"].gmm is models["lp-gmr+i"].gmm
     alone = lopal.fit(demos, "lp-gmr+i", n_components=10)  # outside the block: fitted anew
-    assert len(calls) == 4
+    assert len(em_calls) == 4
     np.testing.assert_array_equal(alone.reference(200).poses,
                                   models["lp-gmr+i"].reference(200).poses)
     with shared_fits():
         lopal.fit(demos, "gmr", n_components=10, random_state=np.random.RandomState(0))
         lopal.fit(demos, "gmr", n_components=10, random_state=np.random.RandomState(0))
-    assert len(calls) == 6  # a RandomState's draws depend on its past: never shared
+    assert len(em_calls) == 6  # a RandomState's draws depend on its past: never shared
 
 
 def test_fit_cache_keeps_the_most_recently_used_fits():
@@ -140,14 +147,9 @@ def test_fit_cache_keeps_the_most_recently_used_fits():
         FitCache(0)
 
 
-def test_a_worker_reuses_the_fits_of_its_earlier_units(monkeypatch):
-    import lopal.gmm
+def test_a_worker_reuses_the_fits_of_its_earlier_units(em_calls):
     from lopal_envs.experiments.lfd import EvaluationConfig, LfDStudy, session_order
 
-    calls = []
-    real = lopal.gmm.em_full
-    monkeypatch.setattr(lopal.gmm, "em_full",
-                        lambda *a, **k: calls.append(a[1]) or real(*a, **k))
     demos = lopal_envs.default_demos("lopal/CarTrack-v0")[:3]
     config = EvaluationConfig(methods=("gmr", "lp-gmr", "lp-gmr+i"), sessions=4, max_demos=1,
                               rollout=False, ref_points=100,
@@ -169,9 +171,9 @@ def test_a_worker_reuses_the_fits_of_its_earlier_units(monkeypatch):
     rows = run(units)
     # gmr fits [phase, pose], lp-gmr and lp-gmr+i share one [phase, l, pose] fit: two per
     # distinct first demo, none for a session that repeats an earlier one's
-    assert len(calls) == 2 * len(set(firsts))
+    assert len(em_calls) == 2 * len(set(firsts))
     alone = [r for u in units for r in run([u])]  # a fresh worker each
-    assert len(calls) == 2 * len(set(firsts)) + 2 * 4
+    assert len(em_calls) == 2 * len(set(firsts)) + 2 * 4
     for shared, fresh in zip(rows, alone, strict=True):
         for column in ("ref_penalty_fraction", "ref_path_length", "train_demos"):
             assert shared[column] == fresh[column]
