@@ -12,9 +12,9 @@ the table of docs/results.md.
 Each row's command is the seed's own ``lopal-train-rlpd`` line, rebuilt from its
 ``config.json`` (the options that differ from the defaults; speed options such as
 ``--compile`` are not recorded there and do not change the result). Its wall time is
-the row's ``train_time_s``; for runs begun before that column existed, the time from
-the seed folder's ``config.json`` to its last checkpoint (right for a run that was
-never stopped and resumed).
+the ``train_time_s`` its last checkpoint records (summed over resumes); for runs begun
+before checkpoints recorded it (toolkit 0.4.0), the time from the seed folder's
+``config.json`` to its last checkpoint (right for a run never stopped and resumed).
 """
 
 from __future__ import annotations
@@ -62,11 +62,12 @@ def seed_command(config: dict) -> str:
     return " ".join([*words, "--seed", str(config["seed"])])
 
 
-def wall_minutes(row: dict, folder: Path) -> float:
+def wall_minutes(folder: Path) -> float:
     """Minutes of training of one seed (see the module's docstring)."""
-    seconds = parse_float(row.get("train_time_s", "nan"))
-    if math.isnan(seconds):
-        last = folder / "checkpoints" / (folder / "checkpoints" / "latest").read_text().strip()
+    last = folder / "checkpoints" / (folder / "checkpoints" / "latest").read_text().strip()
+    state = json.loads((last / "state.json").read_text())["trainer"]
+    seconds = state.get("train_time_s")
+    if seconds is None:
         seconds = (last / "state.json").stat().st_mtime - (folder / "config.json").stat().st_mtime
     return seconds / 60.0
 
@@ -84,7 +85,7 @@ def seed_rows(run: Path) -> list[dict]:
         out.append({"seed": int(row["seed"]), "episode": int(row["episodes_to_penalty_free"]),
                     "env_steps": int(row["steps_to_penalty_free"]),
                     "budget_steps": int(row["steps"]),
-                    "wall_min": round(wall_minutes(row, folder)),
+                    "wall_min": round(wall_minutes(folder)),
                     **rerun_provenance(row["demo_set"], seed_command(config)),
                     "toolkit_version": row["lopal_version"]})
     return out

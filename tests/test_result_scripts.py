@@ -172,10 +172,15 @@ def _seeds_run(tmp_path, seeds):
             "--stop-at-penalty-free", "--net-arch", "64", "64"])
         args.demos = str(Path(__file__).resolve().parents[1] / "lopal_envs/data/car_default")
         (folder / "config.json").write_text(json.dumps(config(args)))
+        if first:  # the last checkpoint's state, as the run writes it
+            step = folder / "checkpoints" / f"step_{first[1]:09d}"
+            step.mkdir(parents=True)
+            (step / "state.json").write_text(json.dumps({"trainer": {"train_time_s": 3000.0}}))
+            (folder / "checkpoints" / "latest").write_text(step.name)
         rows.append({"seed": seed, "episodes_to_penalty_free": first[0] if first else "nan",
                      "steps_to_penalty_free": first[1] if first else "nan",
                      "steps": first[1] if first else 150000, "demo_set": "d" * 16,
-                     "lopal_version": "9.9.9", "train_time_s": 3000.0})
+                     "lopal_version": "9.9.9"})
     write_csv(run / "leaderboard.csv", rows, list(rows[0]))
     return run
 

@@ -91,10 +91,13 @@ def test_killed_run_resumes_exactly_where_its_checkpoint_left_it(runs):
         assert th.equal(pa[key], pb[key]), key
     for name in ("episodes.csv", "eval.csv"):
         assert (runs["full"] / name).read_text() == (runs["killed"] / name).read_text(), name
+    # the wall time of the training, kept in the state: the killed run's counts both parts
+    times = [json.loads((f / "state.json").read_text())["trainer"]["train_time_s"]
+             for f in (final_full, final_killed)]
+    assert all(t > 0 for t in times)
     rows = [read_rows(runs[run] / "leaderboard.csv") for run in ("full", "killed")]
     for row in rows:
         assert len(row) == 1 and row[0].pop("timestamp")
-        assert float(row[0].pop("train_time_s")) > 0  # the killed run's: both its parts
     assert rows[0] == rows[1]
 
 

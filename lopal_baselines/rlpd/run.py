@@ -427,8 +427,7 @@ def _leaderboard_row(args, model, state: dict, demos: list[Demonstration]) -> di
         "steps_to_penalty_free": first.get("steps"),
         "episodes": state["episodes"], "steps": int(model.num_timesteps),
         "eval_return": last.get("return"), "eval_penalty": last.get("penalty"),
-        "eval_progress": last.get("progress"), "train_time_s": state.get("train_time_s"),
-        **row_provenance(),
+        "eval_progress": last.get("progress"), **row_provenance(),
     }
 
 

@@ -219,8 +219,6 @@ declare("steps", "", "env steps of the run", RLPD)
 declare("eval_return", "", "return of the last deterministic evaluation", RLPD)
 declare("eval_penalty", "", "step penalties of the last evaluation", RLPD)
 declare("eval_progress", "", "final progress of the last evaluation", RLPD)
-declare("train_time_s", "s", "wall time of the training, summed over its resumes (steps "
-        "redone after a kill count again)", RLPD, timing=True)
 
 
 # ------------------------------------------------------------------------- the maths
