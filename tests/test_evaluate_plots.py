@@ -97,3 +97,23 @@ def test_training_curve_splits_episodes_by_penalty_and_marks_the_first_clean_lap
     np.testing.assert_array_equal(lines["evaluation (deterministic)"].get_ydata(), [0.5, 0.9])
     marker = lines["first penalty-free lap: episode 2"]
     assert list(marker.get_xdata()) == [250, 250]
+
+
+def test_seeds_figure_orders_the_seeds_and_names_those_that_never_got_there(tmp_path):
+    rows = [{"seed": "10", "episodes": "30"}, {"seed": "2", "episodes": "20"},
+            {"seed": "3", "episodes": "nan"}]
+    long_label = "training episodes up to the first penalty-free complete one"
+    fig = plots.plot_seeds(rows, ["episodes"], labels={"episodes": long_label},
+                           title="RLPD seeds")
+    ax = fig.axes[0]
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["2", "3", "10"]  # numeric order
+    (points, mean) = ax.lines
+    np.testing.assert_array_equal(points.get_xdata(), [0, 2])  # seed 3 is not drawn
+    np.testing.assert_array_equal(points.get_ydata(), [20, 30])
+    assert mean.get_ydata()[0] == 25 and "n=2" in mean.get_label()
+    assert ax.get_xlabel() == "seed (none reached: 3)"
+    assert "\n" in ax.get_ylabel() and ax.get_ylabel().replace("\n", " ") == long_label
+    fig.savefig(tmp_path / "seeds.png")  # constrained layout: labels inside the figure
+    renderer = fig.canvas.get_renderer()
+    box = ax.yaxis.label.get_window_extent(renderer)
+    assert box.x0 >= 0 and box.y0 >= 0 and box.y1 <= fig.bbox.height

@@ -288,29 +288,33 @@ def plot_seeds(rows: Sequence[Mapping], metrics: Sequence[str], *,
     -------
     matplotlib.figure.Figure
     """
+    import textwrap
+
     labels = dict(labels or {})
-    fig, axes = plt.subplots(1, len(metrics), figsize=(3.6 * len(metrics), 3.4),
-                             squeeze=False)
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.6),
+                             squeeze=False, layout="constrained")
+    rows = sorted(rows, key=lambda r: int(r["seed"]))
     seeds = [str(r["seed"]) for r in rows]
     for ax, metric in zip(axes[0], metrics, strict=True):
         values = np.array([_float(r[metric]) for r in rows])
         reached = np.isfinite(values)
         x = np.arange(len(rows))
         ax.plot(x[reached], values[reached], "o", color="tab:purple", label="seed")
+        top = values[reached].max() if reached.any() else 1.0
         if reached.sum() > 1:
             mean, std = values[reached].mean(), values[reached].std(ddof=1)
             text = (f"{mean:,.0f} +- {std:,.0f}" if abs(mean) >= 100 else
                     f"{mean:.3g} +- {std:.2g}")
             ax.axhline(mean, color="k", lw=1, label=f"mean {text} (n={int(reached.sum())})")
             ax.axhspan(mean - std, mean + std, color="k", alpha=0.1)
+            top = max(top, mean + std)
         missing = [s for s, ok in zip(seeds, reached, strict=True) if not ok]
         ax.set_xticks(x, seeds)
         ax.set_xlim(-0.5, len(rows) - 0.5)
         ax.set_xlabel("seed" + (f" (none reached: {', '.join(missing)})" if missing else ""))
-        ax.set_ylabel(labels.get(metric, metric))
-        ax.set_ylim(bottom=0)
-        ax.legend(fontsize=8, loc="best")
+        ax.set_ylabel(textwrap.fill(labels.get(metric, metric), 32))
+        ax.set_ylim(0, 1.15 * top)  # the highest point and the band clear of the frame
+        ax.legend(fontsize=8, loc="lower right")
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
     return fig
