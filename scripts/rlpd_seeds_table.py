@@ -2,8 +2,10 @@
 
 Reads the leaderboard of ``lopal-train-rlpd --seeds ... --out RUN`` (one row per seed)
 and each seed's ``config.json``, and writes them as rows of ``docs/results/rlpd.csv``
-(``--ship``) or of PATH (``--ship-to PATH``): the rows of the run's seeds are replaced,
-those of other seeds (earlier releases', transcribed) kept, sorted by seed. Without
+(``--ship``, which also copies the run's ``seeds.png`` to
+``docs/images/rlpd_car_seeds.png``) or of PATH (``--ship-to PATH``): the rows of the
+run's seeds are replaced, those of other seeds (earlier releases', transcribed) kept,
+sorted by seed. Without
 either option the rows are printed. ``python scripts/make_tables.py`` then regenerates
 the table of docs/results.md.
 
@@ -22,6 +24,7 @@ from __future__ import annotations
 import json
 import math
 import shlex
+import shutil
 import sys
 from pathlib import Path
 
@@ -34,6 +37,7 @@ from lopal_envs.experiments.provenance import rerun_provenance
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "docs" / "results" / "rlpd.csv"
+FIGURE = ROOT / "docs" / "images" / "rlpd_car_seeds.png"
 COLUMNS = ("seed", "episode", "env_steps", "budget_steps", "wall_min", "toolkit_version",
            "demo_set", "command", "source")
 #: config.json entries that say where a run writes, not what it computes
@@ -119,6 +123,9 @@ def main(argv=None) -> int:
     rows = merged(read_rows(path) if path.exists() else [], new)
     write_csv(path, rows, COLUMNS)
     print(f"wrote {len(rows)} rows ({len(new)} from {args.run}) to {path}")
+    if path == SHIPPED and (args.run / "seeds.png").is_file():
+        shutil.copyfile(args.run / "seeds.png", FIGURE)
+        print(f"copied the run's figure to {FIGURE}")
     return 0
 
 

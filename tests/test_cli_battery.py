@@ -380,10 +380,14 @@ def test_an_interrupt_is_one_line_and_keeps_what_was_written(prog, sig, tmp_path
         lopal.save_demos(fakes.make_demos(4), tmp_path / "demos")
         command = [str(tmp_path / "demos") if c == "{demos}" else c for c in command]
     out = tmp_path / "out"
-    # Ctrl-C in a terminal signals the whole process group (a backend's workers too)
+    # Ctrl-C in a terminal signals the whole process group (a backend's workers too). A
+    # terminal's foreground job has SIGINT at its default; a suite started in the
+    # background of a shell (`cmd &`) would pass it on ignored, and Python then never
+    # raises KeyboardInterrupt: the child gets the default back.
     proc = subprocess.Popen([sys.executable, "-m", *command, "--out", str(out)],
                             env=_subprocess_env(), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 180
         while not under_way(out):
