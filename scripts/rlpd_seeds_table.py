@@ -24,7 +24,6 @@ from __future__ import annotations
 import json
 import math
 import shlex
-import shutil
 import sys
 from pathlib import Path
 
@@ -33,7 +32,7 @@ from lopal_baselines.rlpd.run import config as run_config
 from lopal_baselines.rlpd.seeds import seed_folder
 from lopal_envs._parser import OneLineParser, folder_path
 from lopal_envs.experiments.leaderboard import parse_float, read_rows, write_csv
-from lopal_envs.experiments.provenance import rerun_provenance
+from lopal_envs.experiments.provenance import rerun_provenance, ship_result
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "docs" / "results" / "rlpd.csv"
@@ -120,12 +119,16 @@ def main(argv=None) -> int:
         for row in new:
             print({k: row[k] for k in COLUMNS[:5]})
         return 0
-    rows = merged(read_rows(path) if path.exists() else [], new)
-    write_csv(path, rows, COLUMNS)
-    print(f"wrote {len(rows)} rows ({len(new)} from {args.run}) to {path}")
-    if path == SHIPPED and (args.run / "seeds.png").is_file():
-        shutil.copyfile(args.run / "seeds.png", FIGURE)
-        print(f"copied the run's figure to {FIGURE}")
+
+    def write(to: Path, _command: str) -> int:  # each row carries its seed's own command
+        rows = merged(read_rows(to) if to.exists() else [], new)
+        write_csv(to, rows, COLUMNS)
+        return len(rows)
+
+    figure = args.run / "seeds.png"
+    ship_result("python scripts/rlpd_seeds_table.py",
+                argv if argv is not None else sys.argv[1:], path, write,
+                figure=(figure, FIGURE) if path == SHIPPED and figure.is_file() else None)
     return 0
 
 
