@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import math
+import textwrap
 from collections import defaultdict
 from typing import Mapping, Sequence
 
@@ -288,8 +289,6 @@ def plot_seeds(rows: Sequence[Mapping], metrics: Sequence[str], *,
     -------
     matplotlib.figure.Figure
     """
-    import textwrap
-
     labels = dict(labels or {})
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.6),
                              squeeze=False, layout="constrained")

@@ -120,7 +120,8 @@ def git_revision(folder: str | os.PathLike) -> str:
                               text=True, cwd=folder)
     except OSError:
         return "unknown"
-    return done.stdout.strip() if done.returncode == 0 and done.stdout.strip() else "unknown"
+    revision = done.stdout.strip()
+    return revision if done.returncode == 0 and revision else "unknown"
 
 
 def ship_result(program: str, argv: Sequence[str], path: str | os.PathLike,
