@@ -173,8 +173,8 @@ def plot(path: Path, episodes: list[dict], evaluations: list[dict], title: str,
         if good.any():
             top.plot(steps[good], returns[good], "*", color="tab:green", ms=6,
                      label="lap, <= 5 % off-road")
+        top.legend(loc="lower right", fontsize=8)
     top.set_ylabel("episode return")
-    top.legend(loc="lower right", fontsize=8)
     top.set_title(title, fontsize=10)
     for track in sorted({e["track"] for e in evaluations}, key=str):
         rows = [e for e in evaluations if e["track"] == track]

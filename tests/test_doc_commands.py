@@ -3,8 +3,6 @@
 import json
 import re
 import shlex
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -37,14 +35,14 @@ def test_the_docs_show_both_algorithms():
     assert algos == {"ppo", "sac"}
 
 
+@pytest.mark.filterwarnings("error")  # a tiny run's plot warned of an empty legend once
 @pytest.mark.parametrize("doc, command", COMMANDS, ids=[c for _, c in COMMANDS])
-def test_documented_command_runs(doc, command, tmp_path):
+def test_documented_command_runs(doc, command, tmp_path, script):
     words = shlex.split(command)
     assert words[:2] == ["python", SCRIPT], command
     out = words.index("--out") + 1  # every documented run names its output folder
     words[out] = str(tmp_path / words[out])
-    result = subprocess.run([sys.executable, *words[1:], *BUDGET], cwd=ROOT, text=True,
-                            capture_output=True, timeout=600)
-    assert result.returncode == 0, f"{doc}: {command}\n{result.stderr[-2000:]}"
+    # in this process: the script's own arguments and code, without a torch start-up each
+    assert script("train_sb3").main([*words[2:], *BUDGET]) == 0, f"{doc}: {command}"
     summary = json.loads((Path(words[out]) / "summary.json").read_text())
     assert summary["timesteps"] >= 200 and (Path(words[out]) / "model.zip").is_file()
