@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import gymnasium as gym
@@ -313,7 +314,7 @@ def test_cli_warns_when_demos_were_recorded_on_another_track(tmp_path, demos, ca
     argv = ["--plugin", PLUGIN, "--env", fakes.ENV_ID, "--demos", str(folder), "--methods",
             "fake-mean", "--sessions",
             "1", "--max-demos", "1", "--no-plots", "--no-progress", "--bootstrap-resamples",
-            "50", "--out", str(tmp_path / "out")]
+            "50", "--jobs", "1", "--out", str(tmp_path / "out")]
     assert _cli(argv + ["--track", "3"]) == 0
     err = capsys.readouterr().err
     assert "recorded on another task than the env's (track 7, the env's 3)" in err, err
@@ -371,6 +372,14 @@ def test_killed_run_resumes_without_lost_or_duplicate_rows(tmp_path, demo_dir, d
     proc = subprocess.Popen([sys.executable, "-m", "lopal_envs.cli.evaluate", *options,
                              "--out", str(out)], env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
+    config = _config(methods=("fake-mean",), sessions=3, max_demos=None, ref_points=1000,
+                     method_params={"fake-mean": {"delay": 0.1}}, demos_label=str(demo_dir))
+    # the uninterrupted run to compare with, computed (its fits asleep) in a thread while
+    # the killed one starts
+    clean = tmp_path / "clean.csv"
+    pool = ThreadPoolExecutor(1)
+    reference = pool.submit(run_protocol, config, demos, clean, progress=False)
+    pool.shutdown(wait=False)
     deadline = time.monotonic() + 90
     while time.monotonic() < deadline:
         if board.exists() and len(leaderboard.read_rows(board)) >= 3:
@@ -381,16 +390,13 @@ def test_killed_run_resumes_without_lost_or_duplicate_rows(tmp_path, demo_dir, d
     partial = len(leaderboard.read_rows(board))
     assert 3 <= partial < 12, "the run was not killed mid-way"
     seen = []
-    config = _config(methods=("fake-mean",), sessions=3, max_demos=None, ref_points=1000,
-                     method_params={"fake-mean": {"delay": 0.1}}, demos_label=str(demo_dir))
     run_protocol(config, demos, board, progress=False,
                  on_unit=lambda unit, result: seen.append(unit.spec))
     assert len(seen) == 12 - partial  # only the lost units were computed again
     rows = leaderboard.read_rows(board)
     keys = [leaderboard.row_key(r, KEY_COLUMNS) for r in rows]
     assert len(keys) == len(set(keys)) == 12
-    clean = tmp_path / "clean.csv"
-    run_protocol(config, demos, clean, progress=False)
+    reference.result(timeout=120)
     assert _comparable(rows) == _comparable(leaderboard.read_rows(clean))
 
 

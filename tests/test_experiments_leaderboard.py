@@ -155,14 +155,14 @@ def test_a_lock_wait_that_times_out_is_retried_and_the_rows_kept(tmp_path):
     path = tmp_path / "lb.csv"
     ctx = _context()
     ready = ctx.Event()
-    holder = ctx.Process(target=_hold_lock, args=(str(path), 2.5, ready))
+    holder = ctx.Process(target=_hold_lock, args=(str(path), 1.0, ready))
     holder.start()
     assert ready.wait(30)
     waits = []
-    board = _board(path, lock_timeout=0.5, on_wait=waits.append)
+    board = _board(path, lock_timeout=0.2, on_wait=waits.append)
     start = time.monotonic()
     assert board.append([_row("a", 0)]) == 1  # the holder is alive: waits, then writes
-    assert time.monotonic() - start >= 1.5
+    assert time.monotonic() - start >= 0.6
     assert len(waits) >= 2 and "held by another process" in waits[0]
     holder.join(30)
     assert [r["i"] for r in read_rows(path)] == ["0"]

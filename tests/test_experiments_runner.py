@@ -57,10 +57,12 @@ def test_two_concurrent_evaluate_runs_write_each_row_once(tmp_path, demo_dir):
     runs = [subprocess.Popen(_evaluate_cmd(demo_dir, shared), env=_env(),
                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
             for _ in range(2)]
+    # the one-run reference, in this process (no pool: --jobs 1) while those two run
+    from lopal_envs.cli.evaluate import main
+
+    assert main([*_evaluate_cmd(demo_dir, single)[3:], "--jobs", "1"]) == 0
     for run in runs:
         assert run.wait(180) == 0, run.stderr.read().decode()
-    assert subprocess.run(_evaluate_cmd(demo_dir, single), env=_env(),
-                          capture_output=True, timeout=180).returncode == 0
     rows = leaderboard.read_rows(shared / "leaderboard.csv")
     keys = [SCHEMA.key(r) for r in rows]
     assert len(keys) == len(set(keys)) == 3 * 4 * 2
@@ -79,10 +81,12 @@ def test_two_concurrent_teach_runs_write_each_row_once(tmp_path):
     cmd = [sys.executable, "-m", "lopal_envs.cli.teach", *args, "--out"]
     runs = [subprocess.Popen([*cmd, str(shared)], env=_env(), stdout=subprocess.DEVNULL,
                              stderr=subprocess.PIPE) for _ in range(2)]
+    # the one-run reference, in this process (no pool: --jobs 1) while those two run
+    from lopal_envs.cli.teach import main
+
+    assert main([*args, "--jobs", "1", "--out", str(single)]) == 0
     for run in runs:
         assert run.wait(300) == 0, run.stderr.read().decode()
-    assert subprocess.run([*cmd, str(single)], env=_env(), capture_output=True,
-                          timeout=300).returncode == 0
     from lopal_envs.experiments.teaching.config import SCHEMA as TEACH
 
     def comparable(path):
@@ -102,7 +106,7 @@ def test_a_changed_demo_folder_is_keyed_apart_never_mixed(tmp_path, demo_dir, ca
     out = tmp_path / "out"
     argv = ["--plugin", PLUGIN, "--env", fakes.ENV_ID, "--demos", str(folder), "--methods",
             "fake-mean", "--sessions", "2", "--max-demos", "2", "--no-plots",
-            "--no-progress", "--bootstrap-resamples", "20", "--out", str(out)]
+            "--no-progress", "--bootstrap-resamples", "20", "--jobs", "1", "--out", str(out)]
     assert main(argv) == 0
     first = leaderboard.read_rows(out / "leaderboard.csv")
     # a user adds a demonstration to the folder and runs the same command again

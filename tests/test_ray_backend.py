@@ -14,6 +14,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -133,15 +134,25 @@ def _evaluate_args(demo_dir, out, *extra):
             "--no-progress", "--bootstrap-resamples", "50", "--out", str(out), *extra]
 
 
-def test_evaluate_rows_on_ray_equal_the_local_backend(ray_instance, demo_dir, tmp_path):
+@pytest.fixture(scope="module")
+def local_rows(demo_dir, tmp_path_factory):
+    """The local backend's rows of ``_evaluate_args``, computed once for the tests that
+    compare other backends with them (``--jobs 1``: no process pool to start)."""
     from lopal_envs.cli.evaluate import main
 
-    assert main(_evaluate_args(demo_dir, tmp_path / "local")) == 0
+    out = tmp_path_factory.mktemp("local")
+    assert main(_evaluate_args(demo_dir, out, "--jobs", "1")) == 0
+    return _comparable(out / "leaderboard.csv")
+
+
+def test_evaluate_rows_on_ray_equal_the_local_backend(ray_instance, local_rows, demo_dir,
+                                                      tmp_path):
+    from lopal_envs.cli.evaluate import main
+
     assert main(_evaluate_args(demo_dir, tmp_path / "ray", "--backend", "ray",
                                "--jobs", "2")) == 0
-    local = _comparable(tmp_path / "local" / "leaderboard.csv")
-    assert len(local) == 1 * 3 * 2  # 1 session x 3 training-set sizes x 2 methods
-    assert _comparable(tmp_path / "ray" / "leaderboard.csv") == local
+    assert len(local_rows) == 1 * 3 * 2  # 1 session x 3 training-set sizes x 2 methods
+    assert _comparable(tmp_path / "ray" / "leaderboard.csv") == local_rows
     assert ray.is_initialized()  # the CLI left the instance it did not start running
 
 
@@ -151,7 +162,7 @@ def test_a_car_unit_on_ray_equals_the_local_backend(ray_instance, tmp_path):
     args = ["--methods", "lp-gmr+i", "--sessions", "1", "--max-demos", "1",
             "--ref-points", "200", "--rollout-max-steps", "150", "--no-plots",
             "--no-progress", "--stat-metrics", "rollout_steps"]
-    assert main([*args, "--out", str(tmp_path / "local")]) == 0
+    assert main([*args, "--jobs", "1", "--out", str(tmp_path / "local")]) == 0
     assert main([*args, "--backend", "ray", "--out", str(tmp_path / "ray")]) == 0
     local = _comparable(tmp_path / "local" / "leaderboard.csv")
     assert len(local) == 1
@@ -168,7 +179,7 @@ def test_teach_rows_and_demos_on_ray_equal_the_local_backend(ray_instance, tmp_p
             "--max-steps", "60", "--param", "lp-gmr+i.n_components=4",
             "--param", "lp-gmr+i.n_samples=50", "--no-plots", "--no-progress",
             "--bootstrap-resamples", "20"]
-    assert main([*args, "--out", str(tmp_path / "local")]) == 0
+    assert main([*args, "--jobs", "1", "--out", str(tmp_path / "local")]) == 0
     assert main([*args, "--backend", "ray", "--jobs", "2",
                  "--out", str(tmp_path / "ray")]) == 0
     local = _comparable(tmp_path / "local" / "leaderboard.csv", TEACH)
@@ -235,6 +246,8 @@ def test_a_worker_that_cannot_open_the_study_fails_each_unit_not_the_run(ray_ins
 
 def test_a_killed_driver_leaves_no_ray_process_and_resumes_without_duplicates(
         ray_instance, demo_dir, tmp_path):
+    from lopal_envs.cli.evaluate import main
+
     out = tmp_path / "out"
     args = _evaluate_args(demo_dir, out, "--sessions", "2", "--param",
                           "fake-mean.delay=0.5")
@@ -242,6 +255,13 @@ def test_a_killed_driver_leaves_no_ray_process_and_resumes_without_duplicates(
                                "--backend", "ray", "--jobs", "2"], env=_env(),
                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                               start_new_session=True)
+    # the local backend's rows to compare with, computed (its fits asleep) in a thread
+    # while the driver starts its Ray instance
+    pool = ThreadPoolExecutor(1)
+    single = pool.submit(main, _evaluate_args(demo_dir, tmp_path / "single", "--sessions",
+                                              "2", "--param", "fake-mean.delay=0.5",
+                                              "--jobs", "1"))
+    pool.shutdown(wait=False)
     board = out / "leaderboard.csv"
     family: list[int] = []
     try:
@@ -254,30 +274,28 @@ def test_a_killed_driver_leaves_no_ray_process_and_resumes_without_duplicates(
         assert len(family) >= 4  # gcs, raylet, the two actors, ...
         os.kill(driver.pid, signal.SIGKILL)
         driver.wait(30)
+        deadline = time.monotonic() + 20
         partial = len(leaderboard.read_rows(board))
         assert 0 < partial < 2 * 3 * 2
+        # resumed on the module's instance while the dead driver's processes go
+        assert main([*args, "--backend", "ray", "--jobs", "2"]) == 0
         # Ray ties its processes to the driver: the actors (no unit goes on computing),
         # the raylet and the GCS go at once. Its two idle agents notice too, but first
         # try to report to the dead GCS, which times out after 60 s (Ray's
         # publish_error_to_driver): not waited for here, killed below.
         agents = [p for p in family if _cmdline(p).startswith(RAY_AGENTS)]
-        deadline = time.monotonic() + 20
         while any(_alive(p) for p in family if p not in agents) \
                 and time.monotonic() < deadline:
-            time.sleep(0.2)
+            time.sleep(0.05)
         assert not [p for p in family if _alive(p) and p not in agents], \
             "Ray processes outlived the driver"
     finally:
         if driver.poll() is None:
             driver.kill()
         _kill_all(family)
-    from lopal_envs.cli.evaluate import main
-
-    assert main([*args, "--backend", "ray", "--jobs", "2"]) == 0  # resumes
     rows = leaderboard.read_rows(board)
     assert len(rows) == len({SCHEMA.key(r) for r in rows}) == 2 * 3 * 2
-    assert main(_evaluate_args(demo_dir, tmp_path / "single", "--sessions", "2",
-                               "--param", "fake-mean.delay=0.5")) == 0
+    assert single.result(timeout=120) == 0
     assert _comparable(board) == _comparable(tmp_path / "single" / "leaderboard.csv")
 
 
@@ -321,18 +339,23 @@ def test_ray_errors_are_one_line_before_anything_is_written(demo_dir, tmp_path):
     refused = socket.socket()
     refused.bind(("127.0.0.1", 0))  # bound, not listening: connections are refused
     port = refused.getsockname()[1]
-    try:
-        for extra, message in [
-                (["--backend", "ray", "--address", f"127.0.0.1:{port}"],
-                 f"nothing answers at 127.0.0.1:{port}"),
-                (["--backend", "ray", "--address", "no-port"], "expected 'auto', HOST:PORT"),
-                (["--address", "127.0.0.1:6379"], "only with --backend ray")]:
-            done = subprocess.run([*cmd, *extra], env=_env(), capture_output=True,
-                                  text=True, timeout=60)
-            assert done.returncode == 2, done.stderr
-            assert message in done.stderr and len(done.stderr.strip().splitlines()) == 1
-            assert not (tmp_path / "out").exists()
+    cases = [(["--backend", "ray", "--address", f"127.0.0.1:{port}"],
+              f"nothing answers at 127.0.0.1:{port}"),
+             (["--backend", "ray", "--address", "no-port"], "expected 'auto', HOST:PORT"),
+             (["--address", "127.0.0.1:6379"], "only with --backend ray")]
+    runs = []
+    try:  # independent commands: side by side
+        runs = [subprocess.Popen([*cmd, *extra], env=_env(), stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.PIPE, text=True) for extra, _ in cases]
+        for run, (_, message) in zip(runs, cases, strict=True):
+            err = run.communicate(timeout=60)[1]
+            assert run.returncode == 2, err
+            assert message in err and len(err.strip().splitlines()) == 1
+        assert not (tmp_path / "out").exists()
     finally:
+        for run in runs:
+            if run.poll() is None:
+                run.kill()
         refused.close()
 
 
@@ -441,11 +464,8 @@ def cluster():
         assert not left, f"cluster processes left running: {left}"
 
 
-def test_evaluate_on_a_ray_start_cluster_equals_the_local_backend(cluster, demo_dir,
-                                                                   tmp_path):
-    from lopal_envs.cli.evaluate import main
-
-    assert main(_evaluate_args(demo_dir, tmp_path / "local")) == 0
+def test_evaluate_on_a_ray_start_cluster_equals_the_local_backend(cluster, local_rows,
+                                                                   demo_dir, tmp_path):
     done = subprocess.run([sys.executable, "-m", "lopal_envs.cli.evaluate",
                            *_evaluate_args(demo_dir, tmp_path / "cluster"),
                            "--backend", "ray", "--address", cluster],
@@ -453,8 +473,7 @@ def test_evaluate_on_a_ray_start_cluster_equals_the_local_backend(cluster, demo_
     assert done.returncode == 0, done.stderr
     assert done.stderr == ""  # no Ray log lines (--no-progress)
     assert "backend ray (2 worker(s))" in done.stdout  # one per CPU of the two nodes
-    assert _comparable(tmp_path / "cluster" / "leaderboard.csv") == \
-        _comparable(tmp_path / "local" / "leaderboard.csv")
+    assert _comparable(tmp_path / "cluster" / "leaderboard.csv") == local_rows
 
 
 def test_rlpd_seeds_on_ray_equal_the_local_backend(ray_instance, tmp_path):
