@@ -307,7 +307,7 @@ def test_rlpd_sigterm_is_one_line_and_keeps_the_last_checkpoint(rlpd_demos, tmp_
                             env=env, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     while not (out / "checkpoints" / "latest").exists() and time.monotonic() < deadline:
-        time.sleep(0.2)
+        time.sleep(0.01)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err

@@ -143,9 +143,8 @@ def rlpd_run(tmp_path_factory):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS),
                                                        os.environ.get("PYTHONPATH", "")])}
     run = root / "run"
-    result = subprocess.run(_tiny_rlpd(run, "--demos", str(demos)), env=env,
-                            capture_output=True, text=True, timeout=300)
-    assert result.returncode == 0, result.stderr
+    # trained in this process: the tests below start the processes that must fail
+    assert _train(_tiny_rlpd(run, "--demos", str(demos))[3:]) == 0
     return {"run": run, "demos": demos, "env": env}
 
 
@@ -178,7 +177,8 @@ def test_rlpd_resume_with_a_truncated_buffer_is_one_line(rlpd_run, tmp_path):
     assert "cannot read checkpoint" in result.stderr and "buffer" not in result.stdout
 
 
-def test_rlpd_removes_stale_temporaries_and_refuses_a_second_launch(rlpd_run, tmp_path):
+def test_rlpd_removes_stale_temporaries_and_refuses_a_second_launch(rlpd_run, tmp_path,
+                                                                   capsys):
     import time
 
     from filelock import FileLock
@@ -198,11 +198,10 @@ def test_rlpd_removes_stale_temporaries_and_refuses_a_second_launch(rlpd_run, tm
     assert held.returncode == 2 and held.stderr.count("\n") == 1
     assert "another lopal-train-rlpd is running in it" in held.stderr
     assert stale.exists()  # the refused launch touched nothing
-    resumed = subprocess.run(_tiny_rlpd(run, "--demos", str(rlpd_run["demos"]), "--resume",
-                                        "--steps", "90"), env=rlpd_run["env"],
-                             capture_output=True, text=True, timeout=300)
-    assert resumed.returncode == 0, resumed.stderr
-    assert not stale.exists() and "removed 1 temporary checkpoint" in resumed.stderr
+    # the launch after it, in this process (the refused one above is the real process)
+    assert _train(_tiny_rlpd(run, "--demos", str(rlpd_run["demos"]), "--resume",
+                             "--steps", "90")[3:]) == 0
+    assert not stale.exists() and "removed 1 temporary checkpoint" in capsys.readouterr().err
     eval_rows = (run / "eval.csv").read_text().splitlines()
     assert eval_rows[0].startswith("seed,timesteps")
     assert json.loads((run / "config.json").read_text())["steps"] == 90

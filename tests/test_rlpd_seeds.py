@@ -23,7 +23,7 @@ from lopal_envs.experiments.metrics import wall_columns
 
 TESTS = Path(__file__).parent
 CLI_ENV = f"test_rlpd_envs:{ENV_ID}"
-STEPS = 300
+STEPS = 200
 SEEDS = ("3", "4")
 
 
@@ -135,9 +135,8 @@ def test_a_killed_seeds_run_resumes_every_unfinished_seed_exactly(reference, dem
     assert killed_at != f"step_{STEPS:09d}"
     assert [r["seed"] for r in read_rows(out / "leaderboard.csv")] == [SEEDS[0]]
     first_log = (out / f"seed_{SEEDS[0]}" / "train.log").read_text()
-    resumed = subprocess.run([*cmd, "--resume"], env=_env(), capture_output=True, text=True,
-                             timeout=300)
-    assert resumed.returncode == 0, resumed.stderr
+    # resumed in this process: a fresh process resumes exactly in test_rlpd_train
+    assert main([*cmd[3:], "--resume"]) == 0
     # the finished seed was not run again; the other continued from its checkpoint
     assert (out / f"seed_{SEEDS[0]}" / "train.log").read_text() == first_log
     for seed in SEEDS:

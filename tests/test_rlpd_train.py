@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import gymnasium as gym
@@ -28,7 +29,7 @@ from lopal_envs.experiments.leaderboard import read_rows
 
 TESTS = Path(__file__).parent
 CLI_ENV = f"test_rlpd_envs:{ENV_ID}"
-STEPS = 400
+STEPS = 300
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +42,7 @@ def demo_dir(tmp_path_factory):
 def _cli(demo_dir, out, *extra):
     return [sys.executable, "-m", "lopal_baselines.rlpd.cli", "--env", CLI_ENV,
             "--demos", str(demo_dir), "--out", str(out), "--steps", str(STEPS),
-            "--checkpoint-every", "100", "--eval-every", "200", "--eval-episodes", "2",
+            "--checkpoint-every", "100", "--eval-every", "150", "--eval-episodes", "2",
             "--utd", "2", "--learning-starts", "50", "--net-arch", "16", "16",
             "--batch-size", "32", "--n-critics", "4", "--seed", "3", "--quiet", *extra]
 
@@ -53,13 +54,7 @@ def _env():
     return env
 
 
-@pytest.fixture(scope="module")
-def runs(demo_dir, tmp_path_factory):
-    """One uninterrupted run and one killed with SIGKILL after a checkpoint, then resumed."""
-    root = tmp_path_factory.mktemp("rlpd_runs")
-    full, killed = root / "full", root / "killed"
-    reference = subprocess.Popen(_cli(demo_dir, full), env=_env(), stderr=subprocess.PIPE)
-    victim = subprocess.Popen(_cli(demo_dir, killed), env=_env(), stderr=subprocess.PIPE)
+def _kill_at_first_checkpoint_and_resume(victim, demo_dir, killed):
     deadline = time.monotonic() + 120
     while not (killed / "checkpoints" / "latest").exists():
         assert victim.poll() is None, victim.stderr.read().decode()
@@ -71,7 +66,22 @@ def runs(demo_dir, tmp_path_factory):
     resumed = subprocess.run(_cli(demo_dir, killed, "--resume"), env=_env(),
                              capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr
-    assert reference.wait(timeout=300) == 0, reference.stderr.read().decode()
+    return killed_at, resumed
+
+
+@pytest.fixture(scope="module")
+def runs(demo_dir, tmp_path_factory):
+    """One uninterrupted run and one killed with SIGKILL after a checkpoint, then resumed
+    in a fresh process."""
+    root = tmp_path_factory.mktemp("rlpd_runs")
+    full, killed = root / "full", root / "killed"
+    victim = subprocess.Popen(_cli(demo_dir, killed), env=_env(), stderr=subprocess.PIPE)
+    # a thread kills and resumes the victim while the reference trains in this process
+    with ThreadPoolExecutor(1) as pool:
+        victim_side = pool.submit(_kill_at_first_checkpoint_and_resume, victim, demo_dir,
+                                  killed)
+        assert main(_cli(demo_dir, full)[3:]) == 0
+        killed_at, resumed = victim_side.result()
     return {"full": full, "killed": killed, "killed_at": killed_at, "stdout": resumed.stdout}
 
 
@@ -118,7 +128,7 @@ def test_logs_and_leaderboard_row(runs):
         assert row["episodes_to_penalty_free"] == "nan"
     with open(runs["full"] / "eval.csv") as fh:
         evals = list(csv.DictReader(fh))
-    assert [int(e["timesteps"]) for e in evals] == [200, 400]
+    assert [int(e["timesteps"]) for e in evals] == [STEPS // 2, STEPS]
     assert row["eval_return"] == evals[-1]["return"]
     assert (runs["full"] / "training.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # the buffer learnt from the demos as replayed in the training env, kept in the run
