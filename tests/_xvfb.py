@@ -7,6 +7,7 @@ or ImageMagick's ``import`` is missing; ``.ci/run`` installs them, so CI runs th
 from __future__ import annotations
 
 import os
+import selectors
 import shutil
 import subprocess
 import time
@@ -24,9 +25,12 @@ class XServer:
 
     def __init__(self):
         read, write = os.pipe()
+        # -noreset: else Xvfb resets whenever its last client leaves (every xwininfo and
+        # xdotool call before the program's window is up): a client connecting meanwhile
+        # is refused ("cannot connect to X server") and the pointer jumps back
         self.proc = subprocess.Popen(
             ["Xvfb", "-displayfd", str(write), "-screen", "0",
-             f"{SCREEN[0]}x{SCREEN[1]}x24", "-nolisten", "tcp"],
+             f"{SCREEN[0]}x{SCREEN[1]}x24", "-nolisten", "tcp", "-noreset"],
             pass_fds=(write,), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         os.close(write)
         with os.fdopen(read) as fh:
@@ -91,6 +95,18 @@ class XServer:
         self.run("import", "-window", "root", str(path))
         return np.asarray(imageio.imread(path))[..., :3]
 
+    def screenshot_until(self, path, shows, timeout: float = 20.0) -> np.ndarray:
+        """:meth:`screenshot` again until ``shows(image)`` or ``timeout`` s; the last one.
+
+        A loaded machine draws late: a test looks until the window shows what it checks.
+        """
+        end = time.monotonic() + timeout
+        image = self.screenshot(path)
+        while not shows(image) and time.monotonic() < end:
+            time.sleep(0.1)
+            image = self.screenshot(path)
+        return image
+
     def close(self):
         self.proc.terminate()
         try:
@@ -119,6 +135,31 @@ def assert_not_blank(image: np.ndarray, box=None, min_colours: int = 20) -> None
     colours = np.unique(region.reshape(-1, 3), axis=0)
     assert len(colours) >= min_colours, f"only {len(colours)} colours: blank window?"
     assert float(region.std()) > 10.0, "an almost uniform screenshot"
+
+
+def drawn(image: np.ndarray, box=None, min_colours: int = 20) -> bool:
+    """Whether :func:`assert_not_blank` passes (to wait for a picture)."""
+    try:
+        assert_not_blank(image, box, min_colours)
+    except AssertionError:
+        return False
+    return True
+
+
+def read_line(proc, prefix: str, timeout: float = 90.0) -> str:
+    """The first line of the child's stdout starting with ``prefix`` (waits for it)."""
+    selector = selectors.DefaultSelector()
+    selector.register(proc.stdout, selectors.EVENT_READ)
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if selector.select(timeout=0.5):
+            line = proc.stdout.readline()
+            if not line:
+                break
+            if line.startswith(prefix):
+                return line
+    proc.kill()
+    raise AssertionError(f"no '{prefix}' line: {proc.communicate()}")
 
 
 def stop(proc, timeout: float = 30.0, stdin: str | None = None) -> tuple[str, str]:

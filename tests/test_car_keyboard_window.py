@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 import pytest
-from _xvfb import assert_not_blank, running_xserver, stop
+from _xvfb import assert_not_blank, read_line, running_xserver, stop
 
 from lopal import Demonstration
 from lopal_envs.car.render import GRASS, ROAD
@@ -42,11 +42,13 @@ def _count(image, colour):
 
 def test_holding_the_gas_key_drives_the_car_forward_and_saves_the_lap(xserver, tmp_path):
     out = tmp_path / "laps"
-    proc, (x, y, w, h) = _start(xserver, out, "-n", "1", "--max-steps", "150",
+    proc, (x, y, w, h) = _start(xserver, out, "-n", "1", "--max-steps", "120",
                                 "--countdown", "0.5", "--seed", "3")
     xserver.xdotool("keydown", "Up")
-    time.sleep(2.0)
+    release = time.monotonic() + 2.0  # however long the screenshot takes
+    time.sleep(1.0)
     shot = xserver.screenshot(tmp_path / "car_window.png")
+    time.sleep(max(0.0, release - time.monotonic()))
     xserver.xdotool("keyup", "Up")
     stdout, stderr = stop(proc)
     assert proc.returncode == 0, stderr
@@ -58,15 +60,15 @@ def test_holding_the_gas_key_drives_the_car_forward_and_saves_the_lap(xserver, t
 
     assert sorted(p.name for p in out.iterdir()) == ["demo_000.npz"]
     demo = Demonstration.load(out / "demo_000.npz")
-    assert "1 of 1 laps" in stdout and len(demo) == 150 and demo.truncated
+    assert "1 of 1 laps" in stdout and len(demo) == 120 and demo.truncated
     assert demo.meta["demonstrator"] == "keyboard" and demo.meta["seed"] == 3
-    assert demo.observations.shape == (151, 16) and demo.rewards.shape == (150,)
+    assert demo.observations.shape == (121, 16) and demo.rewards.shape == (120,)
     # the gas key was held from the start (it was pressed before the countdown ended)
     # for ~1.5 s (75 steps in real time; a loaded machine runs slower), then released;
     # nothing else was pressed
     gas = demo.actions[:, 1] == 1.0
     assert gas[0] and np.all(np.diff(gas.astype(int)) <= 0)  # gas, then coasting
-    assert 30 <= gas.sum() < 150 and np.all(demo.actions[:, [0, 2]] == 0.0)
+    assert 30 <= gas.sum() < 120 and np.all(demo.actions[:, [0, 2]] == 0.0)
     # ... and the car moved forward along the road: speed, progress and distance grow
     obs = demo.observations
     heading = np.arctan2(obs[0, 3], obs[0, 2])
@@ -91,7 +93,7 @@ def test_pause_discard_save_and_quit_keys(xserver, tmp_path):
     time.sleep(0.6)
     xserver.xdotool("keyup", "Up")
     xserver.xdotool("key", "Return")  # save this lap now (incomplete)
-    time.sleep(0.6)
+    read_line(proc, str(out / "demo_000.npz"))  # saved: lap 2 has begun
     xserver.xdotool("key", "space")  # pause lap 2 (in its countdown or driving)
 
     def shows_pause(shot):  # a dark box over the (green) infield in the middle of the view
@@ -99,11 +101,7 @@ def test_pause_discard_save_and_quit_keys(xserver, tmp_path):
         return (np.all(patch < 70, axis=-1).mean() > 0.4
                 and np.all(patch > 240, axis=-1).mean() > 0.03)
 
-    deadline = time.monotonic() + 20  # a loaded machine draws late: look until it shows
-    paused = xserver.screenshot(tmp_path / "paused.png")
-    while not shows_pause(paused) and time.monotonic() < deadline:
-        time.sleep(0.3)
-        paused = xserver.screenshot(tmp_path / "paused.png")
+    paused = xserver.screenshot_until(tmp_path / "paused.png", shows_pause)
     xserver.xdotool("key", "Escape")  # quit: lap 2 is not saved
     stdout, stderr = stop(proc)
     assert proc.returncode == 0, stderr

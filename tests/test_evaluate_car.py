@@ -43,8 +43,10 @@ def test_videos_are_one_flag_away_and_change_no_row(tmp_path):
             "--rollout-max-steps", "150", "--no-plots", "--no-progress",
             "--bootstrap-resamples", "20"]
     plain, filmed = tmp_path / "plain", tmp_path / "filmed"
-    assert main(argv + ["--out", str(plain)]) == 0
-    assert main(argv + ["--out", str(filmed), "--videos", "1"]) == 0
+    # the first films come from pool workers (sent back as bytes); the other runs compute
+    # in this process: spawning a pool takes seconds
+    assert main(argv + ["--out", str(plain), "--jobs", "1"]) == 0
+    assert main(argv + ["--out", str(filmed), "--videos", "1", "--jobs", "2"]) == 0
     wall = {"fit_time_s", "reference_time_s", "rollout_time_s", "timestamp"}
 
     def rows(folder):  # in key order: two workers finish the units in either order
@@ -60,7 +62,7 @@ def test_videos_are_one_flag_away_and_change_no_row(tmp_path):
     # on a finished run: one more unit's videos, no row recomputed into the file
     before = (filmed / "leaderboard.csv").read_bytes()
     (filmed / "videos" / "gmr_session0_n1.mp4").unlink()
-    assert main(argv + ["--out", str(filmed), "--videos", "2"]) == 0
+    assert main(argv + ["--out", str(filmed), "--videos", "2", "--jobs", "1"]) == 0
     assert (filmed / "leaderboard.csv").read_bytes() == before
     assert sorted(p.name for p in (filmed / "videos").glob("*.mp4")) == [
         "gmr_session0_n1.mp4", "gmr_session0_n2.mp4", "lp-gmr+i_session0_n1.mp4",
@@ -75,7 +77,7 @@ def test_the_paper_preset_is_one_flag_away_and_keyed_apart(tmp_path):
 
     argv = ["--methods", "gmr", "lp-gmr+i", "--sessions", "1", "--max-demos", "1",
             "--no-rollout", "--no-plots", "--no-progress", "--bootstrap-resamples", "20",
-            "--out", str(tmp_path)]
+            "--jobs", "1", "--out", str(tmp_path)]
     assert main(argv) == 0 and main(argv + ["--preset", "paper"]) == 0
     rows = leaderboard.read_rows(tmp_path / "leaderboard.csv")
     presets = sorted(json.loads(r["params"])["fit"].get("preset", "default") for r in rows)

@@ -5,7 +5,6 @@ OpenGL), drags the wrist handle with xdotool, takes a screenshot and checks the
 recorded demonstration.
 """
 
-import selectors
 import subprocess
 import sys
 import time
@@ -14,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pybullet
 import pytest
-from _xvfb import assert_not_blank, running_xserver, stop
+from _xvfb import assert_not_blank, read_line, running_xserver, stop
 
 from lopal import Demonstration
 
@@ -27,31 +26,15 @@ def xserver():
     yield from running_xserver()
 
 
-def _read_line(proc, prefix: str, timeout: float = 90.0) -> str:
-    """The first line of the child's stdout starting with ``prefix``."""
-    selector = selectors.DefaultSelector()
-    selector.register(proc.stdout, selectors.EVENT_READ)
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if selector.select(timeout=0.5):
-            line = proc.stdout.readline()
-            if not line:
-                break
-            if line.startswith(prefix):
-                return line
-    proc.kill()
-    raise AssertionError(f"no '{prefix}' line: {proc.communicate()}")
-
-
 def _drag(xserver, start, offset, steps: int = 12, pause: float = 0.08):
     """Press on ``start`` and move by ``offset`` pixels in small steps, keep holding."""
     x, y = start
-    xserver.xdotool("mousemove", x, y)
-    time.sleep(0.1)
-    xserver.xdotool("mousedown", 1)
-    for k in range(1, steps + 1):
-        xserver.xdotool("mousemove", x + offset[0] * k // steps, y + offset[1] * k // steps)
-        time.sleep(pause)
+    # one xdotool run (its own sleeps between the moves): a process per move took
+    # 40-100 ms each on a loaded machine
+    moves = [("mousemove", x + offset[0] * k // steps, y + offset[1] * k // steps,
+              "sleep", pause) for k in range(1, steps + 1)]
+    xserver.xdotool("mousemove", x, y, "sleep", 0.1, "mousedown", 1,
+                    *(word for move in moves for word in move))
 
 
 def _screen_axes(camera: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -69,16 +52,16 @@ def test_dragging_the_handle_moves_the_robot_in_gravity_compensation(xserver, tm
         [sys.executable, "-m", "lopal_envs.pipe.human", "--out", str(out),
          "--countdown", "0.5"],
         env=xserver.env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    line = _read_line(proc, "window open")
+    line = read_line(proc, "window open")
     x, y = (int(v) for v in line.split("(")[1].rstrip(")\n").split(","))
     time.sleep(0.8)  # the countdown
     _drag(xserver, (x, y), (-120, 0))  # a first attempt, to the left ...
     xserver.xdotool("mouseup", 1)
-    time.sleep(1.0)  # the window lags the input on a busy machine
+    time.sleep(0.4)  # the window lags the input on a busy machine
     xserver.xdotool("key", "r")  # ... discarded: the trial starts again
     time.sleep(1.2)  # the robot is back at the start, the countdown again
     _drag(xserver, (x, y), (120, 0))  # to the right on the screen
-    time.sleep(1.2)  # holding: the window catches up
+    time.sleep(0.5)  # holding: the window catches up
     shot = xserver.screenshot(tmp_path / "pipe_window.png")
     wx, wy, ww, wh = xserver.geometry(xserver.wait_for_window(TITLE))
     xserver.xdotool("mouseup", 1)
@@ -115,27 +98,31 @@ def test_dragging_the_handle_moves_the_robot_in_gravity_compensation(xserver, tm
 def test_shared_autonomy_yields_to_the_drag_and_the_led_asks_for_help(xserver, tmp_path):
     out = tmp_path / "trial.npz"
     proc = subprocess.Popen(
-        [sys.executable, str(HERE / "_pipe_trial.py"), str(out), "300", "0.5"],
+        [sys.executable, str(HERE / "_pipe_trial.py"), str(out), "200", "0.5"],
         env=xserver.env(), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True)
-    words = _read_line(proc, "handle").split()
+    words = read_line(proc, "handle").split()
     handle, led = (int(words[1]), int(words[2])), (int(words[4]), int(words[5]))
     time.sleep(0.7)  # the countdown
     _drag(xserver, handle, (0, -120), steps=10)  # lift the probe off the pipe
     time.sleep(0.3)
     xserver.xdotool("mouseup", 1)
-    _read_line(proc, "saved")
-    time.sleep(1.0)  # the window catches up with the last state
-    shot = xserver.screenshot(tmp_path / "pipe_led.png")
+    read_line(proc, "saved")
+
+    def red_led(shot):
+        patch = shot[led[1] - 6:led[1] + 7, led[0] - 6:led[0] + 7].astype(int)
+        return ((patch[..., 0] > 180) & (patch[..., 1] < 80)).sum() >= 10
+
+    # until the window has caught up with the last state
+    shot = xserver.screenshot_until(tmp_path / "pipe_led.png", red_led)
     stdout, stderr = stop(proc, timeout=30, stdin="close\n")
     assert proc.returncode == 0, stderr
     # the LED is red: eq. 6 slowed the DS below the threshold (the reference is poor)
-    patch = shot[led[1] - 6:led[1] + 7, led[0] - 6:led[0] + 7].astype(int)
-    assert ((patch[..., 0] > 180) & (patch[..., 1] < 80)).sum() >= 10
+    assert red_led(shot)
 
     demo = Demonstration.load(out)
-    assert demo.meta["mode"] == "lopal" and len(demo) == 300
-    assert demo.meta["red_led_steps"] == 300  # eq. 6: s = s_min < led_threshold
+    assert demo.meta["mode"] == "lopal" and len(demo) == 200
+    assert demo.meta["red_led_steps"] == 200  # eq. 6: s = s_min < led_threshold
     compliance = 0.5 * (demo.actions[:, 6] + 1.0)  # 1 - alpha_h of every step
     assert compliance[0] > 0.99  # the robot starts with full autonomy ...
     assert compliance.min() < 0.5  # ... and yields to the person's pull (eq. 7-9)

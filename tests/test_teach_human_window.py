@@ -8,7 +8,7 @@ import sys
 import time
 
 import pytest
-from _xvfb import assert_not_blank, running_xserver, stop
+from _xvfb import assert_not_blank, drawn, running_xserver, stop
 
 from lopal import Demonstration
 from lopal_envs.experiments.leaderboard import read_rows
@@ -23,15 +23,24 @@ def test_a_person_teaches_in_gravity_compensation_through_lopal_teach(xserver, t
     out = tmp_path / "teach"
     proc = subprocess.Popen(
         [sys.executable, "-m", "lopal_envs.cli.teach", "--participants", "human",
-         "--modes", "gc", "--trials", "1", "--max-steps", "3000",
+         "--modes", "gc", "--trials", "1", "--max-steps", "1000", "--countdown", "0.5",
          "--param", "lp-gmr+i.n_components=4", "--param", "lp-gmr+i.n_samples=50",
          "--no-plots", "--no-progress", "--bootstrap-resamples", "20", "--out", str(out)],
         env=xserver.env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     window = xserver.wait_for_window("Bullet Physics", proc, timeout=120)
-    time.sleep(4.0)  # the countdown, then the trial is recording
-    shot = xserver.screenshot(tmp_path / "teach_window.png")
-    assert_not_blank(shot, xserver.geometry(window))
-    xserver.xdotool("key", "Return")  # keep the trial as it is
+    box = xserver.geometry(window)
+    # the window stays blank until the viewer is ready; the countdown starts then
+    shot = xserver.screenshot_until(tmp_path / "teach_window.png",
+                                    lambda image: drawn(image, box), timeout=90)
+    assert_not_blank(shot, box)
+    # the countdown, then ~1 s of recording: more than the 2 q + 1 samples a trial needs
+    time.sleep(1.5)
+    end = time.monotonic() + 60
+    while proc.poll() is None and time.monotonic() < end:
+        # keep the trial as it is; again until lopal-teach is done (a press in a late
+        # countdown does not count)
+        xserver.xdotool("key", "Return")
+        time.sleep(0.5)
     stdout, stderr = stop(proc, timeout=180)
     assert proc.returncode == 0, stderr
     rows = read_rows(out / "leaderboard.csv")
@@ -39,7 +48,7 @@ def test_a_person_teaches_in_gravity_compensation_through_lopal_teach(xserver, t
                                                                    ("human", "1")]
     trial = Demonstration.load(out / "demos" / "gc" / "human" / "trial_1.npz")
     assert trial.meta["demonstrator"] == "human (mouse)" and trial.meta["mode"] == "gc"
-    assert trial.truncated and 0 < len(trial) < 3000  # ended by the person's Enter
+    assert trial.truncated and 0 < len(trial) < 1000  # ended by the person's Enter
     row = next(r for r in rows if r["trial"] == "1")
     assert int(row["trial_steps"]) == len(trial)
     assert float(row["user_peak_force"]) == 0.0  # nobody touched the handle
@@ -61,3 +70,6 @@ def test_a_person_needs_a_display_and_this_process(tmp_path, capsys, monkeypatch
     with pytest.raises(SystemExit):
         main(["--participants", "human", "--jobs", "2", "--out", str(tmp_path / "x")])
     assert "runs in this process" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--participants", "human", "--countdown", "-1", "--out", str(tmp_path / "x")])
+    assert "--countdown must lie in [0, 60] s" in capsys.readouterr().err

@@ -233,7 +233,7 @@ def test_default_protocol_end_to_end(tmp_path):
 
 
 def test_initial_demonstration_is_low_performance_and_shared(tmp_path):
-    config = TeachingConfig(modes=("gc",), **FAST)
+    config = TeachingConfig(modes=("gc",), **{**FAST, "trials": 1})  # 1 trial: rows to key
     first = initial_demonstration(config)
     second = initial_demonstration(config)
     np.testing.assert_array_equal(first.poses, second.poses)

@@ -127,12 +127,12 @@ def test_only_the_lopal_envs_have_painters():
 
 
 def test_replaying_a_car_lap_recorded_as_poses_only(tmp_path):
-    demo = _head(lopal_envs.default_demos(CAR)[0], 400)
+    demo = _head(lopal_envs.default_demos(CAR)[0], 100)
     bare = Demonstration(poses=demo.poses, penalties=demo.penalties, dt=demo.dt,
                          env_id=CAR, meta={"track": 7})  # a person's own recording
     frames = replay_video([demo, bare], tmp_path / "r.mp4", titles=["a", "b"],
                           still=tmp_path / "r.png")
-    assert frames == 2 * 200 and len(_frames(tmp_path / "r.mp4")) == 400
+    assert frames == 2 * 50 and len(_frames(tmp_path / "r.mp4")) == 100
     still = imageio.imread(tmp_path / "r.png")
     assert still.shape == (480, 480, 3)
 

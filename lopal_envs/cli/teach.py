@@ -16,6 +16,7 @@ and on a Ray cluster (``docs/cluster.md``)::
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
@@ -97,6 +98,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "method as written (Table I; docs/fidelity.md); --param overrides it")
     g.add_argument("--max-steps", type=positive_int, default=None, metavar="N",
                    help="cut every episode after N steps (default: the env's limit, 2000)")
+    g.add_argument("--countdown", type=float, default=3.0, metavar="S",
+                   help=f"seconds shown before each trial of '{HUMAN}' starts")
     g.add_argument("--stall-time", type=float, default=2.0, metavar="S",
                    help="end an episode once the progress has not grown for S seconds "
                         "(0: never)")
@@ -159,6 +162,8 @@ def _validate(args, parser):
             parser.error(f"--participants {HUMAN}: runs in this process (--jobs 1, "
                          "--backend local)")
         args.jobs = 1
+    if not (math.isfinite(args.countdown) and 0 <= args.countdown <= 60):
+        parser.error(f"--countdown must lie in [0, 60] s, got {args.countdown}")
     if args.stall_time < 0:
         parser.error(f"--stall-time must be >= 0 (0: never), got {args.stall_time}")
     env_kwargs = {"pipe": args.pipe, **dict(args.env_kwarg)}
@@ -207,7 +212,8 @@ def main(argv=None) -> int:
         with backend_session(backend):
             rows, failures = run_teaching(config, args.out, initial=initial,
                                           initial_label=label, backend=backend,
-                                          progress=not args.no_progress)
+                                          progress=not args.no_progress,
+                                          countdown=args.countdown)
     except leaderboard.LeaderboardError as exc:
         print(f"lopal-teach: error: {one_line(exc)}", file=sys.stderr)
         return 2

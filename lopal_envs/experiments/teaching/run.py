@@ -191,12 +191,15 @@ class TeachingStudy:
         The initial demonstration of every unit.
     initial_label : str
         Its name in the leaderboard (``"generated"`` or the file).
+    countdown : float
+        Seconds shown before each trial of a person starts (no part of the results).
     """
 
     config: TeachingConfig
     initial: Demonstration
     initial_label: str = "generated"
     schema: leaderboard.Schema = SCHEMA
+    countdown: float = 3.0
 
     def key(self, mode: str, participant: str, trial: int) -> dict:
         return self.config.key(mode, participant, trial, self.initial_label,
@@ -281,7 +284,8 @@ class TeachingStudy:
             if human:
                 recorder = _Recorder()
                 demo = run_human_trial(user_env, policy, seed=seed, max_steps=config.max_steps,
-                                       mode=mode, on_reset=recorder.reset, on_step=recorder)
+                                       countdown=self.countdown, mode=mode,
+                                       on_reset=recorder.reset, on_step=recorder)
             else:
                 demo, recorder = _episode(user_env, shared_autonomy_controller(user_env, policy),
                                           seed, config.max_steps)
@@ -313,7 +317,7 @@ class TeachingStudy:
 
 def run_teaching(config: TeachingConfig, out_dir, *, initial: Demonstration | None = None,
                  initial_label: str = "generated", jobs: int = 1, backend=None,
-                 progress: bool = True) -> tuple[list, list]:
+                 progress: bool = True, countdown: float = 3.0) -> tuple[list, list]:
     """Run every unit of ``config`` not yet in ``out_dir/leaderboard.csv``.
 
     Parameters
@@ -329,6 +333,8 @@ def run_teaching(config: TeachingConfig, out_dir, *, initial: Demonstration | No
         Worker processes of the local backend.
     backend : runner backend, optional
     progress : bool
+    countdown : float
+        Seconds shown before each trial of a person (:data:`HUMAN`) starts.
 
     Returns
     -------
@@ -339,7 +345,7 @@ def run_teaching(config: TeachingConfig, out_dir, *, initial: Demonstration | No
     out_dir = Path(out_dir)
     if initial is None:
         initial = initial_demonstration(config)
-    study = TeachingStudy(config, initial, initial_label)
+    study = TeachingStudy(config, initial, initial_label, countdown=countdown)
     board = out_dir / "leaderboard.csv"
     failures = run_study(study, board, jobs=jobs, backend=backend, progress=progress,
                          out_dir=out_dir)
