@@ -361,11 +361,12 @@ def test_ray_errors_are_one_line_before_anything_is_written(demo_dir, tmp_path):
 
 def test_without_ray_the_local_backend_works_and_ray_says_how_to_install(demo_dir,
                                                                          tmp_path):
-    # ``import ray`` fails as where Ray is not installed
+    # ``import ray`` fails as where Ray is not installed; --jobs 1: the units run in this
+    # process (a pool's spawned workers would not have the block)
     code = ("import sys; sys.modules['ray'] = None; from lopal_envs.cli.evaluate import main;"
             "sys.exit(main(sys.argv[1:]))")
     local = subprocess.run([sys.executable, "-c", code,
-                            *_evaluate_args(demo_dir, tmp_path / "local")],
+                            *_evaluate_args(demo_dir, tmp_path / "local"), "--jobs", "1"],
                            env=_env(), capture_output=True, text=True, timeout=120)
     assert local.returncode == 0, local.stderr
     assert len(leaderboard.read_rows(tmp_path / "local" / "leaderboard.csv")) == 6
