@@ -6,13 +6,15 @@ import math
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
-from scipy.spatial import cKDTree
 
 from lopal.demonstration import Reference
 from lopal.performance import DEFAULT_ROTATION_LENGTH
 from lopal.rotations import _e_rot_floats, _nearest_equivalent, pose_dims
 
 __all__ = ["DSPolicy", "speed_scale"]
+
+# scipy.spatial (cKDTree, 0.1-0.2 s) is imported in DSPolicy.__init__, so that `import lopal`
+# (every CLI and worker process) does not pay for it.
 
 # Table I (Franka Research 3 at 1 kHz).
 K_DS_TRANSLATION = 47.0
@@ -163,6 +165,8 @@ class DSPolicy:
                                else None)
         self._keys = self._poses.copy()
         self._keys[:, self._rotation] *= self._rotation_length
+        from scipy.spatial import cKDTree
+
         self._tree = cKDTree(self._keys)
         steps = np.linalg.norm(np.diff(self._keys, axis=0), axis=1)
         # Distances within this of the nearest count as a tie (closed loops, crossings).

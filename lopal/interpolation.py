@@ -6,7 +6,9 @@ import math
 import warnings
 
 import numpy as np
-from scipy.signal import butter, filtfilt, sosfilt, sosfilt_zi
+
+# scipy.signal (0.3-0.5 s, it pulls scipy.stats) is imported in lowpass, the only user,
+# so that `import lopal` (every CLI and worker process) does not pay for it.
 
 __all__ = ["LOWPASS_MODES", "LowPerformanceWarning", "interpolate_low_performance", "lowpass"]
 
@@ -120,6 +122,8 @@ def lowpass(signal, sampling_rate: float, cutoff: float, order: int = 2,
     normalized = cutoff / (0.5 * sampling_rate)
     if mode == "none" or normalized >= 1.0:
         return signal.copy()
+    from scipy.signal import butter, filtfilt, sosfilt, sosfilt_zi
+
     if mode == "single-pass":
         sos = butter(order, normalized, output="sos")
         # Steady state at the first sample: the output starts where the signal does.

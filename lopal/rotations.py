@@ -12,7 +12,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+
+# scipy.spatial.transform (0.2 s) is imported in e_rot, its only user, so that
+# `import lopal` (every CLI and worker process) does not pay for it.
 
 __all__ = [
     "angular_velocity",
@@ -126,6 +128,8 @@ def e_rot(gamma_1, gamma_2) -> np.ndarray:
     gamma_2 = np.asarray(gamma_2, dtype=np.float64)
     if gamma_1.shape == gamma_2.shape == (3,):
         return _e_rot_one(gamma_1, gamma_2)
+    from scipy.spatial.transform import Rotation
+
     r1 = Rotation.from_rotvec(gamma_1)
     r2 = Rotation.from_rotvec(gamma_2)
     return (r1 * r2.inv()).as_rotvec()

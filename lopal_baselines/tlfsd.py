@@ -44,8 +44,6 @@ from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
 
 import lopal
 from lopal import Demonstration, Reference
@@ -54,6 +52,9 @@ from lopal.gmm import condition, fit_gmm
 from lopal.methods import DEFAULT_DT, DEFAULT_M, DegenerateDataWarning, default_n_samples
 from lopal.performance import DEFAULT_ROTATION_LENGTH, phase
 from lopal.rotations import pose_dims, twist_from_poses, unwrap_rotvecs
+
+# scipy.sparse and scipy.linalg (0.15 s) are imported in the three functions that solve:
+# importing lopal_baselines (which registers "tlfsd") is on lopal-train-rlpd's start-up.
 
 __all__ = [
     "IndefiniteCostError",
@@ -240,6 +241,8 @@ def tlfsd_hessian(prec_s, metric_f, w, K):
     n, d = prec_s.shape[:2]
     if n < 3:
         raise ValueError(f"TLFSD needs at least 3 points (one free point), got {n}")
+    import scipy.sparse as sp
+
     blocks = 2.0 * (prec_s[1:-1] - w[1:-1, None, None] * metric_f[1:-1])
     size = (n - 2) * d
     block_diagonal = sp.bsr_array((blocks, np.arange(n - 2), np.arange(n - 1)),
@@ -284,6 +287,8 @@ def _banded_cholesky(H, bandwidth: int):
     The factorisation (LAPACK ``pbtrf``, O(N d^3)) is both the exact positive-definiteness
     test and the solver: scipy has no general sparse Cholesky, but H is banded.
     """
+    from scipy.linalg import LinAlgError, cholesky_banded
+
     band = np.zeros((bandwidth + 1, H.shape[0]))
     for k in range(bandwidth + 1):
         band[bandwidth - k, k:] = H.diagonal(k)
@@ -343,6 +348,8 @@ def solve_trajectory(mu_s, prec_s, mu_f, metric_f, w, K, start, end) -> np.ndarr
             f"(K={K:g}); raise K, lower the failure weights, or fit with "
             f"on_indefinite='stiffen' or 'scale_weights'"
         )
+    from scipy.linalg import cho_solve_banded
+
     inner = cho_solve_banded((factor, False), b, check_finite=False).reshape(n - 2, d)
     return np.vstack([start, inner, end])
 

@@ -7,12 +7,17 @@
 - ``run.py``: one training run; ``seeds.py``: one run per seed; ``cli.py``: the
   ``lopal-train-rlpd`` command line; ``checkpoint.py``: exact resume.
 - ``method.py``: registers ``"rlpd"`` in :mod:`lopal.registry` (loads a trained policy).
+- ``options.py``: what the CLI checks before training (options, env, run folder), and
+  :class:`~lopal_baselines.rlpd.options.CheckpointError`; without torch.
+
+The classes and functions named above are importable from the package too; each is
+imported from its submodule when first used, so that importing the package (its CLI
+does) does not import torch.
 """
 
-from lopal_baselines.rlpd.buffer import DemoReplayBuffer
-from lopal_baselines.rlpd.demos import LocalPerformanceReward, demos_to_transitions
-from lopal_baselines.rlpd.policies import EnsembleCritic, RLPDPolicy
-from lopal_baselines.rlpd.sac import RLPD
+from __future__ import annotations
+
+import importlib
 
 __all__ = [
     "DemoReplayBuffer",
@@ -22,3 +27,24 @@ __all__ = [
     "RLPDPolicy",
     "demos_to_transitions",
 ]
+
+# name -> submodule, imported on first access (PEP 562), not with the package: the CLI
+# imports the package, and torch alone takes ~2 s to import.
+_EXPORTS = {
+    "DemoReplayBuffer": "buffer",
+    "EnsembleCritic": "policies",
+    "LocalPerformanceReward": "demos",
+    "RLPD": "sac",
+    "RLPDPolicy": "policies",
+    "demos_to_transitions": "demos",
+}
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

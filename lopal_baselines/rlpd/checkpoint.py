@@ -40,6 +40,7 @@ import numpy as np
 import torch as th
 
 from lopal.atomic import atomic_write
+from lopal_baselines.rlpd.options import CheckpointError  # torch-free, for the CLI
 
 __all__ = [
     "CheckpointError",
@@ -58,11 +59,6 @@ STATE_VERSION = 2  # 1: SB3's model.zip (pickled), lopal 0.2.0
 _MODEL_COUNTERS = ("num_timesteps", "_n_updates", "_episode_num",
                    "_current_progress_remaining", "_last_obs", "_last_original_obs",
                    "_last_episode_starts")
-
-
-class CheckpointError(RuntimeError):
-    """A run folder or checkpoint is missing, corrupt, in use by another run, or cannot
-    be resumed exactly."""
 
 
 def episode_complete(info: dict, terminated: bool, success_progress: float = 1.0) -> bool:

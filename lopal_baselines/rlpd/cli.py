@@ -22,18 +22,20 @@ from pathlib import Path
 
 import lopal_envs  # registers the lopal/ envs, which --env names without a module prefix
 from lopal import Demonstration, DemonstrationError
-from lopal_baselines.rlpd.checkpoint import CheckpointError
-from lopal_baselines.rlpd.policies import DEFAULT_NET_ARCH
-from lopal_baselines.rlpd.run import (
+from lopal_baselines.rlpd.options import (
+    DEFAULT_NET_ARCH,
+    CheckpointError,
     check_resume,
     hold_run_lock,
     make_env,
     replayed_demos,
-    train_run,
 )
 from lopal_envs.cli.arguments import OneLineParser, nonnegative_int, one_line, positive_int
 from lopal_envs.cli.backend import add_backend_options
 from lopal_envs.cli.faults import one_line_faults
+
+# torch and stable-baselines3 (train_run: 2 s to import) are imported where a run trains:
+# --help, a bad argument or run folder answer without them (lopal_baselines.rlpd.options).
 
 __all__ = ["build_parser", "main"]
 
@@ -254,6 +256,8 @@ def main(argv=None) -> int:
             check_resume(args, out)  # under the lock: no other run can race it
         except CheckpointError as exc:
             parser.error(one_line(exc))
+        from lopal_baselines.rlpd.run import train_run
+
         try:
             train_run(args, demos, out)
         except CheckpointError as exc:  # the checkpoint to resume from is unusable

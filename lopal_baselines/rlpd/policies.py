@@ -25,6 +25,8 @@ from stable_baselines3.sac.policies import SACPolicy
 from torch import nn
 from torch.nn import functional as F
 
+from lopal_baselines.rlpd.options import DEFAULT_NET_ARCH  # torch-free, for the CLI's --help
+
 __all__ = [
     "DEFAULT_NET_ARCH",
     "BatchedLayerNorm",
@@ -41,11 +43,6 @@ __all__ = [
 
 POLICY_FORMAT = "lopal-rlpd-policy"
 POLICY_VERSION = 2  # 1: SB3's policy.save (pickled spaces and classes)
-
-# Project default for low-dimensional state; the official RLPD code uses [256, 256]
-# (pass ``net_arch=[256, 256]``). See benchmarks/bench_rlpd.py for the throughput.
-DEFAULT_NET_ARCH = [64, 64]
-
 
 def _member_rows(param: th.Tensor, members: th.Tensor | None) -> th.Tensor:
     return param if members is None else param[members]

@@ -11,8 +11,11 @@ column), and the whole run holds an exclusive lock on the folder (:func:`run_loc
 
 The command line is :mod:`lopal_baselines.rlpd.cli` (``lopal-train-rlpd``), several
 seeds :mod:`lopal_baselines.rlpd.seeds`; both call :func:`train_run`. Problems with a
-run folder raise :class:`~lopal_baselines.rlpd.checkpoint.CheckpointError`, which the
-CLI prints as one line.
+run folder raise :class:`~lopal_baselines.rlpd.options.CheckpointError`, which the
+CLI prints as one line. The run's options, env and folder checks (:func:`check_resume`,
+:func:`run_lock`, ...) live in the torch-free :mod:`lopal_baselines.rlpd.options`, which
+the CLI checks its arguments with before torch is imported; they are importable from
+here too.
 """
 
 from __future__ import annotations
@@ -27,17 +30,14 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch as th
-from filelock import FileLock, Timeout
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 from tqdm import tqdm
 
-import lopal_envs  # noqa: F401  (registers the lopal/ envs, which --env names)
 from lopal import Demonstration
 from lopal.atomic import atomic_write
 from lopal_baselines.rlpd.checkpoint import (
-    CheckpointError,
     EpisodeRecorder,
     episode_complete,
     latest_checkpoint,
@@ -45,15 +45,22 @@ from lopal_baselines.rlpd.checkpoint import (
     remove_stale_temporaries,
     save_checkpoint,
 )
-from lopal_baselines.rlpd.demos import (
-    LocalPerformanceReward,
-    observation_statistics,
-    replay_rewards,
+from lopal_baselines.rlpd.demos import observation_statistics
+from lopal_baselines.rlpd.options import (  # the torch-free part, for the CLI's checks
+    RESUME_FIXED,
+    SCHEMA,
+    check_resume,
+    config,
+    hold_run_lock,
+    leaderboard_key,
+    make_env,
+    replayed_demos,
+    run_lock,
 )
 from lopal_baselines.rlpd.policies import StandardizedObservation
 from lopal_baselines.rlpd.sac import RLPD
-from lopal_envs.experiments.leaderboard import Leaderboard, Schema, format_value
-from lopal_envs.experiments.provenance import demo_set_hash, row_provenance
+from lopal_envs.experiments.leaderboard import Leaderboard
+from lopal_envs.experiments.provenance import row_provenance
 
 __all__ = ["EPISODE_COLUMNS", "EVAL_COLUMNS", "RESUME_FIXED", "SCHEMA", "check_resume",
            "config", "demo_buffer_kwargs", "evaluate", "hold_run_lock", "leaderboard_key",
@@ -63,32 +70,8 @@ EPISODE_COLUMNS = ["seed", "episode", "timesteps", "return", "length", "penalty"
                    "complete"]
 EVAL_COLUMNS = ["seed", "timesteps", "episodes", "return", "penalty", "progress", "length",
                 "complete_fraction", "penalty_free_complete_fraction"]
-SCHEMA = Schema.for_study("rlpd", ("env", "env_kwargs", "demos", "demo_set", "method",
-                                   "params", "n_demos", "session", "seed"))
-# Hyperparameters recorded in the leaderboard's "params" column.
-_PARAMS = ["utd", "n_critics", "n_target_critics", "net_arch", "batch_size", "learning_starts",
-           "gamma", "lp_weight", "lp_window", "success_progress", "normalize_observations"]
-# Options a resumed run must share with the run it continues (--steps may grow).
-RESUME_FIXED = ["env", "env_kwargs", "demos", "seed", "utd", "n_critics", "n_target_critics",
-                "net_arch", "batch_size", "learning_starts", "buffer_size", "lp_weight",
-                "lp_window", "gamma", "success_progress", "normalize_observations",
-                "replay_demo_rewards"]
-# Values of options added later, for run folders written before them.
-_LEGACY_DEFAULTS = {"normalize_observations": False, "replay_demo_rewards": False}
-
-
 def _tensorboard_available() -> bool:
     return importlib.util.find_spec("tensorboard") is not None
-
-
-def make_env(args, shaped: bool) -> gym.Env:
-    """The env of ``args.env`` / ``args.env_kwargs``; ``shaped``: with the run's
-    local-performance reward term."""
-    env = gym.make(args.env, **args.env_kwargs)
-    if shaped and args.lp_weight:
-        env = LocalPerformanceReward(env, weight=args.lp_weight, q=args.lp_window)
-    return env
-
 
 
 def _log(path: Path, columns: list[str], key_columns: list[str]) -> Leaderboard:
@@ -226,94 +209,6 @@ def demo_buffer_kwargs(args, demo_paths: list[str], env: gym.Env) -> dict:
             "terminal_penalties": bool(getattr(env.unwrapped, "terminate_on_penalty", False))}
 
 
-def config(args) -> dict:
-    """What ``config.json`` records of ``args``: every option that shapes the run."""
-    # how fast a run goes, not what it computes: free to change on --resume
-    return {k: v for k, v in vars(args).items()
-            if k not in ("resume", "quiet", "threads", "compile", "demo_paths", "seeds",
-                         "backend", "address", "jobs")}
-
-
-
-def replayed_demos(args, demos: list[Demonstration], paths: list[str]) -> list[Demonstration]:
-    """The demos with the training env's rewards (:func:`replay_rewards`), each replayed
-    with the kwargs it was recorded with, overridden by ``--env-kwargs``, and no early
-    termination (a replay must run to the demo's end)."""
-    envs: dict[str, gym.Env] = {}
-    out = []
-    try:
-        for demo, path in zip(demos, paths, strict=True):
-            kwargs = {**demo.meta.get("env_kwargs", {}), **args.env_kwargs}
-            key = json.dumps(kwargs, sort_keys=True, default=str)
-            if key not in envs:
-                env = gym.make(args.env, **kwargs)
-                if getattr(env.unwrapped, "terminate_on_penalty", False):
-                    env.close()
-                    env = gym.make(args.env, **{**kwargs, "terminate_on_penalty": False})
-                envs[key] = env
-            out.append(replay_rewards(demo, envs[key].unwrapped, name=path))
-    finally:
-        for env in envs.values():
-            env.close()
-    return out
-
-
-def check_resume(args, out: Path) -> None:
-    """A --resume matches the run in ``out``; a fresh run does not overwrite one.
-
-    Raises
-    ------
-    CheckpointError
-        One line naming the folder and what is wrong.
-    """
-    config_path = out / "config.json"
-    if args.resume:
-        if not config_path.exists():
-            raise CheckpointError(f"--resume: {out} holds no run (no config.json)")
-        try:
-            saved = json.loads(config_path.read_text())
-            if not isinstance(saved, dict):
-                raise ValueError("not a JSON object")
-        except (OSError, ValueError) as exc:
-            raise CheckpointError(f"--resume: {config_path} is corrupt "
-                                  f"({' '.join(str(exc).split())})") from exc
-        saved = {**_LEGACY_DEFAULTS, **saved}
-        changed = [k for k in RESUME_FIXED if saved.get(k) != config(args).get(k)]
-        if changed:
-            raise CheckpointError(
-                f"--resume: options differ from the run in {out}: "
-                + ", ".join(f"{k} ({saved.get(k)!r} -> {config(args).get(k)!r})"
-                            for k in changed))
-    elif (out / "checkpoints" / "latest").exists():
-        raise CheckpointError(f"{out} already holds a run; pass --resume to continue it or "
-                              "use another --out")
-
-
-def hold_run_lock(out: Path, what: str) -> FileLock:
-    """:func:`run_lock` of ``out``, taken (the caller releases it).
-
-    Raises
-    ------
-    CheckpointError
-        If another run holds it (``what`` names the folder's role in the message).
-    """
-    lock = run_lock(out)
-    try:
-        lock.acquire(timeout=0)
-    except Timeout:
-        raise CheckpointError(f"{what} {out}: another lopal-train-rlpd is running in it "
-                              f"(lock {lock.lock_file})") from None
-    return lock
-
-
-def run_lock(out: Path) -> FileLock:
-    """The exclusive lock of a run folder (a file beside it, so that it exists before
-    the folder does and holds nothing inside it)."""
-    out = Path(out).resolve()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    return FileLock(str(out.parent / f".{out.name}.lock"))
-
-
 def train_run(args, demos: list[Demonstration], out: Path) -> dict:
     """One run (the caller holds :func:`run_lock` of ``out``); returns its leaderboard row.
 
@@ -405,16 +300,6 @@ def _plot_training(out: Path, state: dict, title: str) -> None:
     with atomic_write(out / "training.png", "wb") as fh:
         fig.savefig(fh, format="png", dpi=110)
     plt.close(fig)
-
-
-def leaderboard_key(args, demos: list[Demonstration]) -> dict:
-    """The key columns of a run's leaderboard row."""
-    return {
-        "env": args.env.split(":", 1)[-1], "env_kwargs": format_value(args.env_kwargs),
-        "demos": str(args.demos), "demo_set": demo_set_hash(demos), "method": "rlpd",
-        "params": format_value({k: getattr(args, k) for k in _PARAMS}),
-        "n_demos": len(demos), "session": args.session, "seed": args.seed,
-    }
 
 
 def _leaderboard_row(args, model, state: dict, demos: list[Demonstration]) -> dict:

@@ -33,13 +33,14 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from lopal_baselines.rlpd.checkpoint import CheckpointError
-from lopal_baselines.rlpd.run import (
+# torch (train_run) is imported where a seed trains, so that lopal-train-rlpd --seeds
+# checks its arguments and seed folders without the seconds torch takes to import.
+from lopal_baselines.rlpd.options import (
     SCHEMA,
+    CheckpointError,
     check_resume,
     hold_run_lock,
     leaderboard_key,
-    train_run,
 )
 from lopal_envs.experiments.leaderboard import Schema, write_csv
 from lopal_envs.experiments.runner import Unit, UnitResult
@@ -94,6 +95,8 @@ class SeedsStudy:
         pass
 
     def run(self, seed: int, todo: frozenset, context) -> UnitResult:
+        from lopal_baselines.rlpd.run import train_run
+
         args = self.seed_args(seed)
         out = Path(args.out)
         # a seed that never started has nothing to resume

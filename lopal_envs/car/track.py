@@ -17,8 +17,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.interpolate import splev, splprep
-from scipy.spatial import cKDTree
+
+# scipy.interpolate and scipy.spatial (0.3 s) are imported in the functions that build a
+# track, so that importing lopal_envs.car (lopal-collect --help) does not pay for them.
 
 __all__ = ["LOOKAHEAD", "Track", "TrackError", "generate_centerline", "make_track"]
 
@@ -59,6 +60,8 @@ def _first_self_intersection(points: np.ndarray):
     vecs = np.roll(points, -1, axis=0) - points
     mids = starts + 0.5 * vecs
     reach = float(np.max(np.hypot(vecs[:, 0], vecs[:, 1])))
+    from scipy.spatial import cKDTree
+
     pairs = cKDTree(mids).query_pairs(reach * 1.0001, output_type="ndarray")
     if len(pairs) == 0:
         return None
@@ -102,6 +105,8 @@ def _validate_centerline(centerline) -> np.ndarray:
 
 def _resample_closed(points: np.ndarray, spacing: float) -> np.ndarray:
     """Periodic cubic spline through ``points``, resampled at even arc length."""
+    from scipy.interpolate import splev, splprep
+
     tck, _ = splprep([points[:, 0], points[:, 1]], s=0.0, per=True, k=3)
     u_dense = np.linspace(0.0, 1.0, 20 * len(points) * 8, endpoint=False)
     dense = np.stack(splev(u_dense, tck), axis=1)
@@ -157,6 +162,8 @@ def generate_centerline(seed: int, *, n_checkpoints: int = 12, radius: float = 9
         # No two parts of the road (far apart along the lap) may come closer than the
         # road width plus a gap: the penalty must be unambiguous.
         n = len(points)
+        from scipy.spatial import cKDTree
+
         pairs = cKDTree(points).query_pairs(track_width + MIN_ROAD_GAP, output_type="ndarray")
         if len(pairs):
             gap = np.abs(pairs[:, 0] - pairs[:, 1])
@@ -236,6 +243,8 @@ class Track:
         frac = np.concatenate([np.arange(m) / m for m in per_seg])
         dense = points[seg_id] + frac[:, None] * vecs[seg_id]
         self._dense_seg = seg_id
+        from scipy.spatial import cKDTree
+
         self._tree = cKDTree(dense)
         self._build_grid(dense, seg_id)
 

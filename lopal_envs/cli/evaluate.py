@@ -53,7 +53,7 @@ from lopal_envs.experiments.lfd import (
     session_order,
 )
 from lopal_envs.experiments.metrics import demo_metric_for, study_metrics
-from lopal_envs.pipe.render import DETAILS
+from lopal_envs.render_details import DETAILS
 
 __all__ = ["build_parser", "main"]
 

@@ -27,7 +27,7 @@ __all__ = ["main"]
 
 def _parser() -> argparse.ArgumentParser:
     from lopal_envs.cli.arguments import OneLineParser, key_value
-    from lopal_envs.pipe.render import DETAILS
+    from lopal_envs.render_details import DETAILS
 
     parser = OneLineParser(
         prog="lopal-replay",

@@ -116,7 +116,7 @@ class VideoOptions:
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"video_{name} must be a positive number, got "
                                  f"{getattr(self, name)}")
-        from lopal_envs.pipe.render import DETAILS
+        from lopal_envs.render_details import DETAILS
 
         if self.detail not in DETAILS:
             raise ValueError(f"video_detail must be one of {DETAILS}, got {self.detail!r}")

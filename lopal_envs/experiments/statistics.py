@@ -25,7 +25,9 @@ from collections import defaultdict
 from typing import Iterable, Mapping, Sequence
 
 import numpy as np
-from scipy import stats
+
+# scipy.stats (0.4 s) is imported in the two functions that test, so that importing this
+# module (lopal-evaluate and lopal-teach at start-up) does not pay for it.
 
 __all__ = [
     "STATISTICS_COLUMNS",
@@ -65,6 +67,8 @@ def rank_biserial(x, y, axis: int = -1):
     zeros = np.sum(d == 0, axis=-1, keepdims=True)
     # Zeros rank below every non-zero |d|, so dropping them shifts the other ranks by
     # the number of zeros: no per-row masking needed.
+    from scipy import stats
+
     ranks = stats.rankdata(np.abs(d), axis=-1) - zeros
     r_plus = np.sum(np.where(d > 0, ranks, 0.0), axis=-1)
     r_minus = np.sum(np.where(d < 0, ranks, 0.0), axis=-1)
@@ -115,6 +119,8 @@ def paired_test(x, y, *, n_resamples: int = 9999, confidence_level: float = 0.95
     if n_nonzero == 0:
         out.update(statistic=0.0, p_value=1.0, ci_low=0.0, ci_high=0.0)
         return out
+    from scipy import stats
+
     result = stats.wilcoxon(x, y, zero_method="wilcox", alternative="two-sided")
     out["statistic"] = float(result.statistic)
     out["p_value"] = float(result.pvalue)

@@ -21,11 +21,10 @@ import pybullet
 from lopal_envs.pipe.bullet import LED_COLORS, BulletClient, disconnect, project, tiny_render
 from lopal_envs.pipe.robot import ARM_JOINTS, resolved_urdf
 from lopal_envs.pipe.sim import PipeSim
+from lopal_envs.render_details import DETAILS
 
 __all__ = ["DETAILS", "PATH", "PENALTY", "MirrorScene", "PipePainter", "REFERENCE"]
 
-#: the frame details of :class:`PipePainter` (the car has one)
-DETAILS = ("fast", "full")
 PATH = (40, 200, 255)
 PENALTY = (230, 25, 25)
 REFERENCE = (250, 215, 40)

@@ -20,9 +20,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from lopal_envs.quality import edge_quality
+
+# scipy.interpolate (0.3 s) is imported in make_centerline, its only user, so that
+# importing lopal_envs.pipe (lopal-teach --help) does not pay for it.
 
 __all__ = [
     "CONTACT_TOLERANCE",
@@ -96,6 +98,8 @@ def make_centerline(seed: int) -> np.ndarray:
     z = z0 + rng.uniform(0.10, 0.18) * t + rng.uniform(-0.02, 0.02) * np.sin(np.pi * t)
     control = np.stack([x, y, z], axis=1)
     dense_t = np.linspace(0.0, 1.0, 60)
+    from scipy.interpolate import CubicSpline
+
     return CubicSpline(t, control, bc_type="natural")(dense_t)
 
 
