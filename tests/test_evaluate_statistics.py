@@ -156,6 +156,21 @@ def test_paired_test_matches_scipy_and_ci_brackets_r():
     assert paired_test(x, y, n_resamples=2000, seed=4) == out  # seeded
 
 
+@pytest.mark.parametrize("n", [5, 9, 13, 14])
+def test_paired_test_with_ties_and_zeros_is_scipys_wilcoxon(n):
+    """Ties and zeros under 14 pairs take a vectorised exact permutation test: the
+    p-value and statistic of scipy's own ``wilcoxon`` (its method "auto")."""
+    rng = np.random.default_rng(n)
+    x = rng.integers(0, 4, size=n).astype(float)  # few values: ties and zeros
+    y = rng.integers(0, 4, size=n).astype(float)
+    d = np.abs(x - y)
+    assert np.count_nonzero(d) < n and np.unique(d[d > 0]).size < np.count_nonzero(d)
+    out = paired_test(x, y, n_resamples=10)
+    ref = stats.wilcoxon(x, y, zero_method="wilcox", alternative="two-sided")
+    assert out["p_value"] == pytest.approx(ref.pvalue, rel=1e-12, abs=1e-15)
+    assert out["statistic"] == ref.statistic
+
+
 def test_paired_test_degenerate_cases():
     same = paired_test([1.0, 2.0, 3.0], [1.0, 2.0, 3.0])
     assert same["p_value"] == 1.0 and same["r"] == 0.0 and same["n_nonzero"] == 0

@@ -121,9 +121,22 @@ def paired_test(x, y, *, n_resamples: int = 9999, confidence_level: float = 0.95
         return out
     from scipy import stats
 
-    result = stats.wilcoxon(x, y, zero_method="wilcox", alternative="two-sided")
-    out["statistic"] = float(result.statistic)
-    out["p_value"] = float(result.pvalue)
+    nonzero = d[d != 0]
+    if n <= 13 and n_nonzero >= 2 and (n_nonzero < n
+                                       or np.unique(np.abs(nonzero)).size < n_nonzero):
+        # scipy's method="auto" here (ties or zeros): the exact permutation test over every
+        # sign flip, but with its statistic unvectorised (0.3 s a test); the same null
+        # distribution vectorised (zeros dropped: each flip of theirs only repeats it),
+        # so the same p-value bit for bit
+        r_plus = _positive_rank_sum(nonzero)
+        out["statistic"] = float(min(r_plus, n_nonzero * (n_nonzero + 1) / 2 - r_plus))
+        out["p_value"] = float(stats.permutation_test(
+            (nonzero,), _positive_rank_sum, permutation_type="samples", vectorized=True,
+            alternative="two-sided").pvalue)
+    else:
+        result = stats.wilcoxon(x, y, zero_method="wilcox", alternative="two-sided")
+        out["statistic"] = float(result.statistic)
+        out["p_value"] = float(result.pvalue)
     if n >= 2:
         boot = stats.bootstrap(
             (x, y), rank_biserial, paired=True, vectorized=True, n_resamples=n_resamples,
@@ -133,6 +146,14 @@ def paired_test(x, y, *, n_resamples: int = 9999, confidence_level: float = 0.95
         out["ci_low"] = float(boot.confidence_interval.low)
         out["ci_high"] = float(boot.confidence_interval.high)
     return out
+
+
+def _positive_rank_sum(d, axis: int = -1):
+    """Wilcoxon's R+ of non-zero differences ``d``: the summed ranks of ``|d|`` where
+    ``d > 0`` (vectorized for ``scipy.stats.permutation_test``)."""
+    from scipy import stats
+
+    return np.sum((d > 0) * stats.rankdata(np.abs(d), axis=axis), axis=axis)
 
 
 def _number(value) -> float:
