@@ -486,11 +486,14 @@ def test_rlpd_seeds_on_ray_equal_the_local_backend(ray_instance, tmp_path):
 
     demos = tmp_path / "demos"
     lopal.save_demos(record_demos(4, seed=0), demos)
-    assert main(seeds_args(demos, tmp_path / "local", "--seeds", *SEEDS)) == 0
-    assert main(seeds_args(demos, tmp_path / "ray", "--seeds", *SEEDS, "--backend", "ray",
-                           "--jobs", "2")) == 0
+    steps = 100  # 50 of them trained on (no kill here: the runs need no later checkpoint)
+    assert main(seeds_args(demos, tmp_path / "local", "--seeds", *SEEDS,
+                           "--steps", str(steps))) == 0
+    assert main(seeds_args(demos, tmp_path / "ray", "--seeds", *SEEDS, "--steps", str(steps),
+                           "--backend", "ray", "--jobs", "2")) == 0
     for seed in SEEDS:  # trained in the actors, the same runs to the last weight
-        same_run(tmp_path / "ray" / f"seed_{seed}", tmp_path / "local" / f"seed_{seed}")
+        same_run(tmp_path / "ray" / f"seed_{seed}", tmp_path / "local" / f"seed_{seed}",
+                 steps)
 
     def rows(folder):
         return {RLPD.key(r): {k: v for k, v in r.items() if k not in WALL}

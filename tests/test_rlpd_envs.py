@@ -1,17 +1,19 @@
 """A tiny 1-D reach env for the RLPD tests (fast, deterministic, with penalties).
 
-Other RLPD test modules import :class:`Reach1DEnv`, :data:`ENV_ID` and
-:func:`record_demos` from here; the training CLI makes the env by
+Other RLPD test modules import :class:`Reach1DEnv`, :data:`ENV_ID`,
+:func:`record_demos` and :func:`built_once` from here; the training CLI makes the env by
 ``"test_rlpd_envs:rlpd-test/Reach1D-v0"`` with ``tests/`` on ``PYTHONPATH``.
 """
 
 from __future__ import annotations
 
+import shutil
 import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from filelock import FileLock
 from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env
 
@@ -89,6 +91,29 @@ def record_demos(n: int, seed: int = 0, noise: float = 0.05, wrong_way: int = 0)
         demos.append(rollout(env, controller, seed=seed + i))
     env.close()
     return demos
+
+
+def built_once(tmp_path_factory, worker_id: str, name: str, build):
+    """A folder that ``build(folder)`` fills once per test session, for a module fixture.
+
+    Under pytest-xdist a module's tests are spread over the workers, and each worker
+    would run the module's fixtures (the RLPD runs they train) again: here the first
+    worker that needs the folder builds it in the session's shared temporary folder,
+    the others wait for it and use it (if that worker failed, the next one builds it).
+    """
+    if worker_id == "master":  # no xdist: one process
+        folder = tmp_path_factory.mktemp(name)
+        build(folder)
+        return folder
+    root = tmp_path_factory.getbasetemp().parent  # the session's, shared by its workers
+    folder, done = root / name, root / f"{name}.done"
+    with FileLock(str(root / f"{name}.lock")):
+        if not done.exists():
+            shutil.rmtree(folder, ignore_errors=True)
+            folder.mkdir()
+            build(folder)
+            done.touch()
+    return folder
 
 
 def test_reach_env_passes_check_env_without_warnings():

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch as th
-from test_rlpd_envs import ENV_ID, record_demos
+from test_rlpd_envs import ENV_ID, built_once, record_demos
 
 from lopal import save_demos
 from lopal_baselines.rlpd.checkpoint import latest_checkpoint
@@ -28,10 +28,9 @@ SEEDS = ("3", "4")
 
 
 @pytest.fixture(scope="module")
-def demo_dir(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("seeds_demos")
-    save_demos(record_demos(4, seed=0), folder)
-    return folder
+def demo_dir(tmp_path_factory, worker_id):
+    return built_once(tmp_path_factory, worker_id, "seeds_demos",
+                      lambda folder: save_demos(record_demos(4, seed=0), folder))
 
 
 def seeds_args(demo_dir, out, *extra):
@@ -53,12 +52,12 @@ def _without_time(rows):
             for r in rows}
 
 
-def same_run(a: Path, b: Path) -> None:
-    """Two run folders hold the same run: logs, final buffer and policy."""
+def same_run(a: Path, b: Path, steps: int = STEPS) -> None:
+    """Two run folders hold the same run of ``steps`` steps: logs, final buffer and policy."""
     for name in ("episodes.csv", "eval.csv"):
         assert (a / name).read_text() == (b / name).read_text(), name
     fa, fb = latest_checkpoint(a / "checkpoints"), latest_checkpoint(b / "checkpoints")
-    assert fa.name == fb.name == f"step_{STEPS:09d}"
+    assert fa.name == fb.name == f"step_{steps:09d}"
     with np.load(fa / "buffer.npz") as x, np.load(fb / "buffer.npz") as y:
         for name in x.files:
             np.testing.assert_array_equal(x[name], y[name], err_msg=name)
@@ -69,15 +68,19 @@ def same_run(a: Path, b: Path) -> None:
         assert th.equal(pa[key], pb[key]), key
 
 
-@pytest.fixture(scope="module")
-def reference(demo_dir, tmp_path_factory):
-    """``--seeds 3 4`` on the local backend, and the two single runs it must equal."""
-    root = tmp_path_factory.mktemp("seeds")
+def _train_reference(demo_dir, root):
     assert main(seeds_args(demo_dir, root / "seeds", "--seeds", *SEEDS)) == 0
     for seed in SEEDS:
         assert main(seeds_args(demo_dir, root / "single" / f"seed_{seed}",
                                "--seed", seed)) == 0
-    return root
+
+
+@pytest.fixture(scope="module")
+def reference(demo_dir, tmp_path_factory, worker_id):
+    """``--seeds 3 4`` on the local backend, and the two single runs it must equal
+    (trained once for all workers: the tests only read them)."""
+    return built_once(tmp_path_factory, worker_id, "seeds_reference",
+                      lambda folder: _train_reference(demo_dir, folder))
 
 
 def test_each_seed_is_the_single_run_of_that_seed(reference):

@@ -15,7 +15,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from test_rlpd_envs import ENV_ID, record_demos
+from test_rlpd_envs import ENV_ID, built_once, record_demos
 
 import lopal
 import lopal_envs
@@ -30,21 +30,21 @@ from lopal_envs.experiments.leaderboard import read_rows
 TESTS = Path(__file__).parent
 CLI_ENV = f"test_rlpd_envs:{ENV_ID}"
 STEPS = 300
+SEED = 6  # its first penalty-free episode ends mid-run (step 180 here): see the stop test
 
 
 @pytest.fixture(scope="module")
-def demo_dir(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("rlpd_demos")
-    save_demos(record_demos(4, seed=0), folder)
-    return folder
+def demo_dir(tmp_path_factory, worker_id):
+    return built_once(tmp_path_factory, worker_id, "rlpd_demos",
+                      lambda folder: save_demos(record_demos(4, seed=0), folder))
 
 
-def _cli(demo_dir, out, *extra):
+def _cli(demo_dir, out, *extra, seed=SEED):
     return [sys.executable, "-m", "lopal_baselines.rlpd.cli", "--env", CLI_ENV,
             "--demos", str(demo_dir), "--out", str(out), "--steps", str(STEPS),
             "--checkpoint-every", "100", "--eval-every", "150", "--eval-episodes", "2",
             "--utd", "2", "--learning-starts", "50", "--net-arch", "16", "16",
-            "--batch-size", "32", "--n-critics", "4", "--seed", "3", "--quiet", *extra]
+            "--batch-size", "32", "--n-critics", "4", "--seed", str(seed), "--quiet", *extra]
 
 
 def _env():
@@ -69,11 +69,7 @@ def _kill_at_first_checkpoint_and_resume(victim, demo_dir, killed):
     return killed_at, resumed
 
 
-@pytest.fixture(scope="module")
-def runs(demo_dir, tmp_path_factory):
-    """One uninterrupted run and one killed with SIGKILL after a checkpoint, then resumed
-    in a fresh process."""
-    root = tmp_path_factory.mktemp("rlpd_runs")
+def _train_runs(demo_dir, root):
     full, killed = root / "full", root / "killed"
     victim = subprocess.Popen(_cli(demo_dir, killed), env=_env(), stderr=subprocess.PIPE)
     # a thread kills and resumes the victim while the reference trains in this process
@@ -81,8 +77,18 @@ def runs(demo_dir, tmp_path_factory):
         victim_side = pool.submit(_kill_at_first_checkpoint_and_resume, victim, demo_dir,
                                   killed)
         assert main(_cli(demo_dir, full)[3:]) == 0
-        killed_at, resumed = victim_side.result()
-    return {"full": full, "killed": killed, "killed_at": killed_at, "stdout": resumed.stdout}
+        killed_at, _ = victim_side.result()
+    (root / "killed_at").write_text(str(killed_at))
+
+
+@pytest.fixture(scope="module")
+def runs(demo_dir, tmp_path_factory, worker_id):
+    """One uninterrupted run and one killed with SIGKILL after a checkpoint, then resumed
+    in a fresh process (trained once for all workers: the tests only read them)."""
+    root = built_once(tmp_path_factory, worker_id, "rlpd_runs",
+                      lambda folder: _train_runs(demo_dir, folder))
+    return {"full": root / "full", "killed": root / "killed",
+            "killed_at": int((root / "killed_at").read_text())}
 
 
 def test_killed_run_resumes_exactly_where_its_checkpoint_left_it(runs):
@@ -243,7 +249,7 @@ def test_training_improves_the_evaluation_return(demo_dir):
                  replay_buffer_kwargs={"demo_paths": paths})
     env = gym.make(ENV_ID)
     before = evaluate(model, env, n_episodes=5, seed=100, success_progress=1.0)
-    model.learn(800)
+    model.learn(500)  # +20.1 here (+24.4 after 800 steps)
     after = evaluate(model, env, n_episodes=5, seed=100, success_progress=1.0)
     assert after["return"] > before["return"] + 10.0
     assert after["progress"] > before["progress"]
@@ -336,19 +342,22 @@ def test_car_demos_end_at_penalties_when_the_env_does():
 
 
 
-def test_stop_at_penalty_free_ends_after_that_episode_and_resumes_exactly(demo_dir, tmp_path):
+def test_stop_at_penalty_free_ends_after_that_episode_and_resumes_exactly(runs, demo_dir,
+                                                                         tmp_path):
     def train(out, *extra):
-        main(["--env", CLI_ENV, "--demos", str(demo_dir), "--out", str(out), "--steps",
-              str(STEPS), "--checkpoint-every", "100", "--eval-every", "0", "--utd", "4",
-              "--learning-starts", "50", "--net-arch", "16", "16", "--batch-size", "32",
-              "--n-critics", "4", "--seed", str(seed), "--quiet", *extra])
+        main(_cli(demo_dir, out, *extra, seed=seed)[3:])
         (row,) = read_rows(out / "leaderboard.csv")
         return row, latest_checkpoint(out / "checkpoints")
 
-    # a seed whose first clean episode ends mid-run, after a checkpoint (5 here: step 229;
-    # the others in case another machine's rounding moves it)
-    for seed in (5, 6, 2, 8):
-        full, final_full = train(tmp_path / f"full_{seed}")
+    # a seed whose first clean episode ends mid-run, after a checkpoint: the runs' own
+    # (SEED: step 180 here), the others in case another machine's rounding moves it
+    for seed in (SEED, 11, 5, 8):
+        reference = runs["full"] if seed == SEED else tmp_path / f"full_{seed}"
+        if seed == SEED:  # the fixture's uninterrupted run, trained with these options
+            (full,) = read_rows(reference / "leaderboard.csv")
+            final_full = latest_checkpoint(reference / "checkpoints")
+        else:
+            full, final_full = train(reference)
         first = float(full["steps_to_penalty_free"])
         if 100 < first < STEPS:
             break
@@ -371,5 +380,5 @@ def test_stop_at_penalty_free_ends_after_that_episode_and_resumes_exactly(demo_d
     pa = th.load(final_full / "policy.pt", weights_only=False)["state_dict"]
     pb = th.load(final / "policy.pt", weights_only=False)["state_dict"]
     assert all(th.equal(pa[key], pb[key]) for key in pa)
-    assert (tmp_path / f"full_{seed}" / "episodes.csv").read_text() \
+    assert (reference / "episodes.csv").read_text() \
         == (tmp_path / "stopped" / "episodes.csv").read_text()

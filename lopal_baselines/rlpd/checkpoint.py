@@ -48,6 +48,7 @@ __all__ = [
     "episode_complete",
     "latest_checkpoint",
     "load_checkpoint",
+    "read_checkpoint",
     "remove_stale_temporaries",
     "rng_state",
     "save_checkpoint",
@@ -344,13 +345,59 @@ def _restore_model(model, weights: dict, counters: dict) -> None:
         else deque(_from_jsonable(counters["ep_success_buffer"]), maxlen=window)
 
 
-def load_checkpoint(path: str | os.PathLike, model, recorder: EpisodeRecorder) -> dict:
-    """Restore a run written by :func:`save_checkpoint` into a freshly built ``model``.
+def _unreadable(path: Path, exc: Exception) -> CheckpointError:
+    # a truncated, corrupt or foreign file: name it, no traceback
+    return CheckpointError(f"{path}: cannot read checkpoint ({type(exc).__name__}: "
+                           f"{' '.join(str(exc).split())[:300]})")
+
+
+def read_checkpoint(path: str | os.PathLike) -> dict:
+    """Read the files of a checkpoint written by :func:`save_checkpoint`, without a model.
+
+    :func:`~lopal_baselines.rlpd.run.train_run` reads them before it builds the model,
+    so that a missing, truncated or foreign checkpoint is refused at once.
 
     Parameters
     ----------
     path : path-like
         A checkpoint folder.
+
+    Returns
+    -------
+    dict
+        ``path``, ``state`` (``state.json``), ``weights`` (``weights.pt``) and
+        ``buffer``: ``buffer.npz``, open (its arrays are read where
+        :func:`load_checkpoint`, which closes it, restores them).
+
+    Raises
+    ------
+    CheckpointError
+        If a file is missing, corrupt or of another format.
+    """
+    path = Path(path)
+    try:
+        state = json.loads((path / "state.json").read_text())
+        if not isinstance(state, dict) or state.get("version") != STATE_VERSION:
+            version = state.get("version") if isinstance(state, dict) else None
+            raise CheckpointError(f"{path}: state.json has version {version}, expected "
+                                  f"{STATE_VERSION} (checkpoints of lopal 0.2.0 hold "
+                                  "pickled SB3 files, which are not loaded)")
+        weights = th.load(path / "weights.pt", map_location="cpu", weights_only=True)
+        buffer = np.load(path / "buffer.npz", allow_pickle=False)
+    except CheckpointError:
+        raise
+    except Exception as exc:  # noqa: BLE001  (torch/zip/json raise many types for a bad file)
+        raise _unreadable(path, exc) from exc
+    return {"path": path, "state": state, "weights": weights, "buffer": buffer}
+
+
+def load_checkpoint(path: str | os.PathLike | dict, model, recorder: EpisodeRecorder) -> dict:
+    """Restore a run written by :func:`save_checkpoint` into a freshly built ``model``.
+
+    Parameters
+    ----------
+    path : path-like or dict
+        A checkpoint folder, or what :func:`read_checkpoint` returned for it.
     model : RLPD
         Built as the run was (same options), with a fresh training env whose (only)
         env is wrapped in ``recorder``; its weights, optimizers, counters, buffers and
@@ -368,24 +415,14 @@ def load_checkpoint(path: str | os.PathLike, model, recorder: EpisodeRecorder) -
         If a file is missing, corrupt or of another format, or does not fit ``model``,
         or replaying the episode does not reproduce the saved observation.
     """
-    path = Path(path)
-    try:
-        state = json.loads((path / "state.json").read_text())
-        if not isinstance(state, dict) or state.get("version") != STATE_VERSION:
-            version = state.get("version") if isinstance(state, dict) else None
-            raise CheckpointError(f"{path}: state.json has version {version}, expected "
-                                  f"{STATE_VERSION} (checkpoints of lopal 0.2.0 hold "
-                                  "pickled SB3 files, which are not loaded)")
-        weights = th.load(path / "weights.pt", map_location="cpu", weights_only=True)
-        _restore_model(model, weights, state["model"])
-        with np.load(path / "buffer.npz", allow_pickle=False) as arrays:
+    files = path if isinstance(path, dict) else read_checkpoint(path)
+    path, state = files["path"], files["state"]
+    with files["buffer"] as arrays:
+        try:
+            _restore_model(model, files["weights"], state["model"])
             model.replay_buffer.load_state_arrays(arrays)
-    except CheckpointError:
-        raise
-    except Exception as exc:  # noqa: BLE001  (torch/zip/json raise many types for a bad file)
-        # a truncated, corrupt or foreign file: name it, no traceback
-        raise CheckpointError(f"{path}: cannot read checkpoint ({type(exc).__name__}: "
-                              f"{' '.join(str(exc).split())[:300]})") from exc
+        except Exception as exc:  # noqa: BLE001  (a corrupt array, one that does not fit)
+            raise _unreadable(path, exc) from exc
     set_rng_state(state["rng"], model.action_space)
     try:
         recorder.restore(state["episode"], action_dtype=model.action_space.dtype)

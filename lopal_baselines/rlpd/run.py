@@ -42,6 +42,7 @@ from lopal_baselines.rlpd.checkpoint import (
     episode_complete,
     latest_checkpoint,
     load_checkpoint,
+    read_checkpoint,
     remove_stale_temporaries,
     save_checkpoint,
 )
@@ -219,6 +220,8 @@ def train_run(args, demos: list[Demonstration], out: Path) -> dict:
     """
     th.set_num_threads(args.threads)
     ckpt = latest_checkpoint(out / "checkpoints") if args.resume else None
+    if ckpt is not None:  # read before the model is built: a bad one is refused at once
+        ckpt = read_checkpoint(ckpt)
     out.mkdir(parents=True, exist_ok=True)
     removed = remove_stale_temporaries(out / "checkpoints")
     if removed:
