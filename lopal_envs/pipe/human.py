@@ -433,8 +433,8 @@ def main(argv=None) -> int:
         return 1
     try:
         viewer = env.unwrapped.viewer
+        env.reset(seed=args.seed)  # while the window opens
         viewer.wait_ready()
-        env.reset(seed=args.seed)
         tip, quat = env.unwrapped.robot.tip_pose()
         x, y = viewer.pixel(tip + quat_to_matrix(quat) @ HANDLE_OFFSET)
         print(f"window open; the wrist handle is at window pixel ({x}, {y})", flush=True)

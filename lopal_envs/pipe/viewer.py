@@ -103,7 +103,12 @@ class PipeViewer:
         self.camera = None
         self.closed = False
         self.error = None
-        self._send((pipe, np.asarray(q0, dtype=np.float64), tuple(size), self.camera_pose))
+        # the robot's URDF (the env's meshes) and joints, from this side: the viewer then
+        # never imports the robot module (its controller needs scipy: 0.5 s of start-up)
+        from lopal_envs.pipe.robot import ARM_JOINTS, resolved_urdf
+
+        self._send((pipe, np.asarray(q0, dtype=np.float64), tuple(size), self.camera_pose,
+                    resolved_urdf(), tuple(ARM_JOINTS)))
         self.mouse = collections.deque()
         self.keys = collections.deque()
         self._last_robot = -np.inf
@@ -271,16 +276,16 @@ class _Window:
 
     Parameters
     ----------
-    pipe, q0, size, camera_pose
+    pipe, q0, size, camera_pose, urdf, joints
         As :class:`PipeViewer` sends them: the pipe, the robot's joint positions, the
-        window size (pixels) and ``resetDebugVisualizerCamera``'s arguments.
+        window size (pixels), ``resetDebugVisualizerCamera``'s arguments, the robot's
+        URDF file and its arm joints.
     """
 
-    def __init__(self, pipe, q0, size, camera_pose: dict):
+    def __init__(self, pipe, q0, size, camera_pose: dict, urdf: str, joints: tuple):
         import pybullet
 
         from lopal_envs.pipe.bullet import BulletClient
-        from lopal_envs.pipe.robot import FR3Probe
         from lopal_envs.pipe.sim import PipeSim
 
         c = BulletClient(connection_mode=pybullet.GUI,
@@ -292,8 +297,12 @@ class _Window:
         self.c = c
         self.scene = PipeSim(client=c)
         self.scene.build(pipe)
-        self.robot = FR3Probe(c)
-        self.robot.load(self.scene.table_uid, q0)
+        # only drawn and hit by clicks, never stepped: FR3Probe's dynamics, sensor and
+        # controller model (a second client) cost GUI requests and ~0.6 s of start-up
+        # for nothing the window shows
+        self.joints = list(joints)
+        self.robot_uid = c.loadURDF(urdf, useFixedBase=True)
+        self.mirror(q0, "off")
         c.resetDebugVisualizerCamera(**camera_pose)
         c.configureDebugVisualizer(pybullet.COV_ENABLE_RENDERING, 1)
         self.camera = self._settled_camera(size, camera_pose)
@@ -367,9 +376,7 @@ class _Window:
 
     def mirror(self, q, led: str) -> None:
         """Show the robot at joint positions ``q`` and the LED's colour."""
-        from lopal_envs.pipe.robot import ARM_JOINTS
-
-        self.c.resetJointStatesMultiDof(self.robot.uid, ARM_JOINTS, [[v] for v in q])
+        self.c.resetJointStatesMultiDof(self.robot_uid, self.joints, [[v] for v in q])
         self.scene.set_led(led)
 
     def _draw_pending(self, now: float) -> None:
@@ -405,7 +412,7 @@ class _Window:
                 origin, direction = pixel_ray(x, y, camera)
                 hit = self.c.rayTest(origin.tolist(), (origin + 5.0 * direction).tolist())[0]
                 conn.send(("press", origin, direction, np.asarray(camera["forward"]),
-                           hit[0] == self.robot.uid, np.asarray(hit[3])))
+                           hit[0] == self.robot_uid, np.asarray(hit[3])))
                 self.down = True
             if event_type == MOUSE_MOVE and self.down:
                 origin, direction = pixel_ray(x, y, self.camera)

@@ -86,6 +86,25 @@ def make_env(config: TeachingConfig, user=None):
     return env if config.stall_time is None else StallTruncation(env, config.stall_time)
 
 
+class _EnvCache:
+    """A worker's envs, one per simulated participant (None: the autonomous runs), made
+    on first use and reused across units (an env costs ~0.15 s; every episode starts
+    with a seeded reset, which rebuilds the world bit-exactly)."""
+
+    def __init__(self, config: TeachingConfig):
+        self.config, self._envs = config, {}
+
+    def get(self, user=None):
+        if user not in self._envs:
+            self._envs[user] = make_env(self.config, user)
+        return self._envs[user]
+
+    def close(self):
+        for env in self._envs.values():
+            env.close()
+        self._envs.clear()
+
+
 def initial_demonstration(config: TeachingConfig) -> Demonstration:
     """The low-performance demonstration every unit starts from (Sec. V-A).
 
@@ -217,11 +236,11 @@ class TeachingStudy:
                   for m in c.modes for p in c.participants]
         return units
 
-    def open(self):
-        return None
+    def open(self) -> _EnvCache:
+        return _EnvCache(self.config)
 
-    def close(self, context) -> None:
-        pass
+    def close(self, context: _EnvCache) -> None:
+        context.close()
 
     def _row(self, mode, participant, trial, n_demos, values: dict) -> dict:
         row = {m.name: math.nan for m in study_metrics("teaching")}
@@ -231,39 +250,35 @@ class TeachingStudy:
 
     def run(self, spec, todo: frozenset, context) -> UnitResult:
         if spec[0] == "initial":
-            return self._run_initial(spec[1], todo)
-        return self._run_participant(*spec)
+            return self._run_initial(spec[1], todo, context)
+        return self._run_participant(*spec, context)
 
     def _fit(self, method, demos):
         start = time.perf_counter()
         model = lopal.fit(demos, method, **self.config.method_params.get(method, {}))
         return model, time.perf_counter() - start
 
-    def _run_initial(self, mode: str, todo: frozenset) -> UnitResult:
+    def _run_initial(self, mode: str, todo: frozenset, envs: _EnvCache) -> UnitResult:
         model, fit_time = self._fit(self.config.learner(mode), [self.initial])
-        env = make_env(self.config)
-        try:
-            scores = _autonomous(self.config, env, model)
-        finally:
-            env.close()
+        scores = _autonomous(self.config, envs.get(), model)
         values = {**scores, **_initial_metrics(self.initial), "fit_time_s": fit_time}
         rows = [self._row(mode, p, 0, 1, values) for p in self.config.participants
                 if self.row_key(mode, p, 0) in todo]
         return UnitResult(rows=rows)
 
-    def _run_participant(self, mode: str, participant: str) -> UnitResult:
+    def _run_participant(self, mode: str, participant: str, envs: _EnvCache) -> UnitResult:
         config = self.config
         teaching_mode = TEACHING_MODES[mode]
         method = config.learner(mode)
         arbitration = config.arbitration_params()
         human = participant == HUMAN
-        auto_env = make_env(config)
+        auto_env = envs.get()
         if human:  # a person in the pipe env's window (no stall cut: a person may pause)
             from lopal_envs.pipe.human import human_env, run_human_trial
 
             user_env, _ = human_env(**config.env_kwargs)
         else:
-            user_env = make_env(config, participant)
+            user_env = envs.get(participant)
         # eq. 8-9's gains are per 1 kHz step: one update per env step stands for this many
         substeps = max(1, int(round(user_env.unwrapped.dt / PHYSICS_DT)))
         led_threshold = user_env.unwrapped.led_threshold
@@ -286,6 +301,10 @@ class TeachingStudy:
                 demo = run_human_trial(user_env, policy, seed=seed, max_steps=config.max_steps,
                                        countdown=self.countdown, mode=mode,
                                        on_reset=recorder.reset, on_step=recorder)
+                if trial == config.trials:
+                    # the person is done: their window (a core busy drawing) closes now,
+                    # not after the last fit and scoring
+                    user_env.close()
             else:
                 demo, recorder = _episode(user_env, shared_autonomy_controller(user_env, policy),
                                           seed, config.max_steps)
@@ -310,8 +329,8 @@ class TeachingStudy:
         try:
             teach([self.initial], run_trial, fit_fn, config.trials, on_trial=on_trial)
         finally:
-            auto_env.close()
-            user_env.close()
+            if human:
+                user_env.close()
         return UnitResult(rows=rows, artifacts=artifacts)
 
 
