@@ -54,12 +54,12 @@ def test_dragging_the_handle_moves_the_robot_in_gravity_compensation(xserver, tm
         env=xserver.env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     line = read_line(proc, "window open")
     x, y = (int(v) for v in line.split("(")[1].rstrip(")\n").split(","))
-    time.sleep(0.8)  # the countdown
+    read_line(proc, "attempt 1: recording")  # the countdown is over
     _drag(xserver, (x, y), (-120, 0))  # a first attempt, to the left ...
     xserver.xdotool("mouseup", 1)
     time.sleep(0.4)  # the window lags the input on a busy machine
     xserver.xdotool("key", "r")  # ... discarded: the trial starts again
-    time.sleep(1.2)  # the robot is back at the start, the countdown again
+    read_line(proc, "attempt 2: recording")  # back at the start, the countdown over
     _drag(xserver, (x, y), (120, 0))  # to the right on the screen
     time.sleep(0.5)  # holding: the window catches up
     shot = xserver.screenshot(tmp_path / "pipe_window.png")

@@ -438,9 +438,20 @@ def main(argv=None) -> int:
         tip, quat = env.unwrapped.robot.tip_pose()
         x, y = viewer.pixel(tip + quat_to_matrix(quat) @ HANDLE_OFFSET)
         print(f"window open; the wrist handle is at window pixel ({x}, {y})", flush=True)
+        attempts = {"begun": 0, "said": 0}
+
+        def count_attempt(*_):
+            attempts["begun"] += 1
+
+        def say_recording(*_):  # at an attempt's first step: its countdown is over
+            if attempts["said"] < attempts["begun"]:
+                attempts["said"] = attempts["begun"]
+                print(f"attempt {attempts['said']}: recording", flush=True)
+
         demo = run_human_trial(env, policy, seed=args.seed, max_steps=args.max_steps,
                                countdown=args.countdown,
-                               mode="gc" if policy is None else f"shared {args.method}")
+                               mode="gc" if policy is None else f"shared {args.method}",
+                               on_reset=count_attempt, on_step=say_recording)
     except ParticipantQuit:
         print("quit: nothing written")
         return 1
