@@ -110,12 +110,12 @@ def check_resume(args, out: Path) -> None:
         except (OSError, ValueError) as exc:
             raise CheckpointError(f"--resume: {config_path} is corrupt "
                                   f"({' '.join(str(exc).split())})") from exc
-        saved = {**_LEGACY_DEFAULTS, **saved}
-        changed = [k for k in RESUME_FIXED if saved.get(k) != config(args).get(k)]
+        saved, current = {**_LEGACY_DEFAULTS, **saved}, config(args)
+        changed = [k for k in RESUME_FIXED if saved.get(k) != current.get(k)]
         if changed:
             raise CheckpointError(
                 f"--resume: options differ from the run in {out}: "
-                + ", ".join(f"{k} ({saved.get(k)!r} -> {config(args).get(k)!r})"
+                + ", ".join(f"{k} ({saved.get(k)!r} -> {current.get(k)!r})"
                             for k in changed))
     elif (out / "checkpoints" / "latest").exists():
         raise CheckpointError(f"{out} already holds a run; pass --resume to continue it or "
