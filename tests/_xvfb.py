@@ -129,21 +129,26 @@ def running_xserver():
         server.close()
 
 
+def _blankness(image: np.ndarray, box, min_colours: int) -> str | None:
+    """Why a screenshot (region) is no drawn picture, or None if it is one."""
+    region = image if box is None else image[box[1]:box[1] + box[3], box[0]:box[0] + box[2]]
+    colours = len(np.unique(region.reshape(-1, 3), axis=0))
+    if colours < min_colours:
+        return f"only {colours} colours: blank window?"
+    if float(region.std()) <= 10.0:
+        return "an almost uniform screenshot"
+    return None
+
+
 def assert_not_blank(image: np.ndarray, box=None, min_colours: int = 20) -> None:
     """A screenshot (region) shows a drawn picture: many colours, not one flat fill."""
-    region = image if box is None else image[box[1]:box[1] + box[3], box[0]:box[0] + box[2]]
-    colours = np.unique(region.reshape(-1, 3), axis=0)
-    assert len(colours) >= min_colours, f"only {len(colours)} colours: blank window?"
-    assert float(region.std()) > 10.0, "an almost uniform screenshot"
+    reason = _blankness(image, box, min_colours)
+    assert reason is None, reason
 
 
 def drawn(image: np.ndarray, box=None, min_colours: int = 20) -> bool:
     """Whether :func:`assert_not_blank` passes (to wait for a picture)."""
-    try:
-        assert_not_blank(image, box, min_colours)
-    except AssertionError:
-        return False
-    return True
+    return _blankness(image, box, min_colours) is None
 
 
 def read_line(proc, prefix: str, timeout: float = 90.0) -> str:
