@@ -3,7 +3,8 @@
 ``python tests/_pipe_trial.py OUT.npz MAX_STEPS COUNTDOWN``: the DS tracks shipped
 demonstration 0 with a reference whose performance is low everywhere (so eq. 6 slows it
 and the LED is red), under shared autonomy (eq. 7-9, Table I); prints the window pixels
-of the wrist handle and of the LED, runs :func:`run_human_trial`, saves the result and
+of the wrist handle and of the LED, runs :func:`run_human_trial` (printing
+``recording`` at its first step), saves the result and
 keeps the window open until a line arrives on stdin.
 """
 
@@ -34,9 +35,17 @@ handle = viewer.pixel(tip + quat_to_matrix(quat) @ HANDLE_OFFSET)
 led = viewer.pixel(env.unwrapped.sim.led_position)
 print(f"handle {handle[0]} {handle[1]} led {led[0]} {led[1]}", flush=True)
 leds = []  # what the participant saw, step by step (the callbacks of the teaching study)
+
+
+def on_step(*step):
+    if not leds:  # the first step: the countdown is over (the test waits for this line)
+        print("recording", flush=True)
+    leds.append(step[-1]["led"])
+
+
 trial = run_human_trial(env, policy, seed=0, max_steps=max_steps, countdown=countdown,
                         mode="lopal", on_reset=lambda obs, info: leds.clear(),
-                        on_step=lambda *step: leds.append(step[-1]["led"]))
+                        on_step=on_step)
 trial.meta["red_led_steps"] = leds.count("red")
 trial.save(out)
 viewer.show_robot(env.unwrapped.robot.joint_state()[0], env.unwrapped.sim.led)

@@ -103,7 +103,7 @@ def test_shared_autonomy_yields_to_the_drag_and_the_led_asks_for_help(xserver, t
         stderr=subprocess.PIPE, text=True)
     words = read_line(proc, "handle").split()
     handle, led = (int(words[1]), int(words[2])), (int(words[4]), int(words[5]))
-    time.sleep(0.7)  # the countdown
+    read_line(proc, "recording")  # the countdown is over
     _drag(xserver, handle, (0, -120), steps=10)  # lift the probe off the pipe
     time.sleep(0.3)
     xserver.xdotool("mouseup", 1)
