@@ -19,10 +19,11 @@ from lopal_envs.experiments import leaderboard
 from lopal_envs.experiments.lfd import (
     KEY_COLUMNS,
     SCHEMA,
-    EnvCache,
+    TWIST,
     EvaluationConfig,
     LfDStudy,
     evaluate_unit,
+    lfd_envs,
     rollout_seed,
     run_protocol,
     session_order,
@@ -130,11 +131,11 @@ def test_an_unfinished_episode_is_not_completed(demos):
 
 
 def test_envs_without_action_mode_serve_twist_policies_with_their_one_mode(demos):
-    envs = EnvCache(fakes.SINGLE_MODE_ENV_ID, {})
-    assert envs.get(twist=True) is envs.get()
+    envs = lfd_envs(fakes.SINGLE_MODE_ENV_ID, {})
+    assert envs.get(TWIST) is envs.get()
     envs.close()
-    two = EnvCache(fakes.ENV_ID, {})
-    assert two.get(twist=True).unwrapped.action_mode == "velocity"
+    two = lfd_envs(fakes.ENV_ID, {})
+    assert two.get(TWIST).unwrapped.action_mode == "velocity"
     assert two.get().unwrapped.action_mode == "raw"
     two.close()
     config = _config(env_id=fakes.SINGLE_MODE_ENV_ID, sessions=1, max_demos=1)

@@ -16,7 +16,7 @@ import test_evaluate_fakes as fakes
 import lopal
 import lopal_envs  # noqa: F401  (registers the env ids)
 from lopal_envs.experiments import leaderboard
-from lopal_envs.experiments.contract import INFO_KEYS, LfDEnv, check_contract
+from lopal_envs.experiments.contract import INFO_KEYS, EnvCache, LfDEnv, check_contract
 from lopal_envs.experiments.lfd import SCHEMA, EvaluationConfig, LfDStudy
 from lopal_envs.experiments.local_backend import InProcessBackend
 from lopal_envs.experiments.metrics import wall_columns
@@ -280,3 +280,28 @@ def test_an_env_without_the_contract_is_named():
     with pytest.raises(TypeError, match="lacks what the LOPAL studies need: dt, "
                                         "twist_action_kwargs, ds_policy_defaults"):
         check_contract(gym.make("CartPole-v1"))
+
+
+def test_env_cache_makes_each_key_once_and_closes_each_env_once():
+    class Env:
+        def __init__(self, key):
+            self.key, self.closed = key, 0
+
+        def close(self):
+            self.closed += 1
+
+    made = []
+
+    def make(key):
+        made.append(key)
+        return cache.get() if key == "alias" else Env(key)
+
+    cache = EnvCache(make)
+    first = cache.get()
+    assert cache.get() is first and cache.get("P1") is cache.get("P1") is not first
+    assert cache.get("alias") is first  # an env the cache holds, under a second key
+    assert made == [None, "P1", "alias"]
+    envs = [first, cache.get("P1")]
+    cache.close()
+    assert [e.closed for e in envs] == [1, 1]
+    assert cache.get() is not first and made[-1] is None  # made again after close

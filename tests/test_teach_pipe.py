@@ -305,10 +305,10 @@ def test_the_lfd_protocol_gets_the_same_20_s_episodes_as_the_teaching_study():
     import gymnasium as gym
 
     from lopal_envs.experiments.contract import make_study_env
-    from lopal_envs.experiments.lfd import EnvCache
+    from lopal_envs.experiments.lfd import lfd_envs
 
     for n_substeps, steps in ((10, 2000), (1, 20000)):
-        envs = EnvCache("lopal/PipeTrace-v0", {"n_substeps": n_substeps})
+        envs = lfd_envs("lopal/PipeTrace-v0", {"n_substeps": n_substeps})
         try:
             assert envs.get().spec.max_episode_steps == steps
         finally:

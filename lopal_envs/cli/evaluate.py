@@ -249,7 +249,7 @@ def _plot_metrics(args, config) -> list[str]:
 
 def _write_plots(args, study: LfDStudy, rows, out: Path) -> list[Path]:
     from lopal_envs.experiments import plots
-    from lopal_envs.experiments.lfd import EnvCache
+    from lopal_envs.experiments.contract import make_study_env
 
     config, demos = study.config, study.demos
     written = []
@@ -273,12 +273,12 @@ def _write_plots(args, study: LfDStudy, rows, out: Path) -> list[Path]:
             continue
         if hasattr(model, "reference"):
             references[method] = model.reference(config.ref_points).poses
-    envs = EnvCache(config.env_id, config.env_kwargs)
+    env = make_study_env(config.env_id, config.env_kwargs)
     try:
-        fig = plots.plot_track(envs.get(), subset, references,
+        fig = plots.plot_track(env, subset, references,
                                title=f"{config.env_id}: session {session}, {n} demonstration(s)")
     finally:
-        envs.close()
+        env.close()
     path = out / f"track_session{session}_n{n}.png"
     fig.savefig(path, dpi=150)
     plots.plt.close(fig)

@@ -20,11 +20,12 @@ these members on ``env.unwrapped`` (both ``lopal/`` envs do; a test checks them)
 
 from __future__ import annotations
 
-from typing import Mapping, Protocol, runtime_checkable
+from typing import Callable, Hashable, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["INFO_KEYS", "LfDEnv", "check_contract", "check_info", "make_study_env"]
+__all__ = ["INFO_KEYS", "EnvCache", "LfDEnv", "check_contract", "check_info",
+           "make_study_env"]
 
 #: Keys of every ``info`` from ``reset`` and ``step`` (the public contract).
 INFO_KEYS = ("penalty", "pose", "progress")
@@ -85,6 +86,30 @@ def make_study_env(env_id: str, env_kwargs: Mapping | None = None, **overrides):
         if limit_for is not None:
             kwargs["max_episode_steps"] = int(limit_for({**spec.kwargs, **kwargs}))
     return gym.make(env_id, **kwargs)
+
+
+class EnvCache:
+    """A worker's envs by key: ``make(key)`` on the first ``get(key)``, the same env after.
+
+    Making an env costs 0.1-0.2 s (the pipe's PyBullet world), and a worker runs many
+    units; every episode of the studies starts with a seeded ``reset``, so reuse leaks
+    no state between units. ``make`` may return an env the cache already holds under
+    another key: :meth:`close` closes each env once.
+    """
+
+    def __init__(self, make: Callable[[Hashable], object]):
+        self._make = make
+        self._envs: dict = {}
+
+    def get(self, key: Hashable = None):
+        if key not in self._envs:
+            self._envs[key] = self._make(key)
+        return self._envs[key]
+
+    def close(self) -> None:
+        for env in {id(e): e for e in self._envs.values()}.values():
+            env.close()
+        self._envs.clear()
 
 
 def check_info(info: Mapping, where: str = "info") -> None:

@@ -37,7 +37,7 @@ import numpy as np
 import lopal
 from lopal.gmm import FitCache, shared_fits
 from lopal_envs.experiments import leaderboard
-from lopal_envs.experiments.contract import check_contract, make_study_env
+from lopal_envs.experiments.contract import EnvCache, check_contract, make_study_env
 from lopal_envs.experiments.metrics import (
     demo_set_metrics,
     path_penalty_fraction,
@@ -52,13 +52,14 @@ __all__ = [
     "DEFAULT_METHODS",
     "KEY_COLUMNS",
     "SCHEMA",
-    "EnvCache",
+    "TWIST",
     "EvaluationConfig",
     "LfDStudy",
     "VideoOptions",
     "WorkerCache",
     "evaluate_unit",
     "import_plugins",
+    "lfd_envs",
     "rollout_seed",
     "run_protocol",
     "session_order",
@@ -250,36 +251,27 @@ def rollout_seed(seed: int, session: int, n_demos: int) -> int:
     return int(np.random.SeedSequence([seed, session, n_demos]).generate_state(1)[0])
 
 
-class EnvCache:
-    """One env per action space, made on first use and reused across units.
+#: :func:`lfd_envs`'s key of the env whose action space ``twist_to_action`` serves.
+TWIST = "twist"
 
-    ``get(twist=False)`` is the env as registered, ``get(twist=True)`` the one whose
-    action space ``twist_to_action`` serves (the env's ``twist_action_kwargs``).
-    Episodes start with a seeded ``reset``, so reuse does not leak state between units.
+
+def lfd_envs(env_id: str, env_kwargs: dict) -> EnvCache:
+    """The envs a worker of the LfD protocol drives, made on first use.
+
+    ``get()`` is the env as registered, ``get(TWIST)`` the one whose action space
+    ``twist_to_action`` serves (made with the env's ``twist_action_kwargs``; the
+    registered one where those are empty).
     """
-
-    def __init__(self, env_id: str, env_kwargs: dict):
-        self.env_id = env_id
-        self.env_kwargs = dict(env_kwargs)
-        self._envs: dict = {}
-
-    def get(self, twist: bool = False):
+    def make(key):
         import lopal_envs  # noqa: F401  (registers the env ids)
 
-        if False not in self._envs:
-            self._envs[False] = make_study_env(self.env_id, self.env_kwargs)
-        if not twist:
-            return self._envs[False]
-        if True not in self._envs:
-            extra = dict(check_contract(self._envs[False]).twist_action_kwargs)
-            self._envs[True] = (self._envs[False] if not extra else
-                                make_study_env(self.env_id, self.env_kwargs, **extra))
-        return self._envs[True]
+        if key is None:
+            return make_study_env(env_id, env_kwargs)
+        extra = dict(check_contract(envs.get()).twist_action_kwargs)
+        return envs.get() if not extra else make_study_env(env_id, env_kwargs, **extra)
 
-    def close(self):
-        for env in {id(e): e for e in self._envs.values()}.values():
-            env.close()
-        self._envs.clear()
+    envs = EnvCache(make)
+    return envs
 
 
 @dataclass
@@ -310,9 +302,9 @@ def _closed_loop(model, policy_params: dict, envs: EnvCache, seed: int,
     # (eq. 5's Table I gains are a robot arm's); user-given params win.
     defaults = {}
     if hasattr(model, "reference"):
-        defaults = dict(check_contract(envs.get(twist=True)).ds_policy_defaults)
+        defaults = dict(check_contract(envs.get(TWIST)).ds_policy_defaults)
     policy = model.policy(**{**defaults, **policy_params})
-    env = envs.get(twist=getattr(policy, "action_mode", "twist") == "twist")
+    env = envs.get(TWIST if getattr(policy, "action_mode", "twist") == "twist" else None)
     last, progress = {}, []
 
     def start(obs, info):
@@ -410,7 +402,7 @@ class LfDStudy:
 
     def open(self) -> WorkerCache:
         import_plugins(self.config.plugins)
-        return WorkerCache(EnvCache(self.config.env_id, self.config.env_kwargs))
+        return WorkerCache(lfd_envs(self.config.env_id, self.config.env_kwargs))
 
     def run(self, spec, todo: frozenset, context: WorkerCache) -> UnitResult:
         import tempfile
@@ -454,7 +446,8 @@ def evaluate_unit(study: LfDStudy, session: int, n_demos: int,
     methods : sequence of str, optional
         Default: every method of the study's config.
     envs : EnvCache, optional
-        Reused across calls when given (closed by the caller); else made and closed here.
+        :func:`lfd_envs` reused across calls when given (closed by the caller); else made
+        and closed here.
     video_dir : path-like, optional
         Film each method's closed-loop episode into this folder
         (``<method>_session<s>_n<n>.mp4``).
@@ -471,7 +464,7 @@ def evaluate_unit(study: LfDStudy, session: int, n_demos: int,
     """
     config = study.config
     own_envs = envs is None
-    envs = envs if envs is not None else EnvCache(config.env_id, config.env_kwargs)
+    envs = envs if envs is not None else lfd_envs(config.env_id, config.env_kwargs)
     order = session_order(len(study.demos), config.seed, session,
                           config.dataset_size)[:n_demos]
     subset = [study.demos[i] for i in order]

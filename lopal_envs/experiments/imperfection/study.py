@@ -23,11 +23,11 @@ from lopal_envs.experiments.imperfection.families import CAR_ENV, FAMILIES, fami
 from lopal_envs.experiments.lfd import (
     DEFAULT_METHODS,
     SCHEMA,
-    EnvCache,
     EvaluationConfig,
     LfDStudy,
     WorkerCache,
     evaluate_unit,
+    lfd_envs,
 )
 from lopal_envs.experiments.units import Unit, UnitResult
 
@@ -131,7 +131,7 @@ class ImperfectionStudy:
         f = FAMILIES[family]
         cache = context.get(family)
         if cache is None:
-            cache = context[family] = WorkerCache(EnvCache(f.env_id, f.env_kwargs))
+            cache = context[family] = WorkerCache(lfd_envs(f.env_id, f.env_kwargs))
         result = UnitResult()
         for variant in self.variants:
             study = self.protocol(family, session, variant)

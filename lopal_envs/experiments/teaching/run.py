@@ -33,7 +33,7 @@ from lopal import Demonstration
 from lopal.shared_autonomy import SharedAutonomyPolicy
 from lopal.teaching import teach
 from lopal_envs.experiments import leaderboard
-from lopal_envs.experiments.contract import make_study_env
+from lopal_envs.experiments.contract import EnvCache, make_study_env
 from lopal_envs.experiments.metrics import study_metrics, traced_without_penalty
 from lopal_envs.experiments.provenance import demo_hash, row_provenance
 from lopal_envs.experiments.runner import run_study, study_rows
@@ -84,25 +84,6 @@ def make_env(config: TeachingConfig, user=None):
 
     env = make_study_env(ENV_ID, config.env_kwargs, user=user)  # 20 s at any n_substeps
     return env if config.stall_time is None else StallTruncation(env, config.stall_time)
-
-
-class _EnvCache:
-    """A worker's envs, one per simulated participant (None: the autonomous runs), made
-    on first use and reused across units (an env costs ~0.15 s; every episode starts
-    with a seeded reset, which rebuilds the world bit-exactly)."""
-
-    def __init__(self, config: TeachingConfig):
-        self.config, self._envs = config, {}
-
-    def get(self, user=None):
-        if user not in self._envs:
-            self._envs[user] = make_env(self.config, user)
-        return self._envs[user]
-
-    def close(self):
-        for env in self._envs.values():
-            env.close()
-        self._envs.clear()
 
 
 def initial_demonstration(config: TeachingConfig) -> Demonstration:
@@ -236,10 +217,11 @@ class TeachingStudy:
                   for m in c.modes for p in c.participants]
         return units
 
-    def open(self) -> _EnvCache:
-        return _EnvCache(self.config)
+    def open(self) -> EnvCache:
+        # a worker's envs, one per simulated participant (None: the autonomous runs)
+        return EnvCache(lambda user: make_env(self.config, user))
 
-    def close(self, context: _EnvCache) -> None:
+    def close(self, context: EnvCache) -> None:
         context.close()
 
     def _row(self, mode, participant, trial, n_demos, values: dict) -> dict:
@@ -258,7 +240,7 @@ class TeachingStudy:
         model = lopal.fit(demos, method, **self.config.method_params.get(method, {}))
         return model, time.perf_counter() - start
 
-    def _run_initial(self, mode: str, todo: frozenset, envs: _EnvCache) -> UnitResult:
+    def _run_initial(self, mode: str, todo: frozenset, envs: EnvCache) -> UnitResult:
         model, fit_time = self._fit(self.config.learner(mode), [self.initial])
         scores = _autonomous(self.config, envs.get(), model)
         values = {**scores, **_initial_metrics(self.initial), "fit_time_s": fit_time}
@@ -266,7 +248,7 @@ class TeachingStudy:
                 if self.row_key(mode, p, 0) in todo]
         return UnitResult(rows=rows)
 
-    def _run_participant(self, mode: str, participant: str, envs: _EnvCache) -> UnitResult:
+    def _run_participant(self, mode: str, participant: str, envs: EnvCache) -> UnitResult:
         config = self.config
         teaching_mode = TEACHING_MODES[mode]
         method = config.learner(mode)
