@@ -174,7 +174,8 @@ def test_rlpd_resume_with_a_truncated_buffer_is_one_line(rlpd_run, tmp_path):
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 1, result.stderr
     assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
-    assert "cannot read checkpoint" in result.stderr and "buffer" not in result.stdout
+    assert "buffer.npz: cannot read checkpoint" in result.stderr  # the file is named
+    assert "buffer" not in result.stdout
 
 
 def test_rlpd_removes_stale_temporaries_and_refuses_a_second_launch(rlpd_run, tmp_path,

@@ -20,7 +20,7 @@ from test_rlpd_envs import ENV_ID, built_once, record_demos
 import lopal
 import lopal_envs
 from lopal import save_demos
-from lopal_baselines.rlpd.checkpoint import CheckpointError, latest_checkpoint
+from lopal_baselines.rlpd.checkpoint import CheckpointError, latest_checkpoint, read_checkpoint
 from lopal_baselines.rlpd.cli import build_parser, main
 from lopal_baselines.rlpd.policies import load_policy
 from lopal_baselines.rlpd.run import demo_buffer_kwargs, evaluate
@@ -167,6 +167,24 @@ def test_registry_method_loads_the_trained_actor(runs, demo_dir):
         policy.act(info["pose"], np.zeros(3))
     with pytest.raises(ValueError, match="NaN"):
         policy.act(info["pose"], np.array([np.nan, 0.0]))
+
+
+def _open_files():
+    fds = Path("/proc/self/fd")
+    return {os.readlink(fd) for fd in fds.iterdir() if fd.exists()}
+
+
+def test_reading_a_checkpoint_refuses_a_truncated_buffer_and_keeps_no_file_open(runs, tmp_path):
+    ckpt = latest_checkpoint(runs["full"] / "checkpoints")
+    files = read_checkpoint(ckpt)
+    assert files["state"]["trainer"]["episodes"] >= 1 and files["weights"]
+    assert str(files["buffer"].resolve()) not in _open_files()  # closed until it is loaded
+    broken = tmp_path / ckpt.name
+    shutil.copytree(ckpt, broken)
+    data = (broken / "buffer.npz").read_bytes()
+    (broken / "buffer.npz").write_bytes(data[:len(data) // 2])
+    with pytest.raises(CheckpointError, match="buffer.npz"):
+        read_checkpoint(broken)
 
 
 def test_registry_method_needs_a_checkpoint(tmp_path):

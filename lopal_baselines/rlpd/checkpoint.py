@@ -366,8 +366,9 @@ def read_checkpoint(path: str | os.PathLike) -> dict:
     -------
     dict
         ``path``, ``state`` (``state.json``), ``weights`` (``weights.pt``) and
-        ``buffer``: ``buffer.npz``, open (its arrays are read where
-        :func:`load_checkpoint`, which closes it, restores them).
+        ``buffer``: the path of ``buffer.npz``, whose index was read (a truncated file
+        is refused here) and which is closed again: its arrays, as large as the replay
+        buffer, are read one at a time where :func:`load_checkpoint` restores them.
 
     Raises
     ------
@@ -375,20 +376,24 @@ def read_checkpoint(path: str | os.PathLike) -> dict:
         If a file is missing, corrupt or of another format.
     """
     path = Path(path)
+    name = "state.json"  # the file being read, named in the error
     try:
-        state = json.loads((path / "state.json").read_text())
+        state = json.loads((path / name).read_text())
         if not isinstance(state, dict) or state.get("version") != STATE_VERSION:
             version = state.get("version") if isinstance(state, dict) else None
             raise CheckpointError(f"{path}: state.json has version {version}, expected "
                                   f"{STATE_VERSION} (checkpoints of lopal 0.2.0 hold "
                                   "pickled SB3 files, which are not loaded)")
-        weights = th.load(path / "weights.pt", map_location="cpu", weights_only=True)
-        buffer = np.load(path / "buffer.npz", allow_pickle=False)
+        name = "weights.pt"
+        weights = th.load(path / name, map_location="cpu", weights_only=True)
+        name = "buffer.npz"
+        with np.load(path / name, allow_pickle=False):
+            pass
     except CheckpointError:
         raise
     except Exception as exc:  # noqa: BLE001  (torch/zip/json raise many types for a bad file)
-        raise _unreadable(path, exc) from exc
-    return {"path": path, "state": state, "weights": weights, "buffer": buffer}
+        raise _unreadable(path / name, exc) from exc
+    return {"path": path, "state": state, "weights": weights, "buffer": path / "buffer.npz"}
 
 
 def load_checkpoint(path: str | os.PathLike | dict, model, recorder: EpisodeRecorder) -> dict:
@@ -417,12 +422,12 @@ def load_checkpoint(path: str | os.PathLike | dict, model, recorder: EpisodeReco
     """
     files = path if isinstance(path, dict) else read_checkpoint(path)
     path, state = files["path"], files["state"]
-    with files["buffer"] as arrays:
-        try:
-            _restore_model(model, files["weights"], state["model"])
+    try:
+        _restore_model(model, files["weights"], state["model"])
+        with np.load(files["buffer"], allow_pickle=False) as arrays:
             model.replay_buffer.load_state_arrays(arrays)
-        except Exception as exc:  # noqa: BLE001  (a corrupt array, one that does not fit)
-            raise _unreadable(path, exc) from exc
+    except Exception as exc:  # noqa: BLE001  (a corrupt array, one that does not fit)
+        raise _unreadable(path, exc) from exc
     set_rng_state(state["rng"], model.action_space)
     try:
         recorder.restore(state["episode"], action_dtype=model.action_space.dtype)
