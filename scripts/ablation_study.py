@@ -93,6 +93,9 @@ FACTORS = {
     "candidate": ({"performance_bandwidth": 0.1, "l_th": 0.9}, ("lp-gmr+i",)),
     # 0.4.0's leave-one-family-out pick on the imperfection benchmark (docs/imperfection.md)
     "K30-range": ({"n_components": 30, "normalize": "range"}, ("lp-gmr+i",)),
+    # the parameter study's one closed-loop winner (docs/fidelity_benchmark.md); eq. 6
+    # scales the speed by l_ref, which only the LP methods' references carry
+    "s-min-0.2": ({"s_min": 0.2}, LP),
 }
 #: name: (base, explicit parameters, methods it changes). Bases: "start" (STUDY_START),
 #: "default" (the project defaults, preset=None) and "paper" (the paper preset).
@@ -217,22 +220,29 @@ def collect(out: Path, variants, tracks, sessions: int, max_demos: int, seed: in
     return table, demo_sets
 
 
+def paired_closed(a_units, b_units) -> dict | None:
+    """The closed loop of two lists of units (:func:`collect`'s), paired by (track,
+    session): ``diff`` (mean of a minus mean of b), ``p_value`` (Wilcoxon) and ``pairs``;
+    None without a pair."""
+    a, b = ({k: c for k, _, c, _ in units} for units in (a_units, b_units))
+    keys = sorted(set(a) & set(b))
+    if not keys:
+        return None
+    x, y = np.array([a[k] for k in keys]), np.array([b[k] for k in keys])
+    return {"diff": float(x.mean() - y.mean()),
+            "p_value": paired_test(x, y, n_resamples=999)["p_value"], "pairs": len(keys)}
+
+
 def against_best_other(table, variant: str, split: str, n: int) -> dict | None:
-    """LP-GMR+I's closed loop against the other method with the lowest mean, paired by
-    (track, session): ``best``, ``diff`` (difference of the means), ``p_value``
-    (Wilcoxon) and ``pairs``; None without both."""
-    closed = {m: {k: c for k, _, c, _ in table.get((variant, split, m, n), [])} for m in ALL}
-    ours = closed["lp-gmr+i"]
-    others = {m: closed[m] for m in ALL[:-1] if closed[m]}
+    """LP-GMR+I's closed loop against the other method with the lowest mean
+    (:func:`paired_closed`, with ``best``); None without both."""
+    others = {m: table[(variant, split, m, n)] for m in ALL[:-1]
+              if table.get((variant, split, m, n))}
+    ours = table.get((variant, split, "lp-gmr+i", n))
     if not ours or not others:
         return None
-    best = min(others, key=lambda m: _mean(list(others[m].values())))
-    keys = sorted(set(ours) & set(others[best]))
-    a = np.array([ours[k] for k in keys])
-    b = np.array([others[best][k] for k in keys])
-    test = paired_test(a, b, n_resamples=999)
-    return {"best": best, "diff": float(a.mean() - b.mean()), "p_value": test["p_value"],
-            "pairs": len(keys)}
+    best = min(others, key=lambda m: _mean([c for _, _, c, _ in others[m]]))
+    return {"best": best, **paired_closed(ours, others[best])}
 
 
 def summarize(out: Path, variants, tracks, sessions: int, max_demos: int,
@@ -269,7 +279,8 @@ def summarize(out: Path, variants, tracks, sessions: int, max_demos: int,
 # ------------------------------------------------------------------ the shipped file
 SHIPPED = Path(__file__).resolve().parents[1] / "docs" / "results" / "heldout.csv"
 SHIPPED_COLUMNS = ("n_demos", "method", "pairs", "tracks", "ref", "closed", "completed",
-                   "best_other", "closed_minus_best_other", "p_value", "sessions", "date",
+                   "best_other", "closed_minus_best_other", "p_value",
+                   "closed_minus_default", "p_value_vs_default", "sessions", "date",
                    *RESULT_COLUMNS)
 
 
@@ -285,11 +296,15 @@ def ship(out: Path, tracks, sessions: int, max_demos: int, seed: int, command: s
          path: Path = SHIPPED, variant: str = "default") -> int:
     """A variant's (default: the defaults') held-out means per method and training-set
     size, and LP-GMR+I's closed loop against the best other method, as the shipped result
-    file a docs' held-out table is made from; returns its rows."""
+    file a docs' held-out table is made from; returns its rows. For another variant, each
+    method it changes is also paired with that method at the defaults (when the run holds
+    the ``default`` variant): ``closed_minus_default``, ``p_value_vs_default``."""
     held_out = [t for t in tracks if split_of(t) == "held-out"]
-    table, demo_sets = collect(out, [variant], held_out, sessions, max_demos, seed)
+    variants = list(dict.fromkeys([variant, "default"]))
+    table, demo_sets = collect(out, variants, held_out, sessions, max_demos, seed)
     meta = rerun_provenance(" ".join(f"{t[0]}:{demo_sets[t[0]]}" for t in held_out
                                      if t[0] in demo_sets), command)
+    changed = VARIANTS[variant][2] if variant != "default" else ()
     rows = []
     for n in range(1, max_demos + 1):
         versus = against_best_other(table, variant, "held-out", n)
@@ -298,6 +313,8 @@ def ship(out: Path, tracks, sessions: int, max_demos: int, seed: int, command: s
             if not units:
                 continue
             ours = method == "lp-gmr+i" and versus is not None
+            default = (paired_closed(units, table.get(("default", "held-out", method, n), []))
+                       if method in changed else None)
             rows.append({
                 "n_demos": n, "method": method, "pairs": len(units),
                 "tracks": track_range({k[0][0] for k, *_ in units}),
@@ -305,7 +322,10 @@ def ship(out: Path, tracks, sessions: int, max_demos: int, seed: int, command: s
                 "completed": _mean([u[3] for u in units]),
                 "best_other": versus["best"] if ours else "",
                 "closed_minus_best_other": versus["diff"] if ours else "",
-                "p_value": versus["p_value"] if ours else "", "sessions": sessions, **meta})
+                "p_value": versus["p_value"] if ours else "",
+                "closed_minus_default": default["diff"] if default else "",
+                "p_value_vs_default": default["p_value"] if default else "",
+                "sessions": sessions, **meta})
     write_csv(path, rows, SHIPPED_COLUMNS)
     return len(rows)
 

@@ -155,9 +155,11 @@ def p_text(p: float) -> str:
 
 def heldout(name: str = "heldout.csv") -> str:
     """docs/fidelity_effects.md: the defaults on the held-out tracks, reference / closed
-    loop (``name``: the defaults' file, or a variant's)."""
+    loop (``name``: the defaults' file, or a variant's; a variant's file that pairs the
+    methods it changes with the defaults gets a column for LP-GMR+I's difference)."""
     rows = read(name)
     labels = dict(METHODS)
+    against_default = any(r.get("closed_minus_default") for r in rows)
     body = []
     for n in sorted({int(r["n_demos"]) for r in rows} & set(HELDOUT_SIZES)):
         group = {r["method"]: r for r in rows if int(r["n_demos"]) == n}
@@ -170,10 +172,14 @@ def heldout(name: str = "heldout.csv") -> str:
         versus = (f"{signed(float(ours['closed_minus_best_other']))} vs "
                   f"{labels[ours['best_other']]} ({p_text(float(ours['p_value']))})"
                   if ours["best_other"] else "-")  # a variant of LP-GMR+I alone
+        extra = ([f"{float(ours['closed_minus_default']):+.4f} "
+                  f"({p_text(float(ours['p_value_vs_default']))})"] if against_default else [])
         body.append([str(n), f"{ours['pairs']} (tracks {ours['tracks']})",
-                     *bold_where(cells, sums, min), versus])
+                     *bold_where(cells, sums, min), versus, *extra])
     header = ["n demos", "pairs", *(label for _, label in METHODS),
               "LP-GMR+I minus the best other, closed loop (Wilcoxon)"]
+    if against_default:
+        header.append("LP-GMR+I minus the defaults' LP-GMR+I, closed loop (Wilcoxon)")
     return markdown(header, body) + "\n\n" + provenance(name, rows)
 
 

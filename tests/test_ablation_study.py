@@ -62,3 +62,41 @@ def test_ship_writes_the_held_out_file_the_docs_table_is_made_from(tmp_path, mon
     monkeypatch.setattr(tables, "RESULTS", results)
     text = tables.heldout()
     assert "| 1 | 6 (tracks 101, 102) |" in text and "-0.030 vs P-GMR (p = 0.031)" in text
+
+
+def test_a_shipped_variant_pairs_the_methods_it_changes_with_the_defaults(tmp_path,
+                                                                          monkeypatch, script):
+    """--ship-variant default+s-min-0.2: LP-GMR and LP-GMR+I (what s_min changes) are
+    paired by (track, session) with their rows at the defaults; GMR, P-GMR are not."""
+    ablation = script("ablation_study")
+    tracks = ((101, 8.0), (102, 9.0))
+    variant = "default+s-min-0.2"
+    assert ablation.VARIANTS[variant][2] == ("lp-gmr", "lp-gmr+i")
+
+    def units(variant_shift, m):
+        return [(((t, w), s), 0.01, 0.02 + 0.01 * s + variant_shift * (s + 1), True)
+                for t, w in tracks for s in range(4)]
+
+    table = {}
+    for n in range(1, 6):
+        for m in ablation.ALL:
+            table["default", "held-out", m, n] = units(0.0, m)
+            table[variant, "held-out", m, n] = units(-0.001 if m in ("lp-gmr", "lp-gmr+i")
+                                                     else 0.0, m)
+    monkeypatch.setattr(ablation, "collect", lambda out, variants, *a: (
+        {k: v for k, v in table.items() if k[0] in variants}, {101: "a" * 16, 102: "b" * 16}))
+    results = tmp_path / "results"
+    results.mkdir()
+    path = results / "heldout_s_min.csv"
+    assert ablation.ship(tmp_path, tracks, 4, 5, 0, "cmd", path, variant) == 20
+    rows = {(r["method"], r["n_demos"]): r for r in read_rows(path)}
+    # the variant lowers every pair by 0.001 (s + 1): mean -0.0025 over the 8 pairs
+    for m in ("lp-gmr", "lp-gmr+i"):
+        assert float(rows[m, "1"]["closed_minus_default"]) == pytest.approx(-0.0025)
+        assert float(rows[m, "1"]["p_value_vs_default"]) < 0.05  # 8 of 8 pairs lower
+    assert rows["gmr", "1"]["closed_minus_default"] == ""
+    assert rows["p-gmr", "1"]["p_value_vs_default"] == ""
+    tables = script("make_tables")
+    monkeypatch.setattr(tables, "RESULTS", results)
+    text = tables.heldout("heldout_s_min.csv")
+    assert "LP-GMR+I minus the defaults' LP-GMR+I" in text and "-0.0025 (p = 0.0078)" in text
