@@ -92,7 +92,8 @@ PARAMETERS = {
     "delta": ("policy", DELTA, DELTA,
               "eq. 6 lookahead, reference samples (Table I, the FR3 pipe; car: assumed)"),
     "s_min": ("policy", S_MIN, S_MIN,
-              "eq. 6 minimum speed scale (Table I, the FR3 pipe; car: assumed)"),
+              "eq. 6 minimum speed scale (Table I, the FR3 pipe; car: assumed; 0.2 "
+              "completes fewer laps, measured in docs/fidelity_candidates.md)"),
 }
 
 #: Names of the parameters that act on the policy, not on the fit.

@@ -280,7 +280,8 @@ def summarize(out: Path, variants, tracks, sessions: int, max_demos: int,
 SHIPPED = Path(__file__).resolve().parents[1] / "docs" / "results" / "heldout.csv"
 SHIPPED_COLUMNS = ("n_demos", "method", "pairs", "tracks", "ref", "closed", "completed",
                    "best_other", "closed_minus_best_other", "p_value",
-                   "closed_minus_default", "p_value_vs_default", "sessions", "date",
+                   "closed_minus_default", "p_value_vs_default", "completed_default",
+                   "sessions", "date",
                    *RESULT_COLUMNS)
 
 
@@ -298,7 +299,9 @@ def ship(out: Path, tracks, sessions: int, max_demos: int, seed: int, command: s
     size, and LP-GMR+I's closed loop against the best other method, as the shipped result
     file a docs' held-out table is made from; returns its rows. For another variant, each
     method it changes is also paired with that method at the defaults (when the run holds
-    the ``default`` variant): ``closed_minus_default``, ``p_value_vs_default``."""
+    the ``default`` variant): ``closed_minus_default``, ``p_value_vs_default``, and the
+    share of laps it completes at the defaults, ``completed_default`` (a slower policy
+    can lower the penalised fraction by not finishing its laps)."""
     held_out = [t for t in tracks if split_of(t) == "held-out"]
     variants = list(dict.fromkeys([variant, "default"]))
     table, demo_sets = collect(out, variants, held_out, sessions, max_demos, seed)
@@ -313,8 +316,8 @@ def ship(out: Path, tracks, sessions: int, max_demos: int, seed: int, command: s
             if not units:
                 continue
             ours = method == "lp-gmr+i" and versus is not None
-            default = (paired_closed(units, table.get(("default", "held-out", method, n), []))
-                       if method in changed else None)
+            at_default = table.get(("default", "held-out", method, n), [])
+            default = paired_closed(units, at_default) if method in changed else None
             rows.append({
                 "n_demos": n, "method": method, "pairs": len(units),
                 "tracks": track_range({k[0][0] for k, *_ in units}),
@@ -325,6 +328,7 @@ def ship(out: Path, tracks, sessions: int, max_demos: int, seed: int, command: s
                 "p_value": versus["p_value"] if ours else "",
                 "closed_minus_default": default["diff"] if default else "",
                 "p_value_vs_default": default["p_value"] if default else "",
+                "completed_default": _mean([u[3] for u in at_default]) if default else "",
                 "sessions": sessions, **meta})
     write_csv(path, rows, SHIPPED_COLUMNS)
     return len(rows)

@@ -173,13 +173,16 @@ def heldout(name: str = "heldout.csv") -> str:
                   f"{labels[ours['best_other']]} ({p_text(float(ours['p_value']))})"
                   if ours["best_other"] else "-")  # a variant of LP-GMR+I alone
         extra = ([f"{float(ours['closed_minus_default']):+.4f} "
-                  f"({p_text(float(ours['p_value_vs_default']))})"] if against_default else [])
+                  f"({p_text(float(ours['p_value_vs_default']))}); laps "
+                  f"{float(ours['completed']):.0%} against {float(ours['completed_default']):.0%}"]
+                 if against_default else [])
         body.append([str(n), f"{ours['pairs']} (tracks {ours['tracks']})",
                      *bold_where(cells, sums, min), versus, *extra])
     header = ["n demos", "pairs", *(label for _, label in METHODS),
               "LP-GMR+I minus the best other, closed loop (Wilcoxon)"]
     if against_default:
-        header.append("LP-GMR+I minus the defaults' LP-GMR+I, closed loop (Wilcoxon)")
+        header.append("LP-GMR+I minus the defaults' LP-GMR+I, closed loop (Wilcoxon); "
+                      "laps completed")
     return markdown(header, body) + "\n\n" + provenance(name, rows)
 
 
@@ -203,20 +206,24 @@ def pipe_lfd() -> str:
 PIPE_SETTINGS = (("pipe_lfd_030.csv", "0.3.0 (`l_th` 0.7, bandwidth 0.3)"),
                  ("pipe_lfd_candidate.csv", "the candidate (0.9, 0.1)"),
                  ("pipe_lfd.csv", "0.4.0 (0.9, `auto` = 0.3)"))
+#: ... and under 0.4.0's defaults with eq. 6's `s_min` at 0.4 (Table I) and at 0.2
+PIPE_S_MIN = (("pipe_lfd.csv", "0.4.0 (`s_min` 0.4)"),
+              ("pipe_lfd_s_min.csv", "0.4.0 with `s_min` 0.2"))
 
 
-def pipe_lfd_settings() -> str:
+def pipe_lfd_settings(settings=PIPE_SETTINGS) -> str:
     """docs/fidelity_candidates.md: the pipe's LfD protocol (% of the pipe traced without
-    penalty) under 0.3.0's defaults, the candidate and 0.4.0's, a row per n and setting."""
+    penalty) under each of ``settings`` ((file, label): by default 0.3.0's defaults, the
+    candidate and 0.4.0's), a row per n and setting."""
     cells, lines = {}, []
-    for name, label in PIPE_SETTINGS:
+    for name, label in settings:
         rows = read(name)
         for r in rows:
             cells[int(r["n_demos"]), label, r["method"]] = float(r["traced_without_penalty"])
         lines.append(provenance(name, rows))
     body = []
     for n in sorted({k[0] for k in cells}):
-        for _, label in PIPE_SETTINGS:
+        for _, label in settings:
             values = [round(cells[n, label, m], 1) for m, _ in METHODS]
             body.append([str(n), label, *(f"{v:.1f}" for v in values)])
     header = ["n demos", "LP-GMR(+I) setting", *(label for _, label in METHODS)]
@@ -568,6 +575,7 @@ TABLES = {
     "heldout_normalize_range": partial(heldout, "heldout_normalize_range.csv"),
     "heldout_candidate": partial(heldout, "heldout_candidate.csv"),
     "heldout_lofo_pick": partial(heldout, "heldout_lofo_pick.csv"),
+    "heldout_s_min": partial(heldout, "heldout_s_min.csv"),
     "candidate_check": candidate_check,
     "car_protocol_normalize_range": partial(car_protocol,
                                             "car_protocol_normalize_range.csv"),
@@ -575,6 +583,7 @@ TABLES = {
     "normalize_check": normalize_check,
     "pipe_lfd": pipe_lfd,
     "pipe_lfd_settings": pipe_lfd_settings,
+    "pipe_lfd_s_min": partial(pipe_lfd_settings, PIPE_S_MIN),
     "teaching_claims": teaching_claims,
     "teaching_protocol": partial(teaching_protocol, "friction"),
     "teaching_protocol_no_friction": partial(teaching_protocol, "no_friction"),

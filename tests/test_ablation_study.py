@@ -73,9 +73,9 @@ def test_a_shipped_variant_pairs_the_methods_it_changes_with_the_defaults(tmp_pa
     variant = "default+s-min-0.2"
     assert ablation.VARIANTS[variant][2] == ("lp-gmr", "lp-gmr+i")
 
-    def units(variant_shift, m):
-        return [(((t, w), s), 0.01, 0.02 + 0.01 * s + variant_shift * (s + 1), True)
-                for t, w in tracks for s in range(4)]
+    def units(variant_shift, m):  # the variant completes the laps of sessions 0 and 1 only
+        return [(((t, w), s), 0.01, 0.02 + 0.01 * s + variant_shift * (s + 1),
+                 variant_shift == 0 or s < 2) for t, w in tracks for s in range(4)]
 
     table = {}
     for n in range(1, 6):
@@ -94,9 +94,11 @@ def test_a_shipped_variant_pairs_the_methods_it_changes_with_the_defaults(tmp_pa
     for m in ("lp-gmr", "lp-gmr+i"):
         assert float(rows[m, "1"]["closed_minus_default"]) == pytest.approx(-0.0025)
         assert float(rows[m, "1"]["p_value_vs_default"]) < 0.05  # 8 of 8 pairs lower
+        assert float(rows[m, "1"]["completed"]) == 0.5
+        assert float(rows[m, "1"]["completed_default"]) == 1.0
     assert rows["gmr", "1"]["closed_minus_default"] == ""
     assert rows["p-gmr", "1"]["p_value_vs_default"] == ""
     tables = script("make_tables")
     monkeypatch.setattr(tables, "RESULTS", results)
     text = tables.heldout("heldout_s_min.csv")
-    assert "LP-GMR+I minus the defaults' LP-GMR+I" in text and "-0.0025 (p = 0.0078)" in text
+    assert "LP-GMR+I minus the defaults' LP-GMR+I" in text and "-0.0025 (p = 0.0078); laps 50% against 100%" in text
