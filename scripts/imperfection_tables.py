@@ -112,15 +112,20 @@ def _p(cell: str) -> str:
     return "<0.001" if float(cell) < 0.001 else _f(cell, 3)
 
 
+def _laps(cell: str) -> str:
+    """The share of closed-loop episodes that reach the end; nothing for references."""
+    return f", laps {float(cell):.0%}" if cell else ""
+
+
 def _effect(row: dict) -> str:
     """One alternative: its value, its mean's change against the default (rank-biserial
-    r, Wilcoxon p; pairs changed beyond rounding)."""
+    r, Wilcoxon p; pairs changed beyond rounding; laps completed in closed loop)."""
     paper = " (paper)" if row["is_paper"] == "1" else ""
     if row["changed_pairs"] == "0":
         return f"`{row['value']}`{paper} identical"
     return (f"`{row['value']}`{paper} {float(row['difference']):+.4f} "
             f"(r {float(row['r']):+.2f}, p {_p(row['p_value'])}; "
-            f"{row['changed_pairs']}/{row['pairs']})")
+            f"{row['changed_pairs']}/{row['pairs']}{_laps(row.get('completed', ''))})")
 
 
 def _lofo(rows: list) -> str:
@@ -155,7 +160,8 @@ def effects_table() -> str:
                 cells[1].append(default["note"])
                 cells[2].append("-")
                 continue
-            cells[0].append(f"{where}`{default['value']}`{mark} {_f(default['mean'], 4)}")
+            cells[0].append(f"{where}`{default['value']}`{mark} {_f(default['mean'], 4)}"
+                            f"{_laps(default.get('completed', ''))}")
             cells[1].append(where + "; ".join(_effect(r) for r in others))
             cells[2].append(where + _lofo([default, *others]))
         lines.append(f"| `{name}` | {scored} | " + " | ".join("; ".join(c) for c in cells)

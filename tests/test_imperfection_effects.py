@@ -110,3 +110,33 @@ def test_cli_refuses_a_bad_out_in_one_line(bad, message, tmp_path, capsys):
     assert exit_info.value.code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err and "Traceback" not in err
+
+
+def test_a_policy_candidate_reports_the_laps_completed_beside_its_score():
+    """A slower policy lowers the penalised fraction by not arriving: on the car
+    families, s_min 0.2 scores 0.01 lower and completes half of its episodes, the default
+    all of them (each family weighs the same: 0.5 = (0.25 + 0.75) / 2)."""
+    cars = SCOPES["car"]
+    assert len(cars) % 2 == 0
+    rows = []
+    for i, family in enumerate(cars):
+        for session in range(4):
+            for policy, value, done in (({}, 0.05, 1), ({"s_min": 0.2}, 0.04,
+                                                         int(session < 1 + 2 * (i % 2)))):
+                rows.append({"demos": f"imperfection/{family}", "session": str(session),
+                             "n_demos": "1", "method": "lp-gmr+i",
+                             "params": json.dumps({"fit": {}, "policy": policy}),
+                             "ref_penalty_path_fraction": "0.1",
+                             "rollout_penalty_path_fraction": str(value),
+                             "rollout_completed": str(done)})
+    c = Candidates("s_min", (0.2,), scope="car")
+    default, slower = candidate_rows(c, scores_of(rows))
+    assert slower["difference"] == pytest.approx(-0.01)
+    assert slower["completed"] == pytest.approx(0.5) and slower["default_completed"] == 1.0
+    assert default["completed"] == 1.0
+    # a fit parameter is scored on references: no laps
+    fit = [{**r, "params": json.dumps({"fit": json.loads(r["params"])["policy"] and
+                                       {"q": 10}, "policy": {}}),
+            "rollout_penalty_path_fraction": "nan", "rollout_completed": "nan"} for r in rows]
+    _, q = candidate_rows(Candidates("q", (10,), scope="car"), scores_of(fit))
+    assert q["completed"] == "" and q["default_completed"] == ""

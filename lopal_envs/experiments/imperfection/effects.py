@@ -4,7 +4,9 @@ at a time from the defaults, with its leave-one-family-out verdict.
 For every parameter, :data:`CANDIDATES` lists the values tried besides the default (the
 paper preset's first where it differs) and the families it can act on. Fit parameters
 are scored by the reference (``ref_penalty_path_fraction``, references only), policy
-parameters by the closed loop (``rollout_penalty_path_fraction``), on the sessions' sets
+parameters by the closed loop (``rollout_penalty_path_fraction``, with the share of
+episodes that reach the end, ``rollout_completed``: a slower policy lowers the penalised
+fraction by not arriving, as ``s_min`` 0.2 does), on the sessions' sets
 of n = 1-3 demos (:class:`~.study.ImperfectionStudy`; LP-GMR+I only, P-GMR for
 ``prune_threshold``, the only method it acts on). Per value: the mean over the families
 (each weighs the same), its difference against the default with a paired Wilcoxon over
@@ -41,10 +43,13 @@ SCOPES = {"all": tuple(FAMILIES),
           "pipe": tuple(f for f, v in FAMILIES.items() if v.env_id == PIPE_ENV)}
 TARGET = "lp-gmr+i"
 METRICS = {"fit": "ref_penalty_path_fraction", "policy": "rollout_penalty_path_fraction"}
+#: Reported beside the closed loop's score: the share of episodes that reach the end
+COMPLETED = "rollout_completed"
 COMMAND = "python -m lopal_envs.experiments.imperfection.effects --out DIR"
 EFFECTS_COLUMNS = ["parameter", "scope", "method", "metric", "value", "is_default",
                    "is_paper", "families", "pairs", "mean", "default_mean", "difference",
-                   "changed_pairs", "max_change", "r", "p_value", "lofo_picks",
+                   "changed_pairs", "max_change", "r", "p_value", "completed",
+                   "default_completed", "lofo_picks",
                    "lofo_default_picks", "lofo_families", "lofo_pick_score", "note",
                    "toolkit_version", "demo_sets", "command"]
 #: A change of a pair's score beyond rounding (``changed_pairs``; smaller ones are ties
@@ -176,11 +181,15 @@ def _config(row) -> tuple:
 
 def scores_of(rows) -> dict:
     """``{(method, metric): {config: {family: {(session, n): value}}}}`` over both
-    metrics; configs as :func:`_config` (finite values only)."""
+    metrics and :data:`COMPLETED` (1.0 or 0.0, closed-loop rows only); configs as
+    :func:`_config` (finite values only)."""
     out = defaultdict(lambda: defaultdict(lambda: defaultdict(dict)))
     for row in rows:
-        for metric in METRICS.values():
-            value = float(row[metric]) if row[metric] not in ("", "nan") else math.nan
+        for metric in (*METRICS.values(), COMPLETED):
+            cell = row.get(metric, "")
+            if metric == COMPLETED and row[METRICS["policy"]] in ("", "nan"):
+                cell = ""  # no rollout: its completion is not 0
+            value = float(cell) if cell not in ("", "nan") else math.nan
             if math.isfinite(value):
                 out[row["method"], metric][_config(row)][family_of(row)][
                     int(row["session"]), int(row["n_demos"])] = value
@@ -212,6 +221,13 @@ def candidate_rows(c: Candidates, scores: dict) -> list[dict]:
             "lofo_default_picks": sum(pick == configs[0] for pick in choices.values()),
             "lofo_pick_score": float(np.mean([means[f][choices[f]] for f in families]))}
     default_mean = float(np.mean([means[f][configs[0]] for f in families]))
+    completed = scores.get((c.method, COMPLETED), {})
+
+    def completion(config):  # mean over the families, each weighing the same
+        per_family = [list(completed.get(config, {}).get(f, {}).values()) for f in families]
+        return (float(np.mean([np.mean(v) for v in per_family]))
+                if c.kind == "policy" and all(per_family) else "")
+
     out = []
     for value, config in zip((c.default_value, *c.values), configs, strict=True):
         pairs = [(f, p) for f in families for p in sorted(table[config][f])
@@ -228,7 +244,8 @@ def candidate_rows(c: Candidates, scores: dict) -> list[dict]:
                     "default_mean": default_mean, "difference": mean - default_mean,
                     "changed_pairs": int(np.count_nonzero(changed)),
                     "max_change": float(np.max(np.abs(x - y))), "r": test["r"],
-                    "p_value": test["p_value"],
+                    "p_value": test["p_value"], "completed": completion(config),
+                    "default_completed": completion(configs[0]),
                     "lofo_picks": sum(pick == config for pick in choices.values()), **lofo})
     return out
 
