@@ -137,6 +137,8 @@ def test_envs_without_action_mode_serve_twist_policies_with_their_one_mode(demos
     two = lfd_envs(fakes.ENV_ID, {})
     assert two.get(TWIST).unwrapped.action_mode == "velocity"
     assert two.get().unwrapped.action_mode == "raw"
+    with pytest.raises(KeyError, match="'velocity'"):
+        two.get("velocity")
     two.close()
     config = _config(env_id=fakes.SINGLE_MODE_ENV_ID, sessions=1, max_demos=1)
     rows, failures = evaluate_unit(LfDStudy(config, demos), 0, 1)

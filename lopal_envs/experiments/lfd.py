@@ -267,6 +267,8 @@ def lfd_envs(env_id: str, env_kwargs: dict) -> EnvCache:
 
         if key is None:
             return make_study_env(env_id, env_kwargs)
+        if key != TWIST:
+            raise KeyError(f"the LfD protocol's envs are None and {TWIST!r}, not {key!r}")
         extra = dict(check_contract(envs.get()).twist_action_kwargs)
         return envs.get() if not extra else make_study_env(env_id, env_kwargs, **extra)
 
