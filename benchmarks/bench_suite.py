@@ -7,7 +7,10 @@ in a subprocess with a JUnit report, and prints
 - the baseline from the same run: the tests' summed time (setup, call and teardown, as
   the report gives it) over the workers, the wall time a perfect split would take; their
   ratio is what collection, the workers' start and an uneven split add;
-- the slowest tests and their share of the summed time.
+- the slowest tests and their share of the summed time;
+- how busy the machine's cores were over the run (Linux ``/proc/stat``, every process:
+  measure on a quiet machine): near 100 %, the wall time is the tests' own work, which
+  no scheduling shortens.
 
 Usage: ``python benchmarks/bench_suite.py [--jobs 2] [--top 10] [--ship]`` (``--ship``:
 the figures into the script's row of ``docs/results/benchmarks.csv``,
@@ -41,6 +44,16 @@ def test_times(report: Path) -> dict[str, float]:
     return times
 
 
+def cpu_jiffies() -> tuple[int, int] | None:
+    """(busy, total) CPU time of all cores since boot, in clock ticks; None off Linux."""
+    try:
+        fields = [int(v) for v in Path("/proc/stat").read_text().split("\n")[0].split()[1:]]
+    except (OSError, ValueError):
+        return None
+    idle = fields[3] + (fields[4] if len(fields) > 4 else 0)  # idle + iowait
+    return sum(fields[:8]) - idle, sum(fields[:8])
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--jobs", type=positive_int, default=2, help="pytest-xdist workers (-n)")
@@ -49,10 +62,10 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         report = Path(tmp) / "junit.xml"
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), cpu_jiffies()
         done = subprocess.run([sys.executable, "-m", "pytest", "-n", str(args.jobs), "-q",
                                f"--junitxml={report}"], cwd=ROOT)
-        wall = time.perf_counter() - start
+        wall, cpu_end = time.perf_counter() - start, cpu_jiffies()
         if done.returncode != 0:
             print(f"bench_suite: the suite failed (exit {done.returncode}); no figures",
                   file=sys.stderr)
@@ -65,6 +78,11 @@ def main(argv=None) -> int:
     print(f"{len(times)} tests, -n {args.jobs}: wall {wall:.0f} s (goal <= {GOAL_S:.0f} s)")
     print(f"baseline, the same run: tests' summed time {summed:.0f} s / {args.jobs} workers "
           f"= {ideal:.0f} s; wall / that = {wall / ideal:.2f}x")
+    busy = ""
+    if cpu_start is not None and cpu_end is not None and cpu_end[1] > cpu_start[1]:
+        share = (cpu_end[0] - cpu_start[0]) / (cpu_end[1] - cpu_start[1])
+        busy = f"; cores busy {100 * share:.0f} %"
+        print(f"cores busy {100 * share:.0f} % of the wall time (all processes)")
     print(f"the {args.top} slowest: {100 * top_share:.0f} % of the summed time")
     for name, seconds in slowest:
         print(f"  {seconds:6.1f} s  {name}")
@@ -73,7 +91,7 @@ def main(argv=None) -> int:
         ship(folder, __file__, argv, {
             "headline": (f"default suite {wall:.0f} s wall with -n {args.jobs} "
                          f"({wall / ideal:.2f}x its tests' summed time / {args.jobs}); "
-                         f"the {args.top} slowest {100 * top_share:.0f} % of it"),
+                         f"the {args.top} slowest {100 * top_share:.0f} % of it{busy}"),
             "measured": f"{wall:.1f} s wall",
             "baseline": f"{ideal:.1f} s = {summed:.0f} s of tests / {args.jobs}"})
     return 0

@@ -134,17 +134,24 @@ def test_bench_suite_ships_the_suite_wall_against_its_tests_summed_time(
     monkeypatch.setattr(bench_suite.subprocess, "run", fake_pytest)
     clock = iter([10.0, 13.6])  # the suite's wall: 3.6 s
     monkeypatch.setattr(bench_suite.time, "perf_counter", lambda: next(clock))
+    ticks = iter([(100, 200), (460, 600)])  # 360 of the 400 ticks the cores had: 90 %
+    monkeypatch.setattr(bench_suite, "cpu_jiffies", lambda: next(ticks))
     assert bench_suite.main(["--top", "1", "--ship-to", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     # 4.5 s of tests over 2 workers: 2.25 s; 3.6 / 2.25 = 1.60x; the slowest is 67 %
     assert "wall / that = 1.60x" in out and "67 % of the summed time" in out
+    assert "cores busy 90 % of the wall time" in out
     old, new = rows(RESULTS / "benchmarks.csv"), rows(tmp_path / "benchmarks.csv")
     others = [r for r in old if r["benchmark"] != "bench_suite.py"]
     assert [r for r in new if r["benchmark"] != "bench_suite.py"] == others
     row, = [r for r in new if r["benchmark"] == "bench_suite.py"]
     assert row["command"] == "python benchmarks/bench_suite.py --top 1"
     assert row["headline"] == ("default suite 4 s wall with -n 2 (1.60x its tests' summed "
-                               "time / 2); the 1 slowest 67 % of it")
+                               "time / 2); the 1 slowest 67 % of it; cores busy 90 %")
+    clock = iter([0.0, 3.6])
+    monkeypatch.setattr(bench_suite, "cpu_jiffies", lambda: None)  # no /proc/stat
+    assert bench_suite.main(["--top", "1"]) == 0
+    assert "cores busy" not in capsys.readouterr().out
     monkeypatch.setattr(bench_suite.subprocess, "run",
                         lambda argv, cwd: subprocess.CompletedProcess(argv, 1))
     clock = iter([0.0, 1.0])
