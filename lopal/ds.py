@@ -11,7 +11,7 @@ from lopal.demonstration import Reference
 from lopal.performance import DEFAULT_ROTATION_LENGTH
 from lopal.rotations import _e_rot_floats, _nearest_equivalent, pose_dims
 
-__all__ = ["DSPolicy", "speed_scale"]
+__all__ = ["DSPolicy", "check_policy_params", "speed_scale"]
 
 # scipy.spatial (cKDTree, 0.1-0.2 s) is imported in DSPolicy.__init__, so that `import lopal`
 # (every CLI and worker process) does not pay for it.
@@ -28,6 +28,29 @@ def _check_speed_params(delta, s_min):
         raise ValueError(f"delta must be a non-negative integer, got {delta!r}")
     if not 0.0 <= s_min <= 1.0:
         raise ValueError(f"s_min must lie in [0, 1], got {s_min}")
+
+
+def check_policy_params(k_ds_translation: float = K_DS_TRANSLATION,
+                        k_ds_rotation: float = K_DS_ROTATION, delta: int = DELTA,
+                        s_min: float = S_MIN, search_window="auto",
+                        rotation_length: float = DEFAULT_ROTATION_LENGTH) -> None:
+    """Raise ``ValueError`` naming the first value :class:`DSPolicy` (eq. 5-6) refuses.
+
+    Needs no reference: a command line checks its options with it before any unit runs.
+    """
+    _check_speed_params(delta, s_min)
+    for name, value in (("k_ds_translation", k_ds_translation),
+                        ("k_ds_rotation", k_ds_rotation),
+                        ("rotation_length", rotation_length)):
+        if not (np.isfinite(value) and value >= 0):
+            raise ValueError(f"DSPolicy: {name} must be a non-negative number, got {value}")
+    window_ok = search_window in ("auto", None) or (
+        isinstance(search_window, (int, float, np.integer, np.floating))
+        and not isinstance(search_window, bool) and float(search_window).is_integer()
+        and search_window >= 1)
+    if not window_ok:
+        raise ValueError(f"DSPolicy: search_window must be a positive integer, "
+                         f"'auto' or None, got {search_window!r}")
 
 
 def speed_scale(l_ref, j: int, delta: int = DELTA, s_min: float = S_MIN) -> float:
@@ -136,19 +159,11 @@ class DSPolicy:
         if not isinstance(reference, Reference):
             raise TypeError(f"DSPolicy: reference must be a Reference, got "
                             f"{type(reference).__name__}")
-        _check_speed_params(delta, s_min)
-        for name, value in (("k_ds_translation", k_ds_translation),
-                            ("k_ds_rotation", k_ds_rotation),
-                            ("rotation_length", rotation_length)):
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"DSPolicy: {name} must be a non-negative number, got {value}")
+        check_policy_params(k_ds_translation, k_ds_rotation, delta, s_min, search_window,
+                            rotation_length)
         m, d = reference.poses.shape
         if search_window == "auto":
             search_window = max(10, m // 20)
-        if search_window is not None and (int(search_window) != search_window
-                                          or search_window < 1):
-            raise ValueError(f"DSPolicy: search_window must be a positive integer, "
-                             f"'auto' or None, got {search_window!r}")
         self.reference = reference
         self.search_window = None if search_window is None else int(search_window)
         self._position, self._rotation = pose_dims(d)

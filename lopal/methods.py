@@ -23,7 +23,7 @@ import numpy as np
 
 from lopal.alignment import align_demonstrations, check_demos
 from lopal.demonstration import Reference
-from lopal.ds import DSPolicy
+from lopal.ds import DSPolicy, check_policy_params
 from lopal.gmm import EM_ENGINES, GMM, condition, fit_gmm, fit_gmm_by_bic
 from lopal.interpolation import LOWPASS_MODES, interpolate_low_performance, lowpass
 from lopal.performance import PERFORMANCE_SOURCES, performance_penalties
@@ -38,6 +38,7 @@ __all__ = [
     "METHODS",
     "NORMALIZE_MODES",
     "TrajectoryModel",
+    "check_params",
     "condition_pose_on_performance",
     "default_n_components",
     "default_normalize",
@@ -317,6 +318,24 @@ def _is_number(value) -> bool:
         value, bool)
 
 
+def check_params(preset: str | None = None, **params) -> None:
+    """Raise on a parameter value :func:`fit_trajectory_model` or its
+    :meth:`~TrajectoryModel.policy` would refuse, without fitting anything.
+
+    For a command line's ``--param`` options, checked before any unit runs.
+
+    Raises
+    ------
+    ValueError
+        On an unknown preset or an invalid value (the message names the parameter).
+    TypeError
+        On an unknown parameter.
+    """
+    fit_params, policy_params = resolve_preset(preset, params)
+    _check_params(fit_params)
+    check_policy_params(**policy_params, rotation_length=fit_params["rotation_length"])
+
+
 def _check_params(p: dict) -> None:
     if not _is_integer(p["q"], 1):
         raise ValueError(f"q must be an integer >= 1, got {p['q']!r}")
@@ -327,6 +346,15 @@ def _check_params(p: dict) -> None:
         raise ValueError(f"performance_bandwidth must be >= 0, got {p['performance_bandwidth']}")
     if not 0.0 <= p["l_th"] <= 1.0:
         raise ValueError(f"l_th must lie in [0, 1], got {p['l_th']}")
+    if not (_is_number(p["reg_covar"]) and p["reg_covar"] > 0):
+        raise ValueError(f"reg_covar must be a positive number, got {p['reg_covar']!r}")
+    if not _is_integer(p["n_init"], 1):
+        raise ValueError(f"n_init must be an integer >= 1, got {p['n_init']!r}")
+    if not (_is_number(p["prune_threshold"]) and np.isfinite(p["prune_threshold"])):
+        raise ValueError(f"prune_threshold must be a number, got {p['prune_threshold']!r}")
+    if not (_is_number(p["rotation_length"]) and p["rotation_length"] >= 0):
+        raise ValueError(f"rotation_length must be a number >= 0, got "
+                         f"{p['rotation_length']!r}")
     if not p["cutoff_hz"] > 0:
         raise ValueError(f"cutoff_hz must be positive, got {p['cutoff_hz']}")
     if p["eq3"] not in EQ3_MODES:

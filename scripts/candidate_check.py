@@ -37,6 +37,7 @@ import numpy as np
 from lopal.presets import PARAMETERS, POLICY_PARAMETERS
 from lopal_envs._parser import OneLineParser, check_output_folder, folder_path, positive_int
 from lopal_envs.cli.arguments import key_value
+from lopal_envs.cli.params import check_method_params
 from lopal_envs.experiments import leaderboard
 from lopal_envs.experiments.imperfection.study import ImperfectionStudy, Variant
 from lopal_envs.experiments.provenance import combined_hash, rerun_provenance, shipped_command
@@ -124,15 +125,13 @@ def participant_range(names) -> str:
 
 
 def candidate_params(parser, pairs) -> dict:
-    """``--param`` pairs as the candidate (default :data:`CANDIDATE`); unknown names and
-    the defaults' own values are errors."""
+    """``--param`` pairs as the candidate (default :data:`CANDIDATE`); what lopal-teach
+    would refuse (an unknown name, a bad value) and the defaults' own values are errors."""
     if not pairs:
         return dict(CANDIDATE)
     candidate = dict(pairs)
+    check_method_params(parser, "--param", {METHOD: candidate})
     for name, value in candidate.items():
-        if name not in PARAMETERS:
-            parser.error(f"--param {name}: LP-GMR+I has no parameter '{name}'; known: "
-                         f"{', '.join(sorted(PARAMETERS))}")
         if value == PARAMETERS[name][1]:
             parser.error(f"--param {name}={value} is the default: nothing to check")
     return candidate
@@ -165,7 +164,12 @@ def main(argv=None) -> int:
         sets = {r["demo_set"] for r in units}
         rows += benchmark_rows(units)
     if "teaching" in args.checks:
-        rows += teaching_rows(args.out, candidate, args.participants)
+        try:
+            rows += teaching_rows(args.out, candidate, args.participants)
+        except subprocess.CalledProcessError as exc:
+            print(f"candidate_check.py: lopal-teach failed (exit {exc.returncode}); "
+                  f"{args.ship_to} not written", file=sys.stderr)
+            return 1
     label = (f"{combined_hash(sets)} (the hash of the benchmark's {len(sets)} sets' hashes; "
              "teaching: its generated initial demonstration)" if sets else
              "teaching: its generated initial demonstration")

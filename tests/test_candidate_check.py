@@ -63,3 +63,23 @@ def test_participant_ranges(script):
     check = script("candidate_check")
     assert check.participant_range(["P3", "P1", "P2"]) == "P1-P3"
     assert check.participant_range(["P1", "P3"]) == "P1, P3"
+
+
+def test_a_failed_teaching_run_is_one_line_and_ships_nothing(script, tmp_path, monkeypatch,
+                                                             capsys):
+    check = script("candidate_check")
+
+    def failing_teach(cmd, check):
+        raise subprocess.CalledProcessError(1, cmd)
+
+    monkeypatch.setattr(check.subprocess, "run", failing_teach)
+    shipped = tmp_path / "teaching_s_min.csv"
+    argv = ["--out", str(tmp_path / "out"), "--param", "s_min=0.2", "--checks", "teaching",
+            "--ship-to", str(shipped)]
+    assert check.main(argv) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "lopal-teach failed (exit 1)" in err
+    assert not shipped.exists()
+    with pytest.raises(SystemExit):  # a value lopal-teach would refuse: before any run
+        check.main([*argv[:3], "s_min=2", *argv[4:]])
+    assert "s_min must lie in [0, 1], got 2" in capsys.readouterr().err

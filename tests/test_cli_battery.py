@@ -193,7 +193,11 @@ ARGUMENT_CASES = [
      "tlfsd has no parameter 'bogus'"),
     (_evaluate, ["--env-kwarg", "track=-1"], "track must be an int seed >= 0"),
     (_evaluate, ["--env-kwarg", "track_width=1e6"], "track_width must be a finite number in (0, 100]"),
+    (_evaluate, ["--param", "lp-gmr+i.l_th=3"], "--param lp-gmr+i: l_th must lie in [0, 1]"),
+    (_evaluate, ["--policy-param", "lp-gmr.delta=-3"],
+     "--policy-param lp-gmr: delta must be a non-negative integer, got -3"),
     (_teach, ["--param", "gmr.bogus=1"], "gmr has no parameter 'bogus'"),
+    (_teach, ["--param", "lp-gmr+i.s_min=2"], "--param lp-gmr+i: s_min must lie in [0, 1]"),
     (_teach, ["--param", "nope.x=1"], "unknown method 'nope'"),
     (_teach, ["--out", ""], "--out: expected a folder, got an empty path"),
     (_teach, ["--initial-demo", str(CAR[0])], "recorded in lopal/CarTrack-v0, not in "

@@ -5,7 +5,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from lopal import Reference
-from lopal.ds import DSPolicy, speed_scale
+from lopal.ds import DSPolicy, check_policy_params, speed_scale
 from lopal.rotations import twist_from_poses
 
 
@@ -142,3 +142,23 @@ def test_policy_rejects_bad_pose_and_params():
         DSPolicy(ref, search_window=0)
     with pytest.raises(TypeError):
         DSPolicy(np.zeros((3, 2)))
+
+
+@pytest.mark.parametrize("params, message", [
+    ({"s_min": -0.1}, "s_min must lie in"), ({"delta": 2.5}, "delta must be"),
+    ({"delta": True}, "delta must be"), ({"k_ds_rotation": np.inf}, "k_ds_rotation"),
+    ({"k_ds_translation": -1.0}, "k_ds_translation"), ({"search_window": True}, "search_window"),
+    ({"search_window": 2.5}, "search_window"), ({"search_window": "wide"}, "search_window"),
+    ({"rotation_length": np.nan}, "rotation_length")])
+def test_policy_params_are_checked_without_a_reference(params, message):
+    """check_policy_params is what DSPolicy refuses, before any reference exists."""
+    with pytest.raises(ValueError, match=message):
+        check_policy_params(**params)
+    with pytest.raises(ValueError, match=message):
+        DSPolicy(make_reference([[0, 0], [1, 0], [2, 0]]), **params)
+
+
+def test_the_defaults_and_edge_values_pass_the_policy_check():
+    for params in ({}, {"s_min": 0.0}, {"s_min": 1.0}, {"delta": 0}, {"search_window": None},
+                   {"search_window": 7}, {"search_window": np.int64(3)}, {"k_ds_translation": 0.0}):
+        check_policy_params(**params)

@@ -14,7 +14,7 @@ from lopal.autonomy import TABLE_I, Arbitration
 from lopal.ds import DSPolicy
 from lopal.gmm import GMM
 from lopal.interpolation import lowpass
-from lopal.methods import TrajectoryModel
+from lopal.methods import TrajectoryModel, check_params
 from lopal.presets import PARAMETERS, PRESETS, preset_table, resolve_preset
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
@@ -319,3 +319,26 @@ def test_motionless_demo_is_an_error_naming_its_file(tmp_path):
     with pytest.raises(DemonstrationError, match=r"demos\[1\].*zero path length"):
         lopal.fit([straight(), Demonstration(poses=np.ones((50, 2)),
                                              penalties=np.zeros(50))], "gmr")
+
+
+@pytest.mark.parametrize("params, message", [
+    ({"s_min": 2}, "s_min must lie in"), ({"delta": -1}, "delta"),
+    ({"search_window": 0}, "search_window"), ({"l_th": 1.5}, "l_th must lie in"),
+    ({"reg_covar": 0}, "reg_covar must be a positive number"),
+    ({"n_init": 0}, "n_init must be an integer"), ({"prune_threshold": np.nan}, "prune_threshold"),
+    ({"rotation_length": -0.1}, "rotation_length"), ({"q": 0}, "q must be"),
+    ({"eq3": "literal"}, "eq3 must be one of"), ({"preset": "table-i"}, "preset")])
+def test_check_params_refuses_what_fit_or_its_policy_would_without_data(params, message):
+    with pytest.raises(ValueError, match=message):
+        check_params(**params)
+    x = np.linspace(0, 10, 60)
+    demos = [Demonstration(poses=np.column_stack([x, 0 * x]), penalties=np.zeros(60))]
+    with pytest.raises(ValueError, match=message):  # fit (or its policy) says the same
+        lopal.fit(demos, "lp-gmr+i", **params).policy()
+
+
+def test_check_params_passes_both_presets_and_names_an_unknown_parameter():
+    check_params()
+    check_params(preset="paper", s_min=0.0, l_th=1.0)
+    with pytest.raises(TypeError, match="s_mim"):
+        check_params(s_mim=0.2)

@@ -1,10 +1,13 @@
-"""``--param METHOD.NAME=VALUE`` / ``--policy-param``: names and types checked up front.
+"""``--param METHOD.NAME=VALUE`` / ``--policy-param``: names, types and values checked
+up front.
 
-A misspelt parameter or a word where a number belongs used to surface only when the
-units ran (every unit failing the same way). :func:`check_method_params` refuses them
-while the arguments are checked: the four LOPAL methods against
-:data:`lopal.presets.PARAMETERS` (a parameter whose default and paper values are both
-numbers takes only a number), other methods against their ``fit`` signature.
+A misspelt parameter, a word where a number belongs or a value out of range used to
+surface only when the units ran (every unit failing the same way).
+:func:`check_method_params` refuses them while the arguments are checked: the four
+LOPAL methods against :data:`lopal.presets.PARAMETERS` (a parameter whose default and
+paper values are both numbers takes only a number) and the checks of
+:func:`lopal.methods.check_params` (``s_min`` in [0, 1], ...), other methods against their
+``fit`` signature.
 """
 
 from __future__ import annotations
@@ -55,7 +58,7 @@ def check_method_params(parser, option: str, method_params: dict, *,
     policy : bool
         Policy parameters (``model.policy(**params)``) rather than ``fit``'s.
     """
-    from lopal.methods import METHODS
+    from lopal.methods import METHODS, check_params
 
     for method, params in method_params.items():
         if method in METHODS:
@@ -67,6 +70,10 @@ def check_method_params(parser, option: str, method_params: dict, *,
                 row = known[name]
                 if _is_number(row[1]) and _is_number(row[2]) and not _is_number(value):
                     parser.error(f"{option} {method}.{name}={value}: expected a number")
+            try:
+                check_params(**params)
+            except ValueError as exc:
+                parser.error(f"{option} {method}: {exc}")
         elif not policy:
             names = _plugin_names(method)
             unknown = sorted(set(params) - names) if names is not None else []
