@@ -220,9 +220,20 @@ class Demonstration:
             raise DemonstrationError(f"{where}: a symbolic link to a missing file "
                                      f"({os.readlink(path)})")
         try:
-            archive = np.load(path, allow_pickle=False)
+            with open(path, "rb") as fh:
+                magic = fh.read(6)
         except FileNotFoundError:
             raise
+        except OSError as exc:
+            raise DemonstrationError(f"{where}: not a readable .npz archive ({exc})") from exc
+        if not magic:
+            raise DemonstrationError(f"{where}: an empty file, not a .npz archive")
+        if not magic.startswith((b"PK", b"\x93NUMPY")):
+            # np.load would take it for a pickle and suggest allow_pickle=True: never here
+            raise DemonstrationError(f"{where}: not a .npz archive (it starts with "
+                                     f"{magic!r}, not a zip's or a .npy's header)")
+        try:
+            archive = np.load(path, allow_pickle=False)
         except Exception as exc:
             raise DemonstrationError(f"{where}: not a readable .npz archive ({exc})") from exc
         if not isinstance(archive, np.lib.npyio.NpzFile):  # a .npy under another name

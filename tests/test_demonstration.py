@@ -100,8 +100,13 @@ def test_object_arrays_are_refused_without_unpickling(tmp_path):
 def test_corrupt_and_truncated_files_raise_clear_errors(tmp_path):
     garbage = tmp_path / "garbage.npz"
     garbage.write_bytes(b"this is not a zip archive")
-    with pytest.raises(DemonstrationError, match="garbage.npz: not a readable"):
+    with pytest.raises(DemonstrationError, match="garbage.npz: not a .npz archive") as info:
         Demonstration.load(garbage)
+    assert "allow_pickle" not in str(info.value)  # numpy's hint to unpickle: never here
+    empty = tmp_path / "empty.npz"
+    empty.write_bytes(b"")
+    with pytest.raises(DemonstrationError, match="empty.npz: an empty file"):
+        Demonstration.load(empty)
     good = make_demo().save(tmp_path / "good.npz")
     data = good.read_bytes()
     torn = tmp_path / "torn.npz"

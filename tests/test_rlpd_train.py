@@ -231,7 +231,7 @@ def test_bad_demos_are_refused_before_anything_is_written(demo_dir, tmp_path, ca
     with pytest.raises(SystemExit):
         main(_cli(bad, out)[3:])
     err = capsys.readouterr().err
-    assert str(corrupt) in err and "not a readable .npz archive" in err
+    assert str(corrupt) in err and "not a .npz archive" in err
     assert not out.exists()
 
 
