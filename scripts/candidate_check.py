@@ -4,7 +4,7 @@ reference winners of 0.3.0's parameter study together (``performance_bandwidth=0
 
     python scripts/candidate_check.py --out runs/candidate_check [--jobs N]
     python scripts/candidate_check.py --out runs/s_min --param s_min=0.2 --checks teaching \
-        --participants P1 P2 P3 P4 P5 P6 P7 P8 --ship-to docs/results/teaching_s_min.csv
+        --participants P1 P2 P3 P4 P5 P6 P7 P8 --ship-to runs/s_min/check.csv
 
 The checks that turned down the last leave-one-family-out pick (docs/imperfection.md),
 run for the candidate against the defaults:
@@ -43,6 +43,7 @@ from lopal_envs.experiments.imperfection.study import ImperfectionStudy, Variant
 from lopal_envs.experiments.provenance import combined_hash, rerun_provenance, shipped_command
 from lopal_envs.experiments.runner import run_study, study_rows
 from lopal_envs.experiments.statistics import paired_test
+from lopal_envs.pipe.user import PARTICIPANTS as SIMULATED
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "docs/results/candidate_check.csv"
@@ -149,7 +150,9 @@ def main(argv=None) -> int:
     parser.add_argument("--checks", nargs="+", choices=("benchmark", "teaching"),
                         default=["benchmark", "teaching"], help="which checks to run")
     parser.add_argument("--participants", nargs="+", default=list(PARTICIPANTS),
-                        metavar="P", help="simulated participants of the teaching check")
+                        choices=list(SIMULATED), metavar="P",
+                        help="simulated participants of the teaching check "
+                             f"({', '.join(SIMULATED)})")
     parser.add_argument("--ship-to", type=Path, default=SHIPPED, metavar="PATH",
                         help=f"the results file (default: {SHIPPED.relative_to(ROOT)})")
     args = parser.parse_args(argv)
