@@ -172,9 +172,10 @@ def heldout(name: str = "heldout.csv") -> str:
         versus = (f"{signed(float(ours['closed_minus_best_other']))} vs "
                   f"{labels[ours['best_other']]} ({p_text(float(ours['p_value']))})"
                   if ours["best_other"] else "-")  # a variant of LP-GMR+I alone
-        extra = ([f"{float(ours['closed_minus_default']):+.4f} "
-                  f"({p_text(float(ours['p_value_vs_default']))}); laps "
-                  f"{float(ours['completed']):.0%} against {float(ours['completed_default']):.0%}"]
+        paired = ours.get("closed_minus_default")  # blank where LP-GMR+I is unchanged
+        extra = ([f"{float(paired):+.4f} ({p_text(float(ours['p_value_vs_default']))}); "
+                  f"laps {float(ours['completed']):.0%} against "
+                  f"{float(ours['completed_default']):.0%}" if paired else "-"]
                  if against_default else [])
         body.append([str(n), f"{ours['pairs']} (tracks {ours['tracks']})",
                      *bold_where(cells, sums, min), versus, *extra])
